@@ -1,0 +1,42 @@
+//! rodcal: calibration of a rod of MEMS magnetometer/IMU sensors.
+//!
+//! From static poses (and the motion between them) in a homogeneous field, it
+//! finds each sensor's rotation against a reference sensor, `x_ref = R x_k`
+//! (eq. 1 of the rod paper), together with every sensor's intrinsic
+//! calibration (hard/soft iron, accelerometer bias and scale, gyroscope bias)
+//! and a test of whether the field was homogeneous at all.
+//!
+//! The core is plain Rust. Only [`wasm`] (compiled for `wasm32` alone) knows
+//! about the browser; the `rodcal` binary owns files and exit codes.
+//!
+//! Modules, in the order data flows through them:
+//! - [`protocol`]: incremental parser of the rod line protocol and the other accepted formats.
+//! - [`pose`]: stillness detection and pose averaging.
+//! - [`motion`]: what the motion between poses contributes (thinned samples, gyroscope pairs).
+//! - [`solve`]: one algorithm per file (eq. 7, Wahba/Kabsch, polar decomposition, ellipsoid fits).
+//! - [`diagnose`]: checks, field homogeneity, excitation, warnings.
+//! - [`engine`]: ties the above into one incremental object fed with bytes.
+//! - [`report`]: the `rodcal.report/1` document and its CSV / C header exports.
+//! - [`sim`]: the virtual rod.
+
+pub mod diagnose;
+pub mod engine;
+pub mod error;
+pub mod motion;
+pub mod pose;
+pub mod protocol;
+pub mod report;
+pub mod sim;
+pub mod solve;
+
+#[cfg(target_arch = "wasm32")]
+pub mod wasm;
+
+pub use engine::{Engine, EngineConfig};
+pub use error::{Error, ErrorKind};
+
+/// The crate version, shown by the page and by `rodcal --version`.
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");
+
+/// Most sensors a rod carries (ids `0..MAX_SENSORS`).
+pub const MAX_SENSORS: usize = 6;
