@@ -14,11 +14,13 @@
 //! - [`pose`]: stillness detection and pose averaging.
 //! - [`motion`]: what the motion between poses contributes (thinned samples, gyroscope pairs).
 //! - [`solve`]: one algorithm per file (eq. 7, Wahba/Kabsch, polar decomposition, ellipsoid fits).
-//! - [`diagnose`]: checks, field homogeneity, excitation, warnings.
+//! - [`diagnose`]: excitation, field homogeneity, sensor health, and the solve settings.
+//! - [`analysis`]: from poses to the report: intrinsic fits, checks, rotations, warnings.
 //! - [`engine`]: ties the above into one incremental object fed with bytes.
 //! - [`report`]: the `rodcal.report/1` document and its CSV / C header exports.
 //! - [`sim`]: the virtual rod.
 
+pub mod analysis;
 pub mod diagnose;
 pub mod engine;
 pub mod error;

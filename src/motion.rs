@@ -1,1 +1,301 @@
-//! (in progress)
+//! What the motion between poses contributes.
+//!
+//! - [`Thinned`]: every magnetometer sample (and every still accelerometer
+//!   sample) reduced to one mean per small voxel of the raw vector space, so
+//!   the ellipsoid fit sees an even coverage of directions and a long pause
+//!   in one orientation weighs no more than a quick pass through it. Memory
+//!   is bounded: past [`MotionConfig::max_voxels`] the voxels grow.
+//! - [`GyroPairs`]: for every pair of sensors, the sufficient statistics of
+//!   their simultaneous gyroscope rates (`w_a = R w_b`), from which the
+//!   rotation is solved after each gyroscope's bias is known.
+
+use std::collections::HashMap;
+
+use nalgebra::{Matrix3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::pose::Cycle;
+use crate::MAX_SENSORS;
+
+/// Settings of the motion accumulators.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct MotionConfig {
+    /// Initial voxel edge for magnetometer samples, µT.
+    pub mag_voxel_ut: f64,
+    /// Initial voxel edge for still accelerometer samples, m/s².
+    pub acc_voxel: f64,
+    /// Most voxels kept per sensor and quantity.
+    pub max_voxels: usize,
+    /// Smallest rate (both sensors of a pair) for a gyroscope pair to carry
+    /// direction, deg/s.
+    pub min_rate_dps: f64,
+}
+
+impl Default for MotionConfig {
+    fn default() -> Self {
+        MotionConfig { mag_voxel_ut: 1.5, acc_voxel: 0.15, max_voxels: 3000, min_rate_dps: 15.0 }
+    }
+}
+
+/// Voxel-thinned raw vectors of one sensor and quantity.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Thinned {
+    /// Current voxel edge (input units).
+    pub voxel: f64,
+    max_voxels: usize,
+    /// Voxel → (sum, count). Serialized as a list.
+    #[serde(with = "voxel_list")]
+    cells: HashMap<(i32, i32, i32), ([f64; 3], u32)>,
+    /// Samples seen.
+    pub samples: u64,
+}
+
+mod voxel_list {
+    use super::*;
+    use serde::{Deserializer, Serializer};
+    type Cells = HashMap<(i32, i32, i32), ([f64; 3], u32)>;
+    pub fn serialize<S: Serializer>(c: &Cells, s: S) -> Result<S::Ok, S::Error> {
+        let mut v: Vec<(&(i32, i32, i32), &([f64; 3], u32))> = c.iter().collect();
+        v.sort_by_key(|(k, _)| **k);
+        s.collect_seq(v.into_iter().map(|(k, (sum, n))| (k.0, k.1, k.2, sum, n)))
+    }
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Cells, D::Error> {
+        let v: Vec<(i32, i32, i32, [f64; 3], u32)> = Vec::deserialize(d)?;
+        Ok(v.into_iter().map(|(a, b, c, sum, n)| ((a, b, c), (sum, n))).collect())
+    }
+}
+
+impl Thinned {
+    pub fn new(voxel: f64, max_voxels: usize) -> Self {
+        Thinned { voxel: voxel.max(1e-9), max_voxels: max_voxels.max(16), cells: HashMap::new(), samples: 0 }
+    }
+
+    fn key(&self, v: &[f64; 3]) -> Option<(i32, i32, i32)> {
+        let f = |x: f64| {
+            let q = (x / self.voxel).floor();
+            (q.abs() < 1e9).then_some(q as i32)
+        };
+        Some((f(v[0])?, f(v[1])?, f(v[2])?))
+    }
+
+    pub fn add(&mut self, v: &[f64; 3]) {
+        if !v.iter().all(|x| x.is_finite()) {
+            return;
+        }
+        let Some(k) = self.key(v) else { return };
+        self.samples += 1;
+        let e = self.cells.entry(k).or_insert(([0.0; 3], 0));
+        for i in 0..3 {
+            e.0[i] += v[i];
+        }
+        e.1 += 1;
+        while self.cells.len() > self.max_voxels {
+            self.coarsen();
+        }
+    }
+
+    fn coarsen(&mut self) {
+        self.voxel *= 2.0;
+        let old = std::mem::take(&mut self.cells);
+        for (_, (sum, n)) in old {
+            let mean = [sum[0] / n as f64, sum[1] / n as f64, sum[2] / n as f64];
+            if let Some(k) = self.key(&mean) {
+                let e = self.cells.entry(k).or_insert(([0.0; 3], 0));
+                for i in 0..3 {
+                    e.0[i] += sum[i];
+                }
+                e.1 += n;
+            }
+        }
+    }
+
+    /// The voxel means, in a stable order.
+    pub fn points(&self) -> Vec<Vector3<f64>> {
+        let mut v: Vec<_> = self.cells.iter().collect();
+        v.sort_by_key(|(k, _)| **k);
+        v.into_iter()
+            .map(|(_, (s, n))| Vector3::new(s[0], s[1], s[2]) / *n as f64)
+            .collect()
+    }
+
+    pub fn len(&self) -> usize {
+        self.cells.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.cells.is_empty()
+    }
+}
+
+/// Sums over simultaneous gyroscope rates of sensors `a` and `b`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct PairSums {
+    pub n: u64,
+    /// `Σ wa`, `Σ wb`, deg/s.
+    pub sa: [f64; 3],
+    pub sb: [f64; 3],
+    /// `Σ wa wa'`, `Σ wa wb'`, `Σ wb wb'` row-major, (deg/s)².
+    pub saa: [[f64; 3]; 3],
+    pub sab: [[f64; 3]; 3],
+    pub sbb: [[f64; 3]; 3],
+}
+
+fn m(r: &[[f64; 3]; 3]) -> Matrix3<f64> {
+    crate::solve::from_rows(r)
+}
+
+impl PairSums {
+    fn add(&mut self, a: &[f64; 3], b: &[f64; 3]) {
+        self.n += 1;
+        for i in 0..3 {
+            self.sa[i] += a[i];
+            self.sb[i] += b[i];
+            for j in 0..3 {
+                self.saa[i][j] += a[i] * a[j];
+                self.sab[i][j] += a[i] * b[j];
+                self.sbb[i][j] += b[i] * b[j];
+            }
+        }
+    }
+
+    /// Bias-corrected second moments: `(Σ a a', Σ a b', Σ b b')` of
+    /// `a − bias_a`, `b − bias_b`.
+    pub fn centred(&self, bias_a: &Vector3<f64>, bias_b: &Vector3<f64>) -> (Matrix3<f64>, Matrix3<f64>, Matrix3<f64>) {
+        let n = self.n as f64;
+        let sa = crate::solve::v3(self.sa);
+        let sb = crate::solve::v3(self.sb);
+        let aa = m(&self.saa) - bias_a * sa.transpose() - sa * bias_a.transpose() + n * bias_a * bias_a.transpose();
+        let ab = m(&self.sab) - bias_a * sb.transpose() - sa * bias_b.transpose() + n * bias_a * bias_b.transpose();
+        let bb = m(&self.sbb) - bias_b * sb.transpose() - sb * bias_b.transpose() + n * bias_b * bias_b.transpose();
+        (aa, ab, bb)
+    }
+}
+
+/// Gyroscope rate pairs of every sensor pair `a < b`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct GyroPairs {
+    /// Indexed by [`GyroPairs::index`].
+    pub pairs: Vec<PairSums>,
+}
+
+impl GyroPairs {
+    pub fn new() -> Self {
+        GyroPairs { pairs: vec![PairSums::default(); MAX_SENSORS * (MAX_SENSORS - 1) / 2] }
+    }
+
+    /// Index of the unordered pair `{a, b}`, `a != b`.
+    pub fn index(a: usize, b: usize) -> usize {
+        let (a, b) = if a < b { (a, b) } else { (b, a) };
+        // Pairs (0,1)..(0,5), (1,2).. in order.
+        a * (2 * MAX_SENSORS - a - 1) / 2 + (b - a - 1)
+    }
+
+    /// Adds the rates of one cycle.
+    pub fn add_cycle(&mut self, c: &Cycle, min_rate_dps: f64) {
+        if self.pairs.len() != MAX_SENSORS * (MAX_SENSORS - 1) / 2 {
+            *self = GyroPairs::new();
+        }
+        let rates: Vec<Option<[f64; 3]>> = c
+            .samples
+            .iter()
+            .map(|s| {
+                s.as_ref().and_then(|s| s.gyro).filter(|g| {
+                    g.iter().all(|x| x.is_finite())
+                        && (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt() >= min_rate_dps
+                })
+            })
+            .collect();
+        for a in 0..MAX_SENSORS {
+            let Some(wa) = rates[a] else { continue };
+            for b in a + 1..MAX_SENSORS {
+                if let Some(wb) = rates[b] {
+                    self.pairs[Self::index(a, b)].add(&wa, &wb);
+                }
+            }
+        }
+    }
+
+    /// Sums for `w_ref = R w_k`, as `(Σ r r', Σ r k', Σ k k', n)` with biases removed.
+    pub fn for_pair(
+        &self,
+        reference: usize,
+        k: usize,
+        bias_ref: &Vector3<f64>,
+        bias_k: &Vector3<f64>,
+    ) -> Option<(Matrix3<f64>, Matrix3<f64>, Matrix3<f64>, u64)> {
+        if reference == k || reference >= MAX_SENSORS || k >= MAX_SENSORS {
+            return None;
+        }
+        let p = self.pairs.get(Self::index(reference, k))?;
+        if p.n == 0 {
+            return None;
+        }
+        if reference < k {
+            let (aa, ab, bb) = p.centred(bias_ref, bias_k);
+            Some((aa, ab, bb, p.n))
+        } else {
+            let (aa, ab, bb) = p.centred(bias_k, bias_ref);
+            Some((bb, ab.transpose(), aa, p.n))
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_long_pause_weighs_like_one_voxel() {
+        let mut t = Thinned::new(1.0, 1000);
+        for _ in 0..10_000 {
+            t.add(&[20.2, 0.3, -44.1]);
+        }
+        t.add(&[-20.2, 0.3, -44.1]);
+        assert_eq!(t.len(), 2);
+        assert_eq!(t.samples, 10_001);
+    }
+
+    #[test]
+    fn memory_is_bounded() {
+        let mut t = Thinned::new(0.01, 100);
+        for i in 0..100_000 {
+            let x = i as f64 * 0.37;
+            t.add(&[x.sin() * 50.0, x.cos() * 50.0, (x * 0.1).sin() * 50.0]);
+        }
+        assert!(t.len() <= 100);
+        assert!(t.voxel > 0.01);
+        t.add(&[f64::NAN, 0.0, 0.0]);
+        t.add(&[1e300, 0.0, 0.0]);
+        assert!(t.len() <= 100);
+    }
+
+    #[test]
+    fn pair_index_is_a_bijection() {
+        let mut seen = std::collections::HashSet::new();
+        for a in 0..MAX_SENSORS {
+            for b in a + 1..MAX_SENSORS {
+                let i = GyroPairs::index(a, b);
+                assert_eq!(i, GyroPairs::index(b, a));
+                assert!(i < 15 && seen.insert(i));
+            }
+        }
+    }
+
+    #[test]
+    fn bias_removal_matches_direct_sums() {
+        let mut p = PairSums::default();
+        let ba = Vector3::new(0.5, -0.2, 0.1);
+        let bb = Vector3::new(-0.3, 0.4, 0.2);
+        let mut direct = Matrix3::zeros();
+        for i in 0..50 {
+            let x = i as f64;
+            let a = [x.sin() * 30.0, x.cos() * 20.0, 5.0];
+            let b = [x.cos() * 30.0, 3.0, x.sin() * 20.0];
+            p.add(&a, &b);
+            direct += (crate::solve::v3(a) - ba) * (crate::solve::v3(b) - bb).transpose();
+        }
+        let (_, ab, _) = p.centred(&ba, &bb);
+        assert!((ab - direct).norm() < 1e-9);
+    }
+}

@@ -1,1 +1,494 @@
-//! (in progress)
+//! Static poses: stillness detection on the stream's own timestamps and
+//! averaging of each still segment into one pose.
+//!
+//! A cycle (one sample of every sensor, see [`Cycle`]) is *still* when, for
+//! every sensor in it, the gyroscope rate is below
+//! [`PoseConfig::gyro_still_dps`] (where the sensor has a gyroscope) and the
+//! accelerometer stays within [`PoseConfig::acc_still`] of its recent mean.
+//! A run of still cycles lasting at least [`PoseConfig::min_still_ms`]
+//! becomes one pose, averaged over the run less [`PoseConfig::trim_ms`] at
+//! both ends (where the rod is settling). Motion never yields a pose; a long
+//! still run yields exactly one. Times come from `t_ms`, never from the
+//! clock, so a live rod, a recording and an accelerated replay agree.
+
+use std::collections::VecDeque;
+
+use serde::{Deserialize, Serialize};
+
+use crate::protocol::Sample;
+use crate::MAX_SENSORS;
+
+/// Stillness and pose settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct PoseConfig {
+    /// Largest gyroscope rate of a still sensor, in deg/s (above typical MEMS biases).
+    pub gyro_still_dps: f64,
+    /// Largest deviation of the accelerometer from its running mean, in m/s².
+    pub acc_still: f64,
+    /// Time constant of that running mean, in ms.
+    pub acc_mean_ms: f64,
+    /// Shortest still run that makes a pose, in ms.
+    pub min_still_ms: f64,
+    /// Left out at each end of a still run, in ms.
+    pub trim_ms: f64,
+    /// A gap in the timestamps longer than this ends a still run, in ms.
+    pub max_gap_ms: f64,
+    /// Span averaged by an on-demand capture ("Capture pose"), in ms.
+    pub capture_ms: f64,
+}
+
+impl Default for PoseConfig {
+    fn default() -> Self {
+        PoseConfig {
+            gyro_still_dps: 3.0,
+            acc_still: 0.25,
+            acc_mean_ms: 200.0,
+            min_still_ms: 1000.0,
+            trim_ms: 150.0,
+            max_gap_ms: 250.0,
+            capture_ms: 1000.0,
+        }
+    }
+}
+
+/// One sample of every sensor that sent one, at one time.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Cycle {
+    /// Timestamp of the cycle (its first sample), in ms.
+    pub t_ms: f64,
+    pub samples: [Option<Sample>; MAX_SENSORS],
+}
+
+/// How a pose came to be.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PoseSource {
+    /// Detected still segment.
+    Auto,
+    /// "Capture pose" on demand.
+    Manual,
+    /// A row group of a pose table.
+    Table,
+}
+
+/// One sensor's averages in one pose. Vectors in the sensor's frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SensorPose {
+    pub sensor: u8,
+    /// Samples averaged (1 for a pose table row).
+    pub n: u32,
+    /// Mean accelerometer, m/s².
+    pub acc: Option<[f64; 3]>,
+    /// Standard deviation of the accelerometer samples per axis, m/s² (`None` for a table row).
+    pub acc_std: Option<[f64; 3]>,
+    /// Mean magnetometer, µT.
+    pub mag: Option<[f64; 3]>,
+    /// Standard deviation per axis, µT.
+    pub mag_std: Option<[f64; 3]>,
+    /// Mean gyroscope rate, deg/s (the bias, at rest).
+    pub gyro: Option<[f64; 3]>,
+    /// Standard deviation per axis, deg/s.
+    pub gyro_std: Option<[f64; 3]>,
+}
+
+/// A static pose of the rod.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Pose {
+    /// Stable id within a session.
+    pub id: u32,
+    pub source: PoseSource,
+    /// First and last timestamp averaged, ms.
+    pub t_start_ms: f64,
+    pub t_end_ms: f64,
+    /// One entry per sensor present, ascending sensor id.
+    pub sensors: Vec<SensorPose>,
+}
+
+impl Pose {
+    pub fn sensor(&self, s: usize) -> Option<&SensorPose> {
+        self.sensors.iter().find(|p| p.sensor as usize == s)
+    }
+}
+
+/// Running mean and variance of a 3-vector (Welford).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Moments3 {
+    pub n: u32,
+    pub mean: [f64; 3],
+    pub m2: [f64; 3],
+}
+
+impl Moments3 {
+    pub fn add(&mut self, v: &[f64; 3]) {
+        self.n += 1;
+        let n = self.n as f64;
+        for i in 0..3 {
+            let d = v[i] - self.mean[i];
+            self.mean[i] += d / n;
+            self.m2[i] += d * (v[i] - self.mean[i]);
+        }
+    }
+    pub fn std(&self) -> [f64; 3] {
+        if self.n < 2 {
+            return [0.0; 3];
+        }
+        let d = (self.n - 1) as f64;
+        [(self.m2[0] / d).sqrt(), (self.m2[1] / d).sqrt(), (self.m2[2] / d).sqrt()]
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct SensorSums {
+    acc: Moments3,
+    mag: Moments3,
+    gyro: Moments3,
+}
+
+impl SensorSums {
+    fn add(&mut self, s: &Sample) {
+        if let Some(a) = &s.acc {
+            self.acc.add(a);
+        }
+        if let Some(m) = &s.mag {
+            self.mag.add(m);
+        }
+        if let Some(g) = &s.gyro {
+            self.gyro.add(g);
+        }
+    }
+    fn pose(&self, sensor: u8) -> Option<SensorPose> {
+        let n = self.acc.n.max(self.mag.n).max(self.gyro.n);
+        if n == 0 {
+            return None;
+        }
+        let opt = |m: &Moments3| (m.n > 0).then_some(m.mean);
+        let opt_std = |m: &Moments3| (m.n > 0).then(|| m.std());
+        Some(SensorPose {
+            sensor,
+            n,
+            acc: opt(&self.acc),
+            acc_std: opt_std(&self.acc),
+            mag: opt(&self.mag),
+            mag_std: opt_std(&self.mag),
+            gyro: opt(&self.gyro),
+            gyro_std: opt_std(&self.gyro),
+        })
+    }
+}
+
+fn average(cycles: impl Iterator<Item = Cycle>) -> (Vec<SensorPose>, f64, f64) {
+    let mut sums = [SensorSums::default(); MAX_SENSORS];
+    let (mut t0, mut t1) = (f64::INFINITY, f64::NEG_INFINITY);
+    for c in cycles {
+        t0 = t0.min(c.t_ms);
+        t1 = t1.max(c.t_ms);
+        for s in c.samples.iter().flatten() {
+            sums[s.sensor as usize % MAX_SENSORS].add(s);
+        }
+    }
+    let sensors = (0..MAX_SENSORS).filter_map(|k| sums[k].pose(k as u8)).collect();
+    (sensors, t0, t1)
+}
+
+/// Finds still segments in a stream of cycles.
+#[derive(Debug, Clone)]
+pub struct PoseDetector {
+    cfg: PoseConfig,
+    /// Running mean of each accelerometer.
+    acc_mean: [Option<[f64; 3]>; MAX_SENSORS],
+    last_t: Option<f64>,
+    /// Whether each sensor's gyroscope ever read non-zero (hobby streams send zeros).
+    gyro_alive: [bool; MAX_SENSORS],
+    /// Start of the current still run.
+    run_start: Option<f64>,
+    /// Cycles of the current run not yet older than `trim_ms`.
+    pending: VecDeque<Cycle>,
+    /// Committed averages of the current run.
+    committed: [SensorSums; MAX_SENSORS],
+    committed_t: (f64, f64),
+    /// The last `capture_ms` of cycles, for on-demand capture.
+    recent: VecDeque<Cycle>,
+    /// Whether the latest cycle was still, and for how long the run has lasted.
+    still_now: bool,
+}
+
+/// Cap on cycles buffered for trimming and capture (bounds memory whatever the rate).
+const MAX_BUFFERED_CYCLES: usize = 4096;
+
+impl PoseDetector {
+    pub fn new(cfg: PoseConfig) -> Self {
+        PoseDetector {
+            cfg,
+            acc_mean: [None; MAX_SENSORS],
+            last_t: None,
+            gyro_alive: [false; MAX_SENSORS],
+            run_start: None,
+            pending: VecDeque::new(),
+            committed: [SensorSums::default(); MAX_SENSORS],
+            committed_t: (f64::INFINITY, f64::NEG_INFINITY),
+            recent: VecDeque::new(),
+            still_now: false,
+        }
+    }
+
+    pub fn config(&self) -> &PoseConfig {
+        &self.cfg
+    }
+
+    /// True when the latest cycle was still.
+    pub fn is_still(&self) -> bool {
+        self.still_now
+    }
+
+    /// How long the current still run has lasted, ms (0 when moving).
+    pub fn still_for_ms(&self) -> f64 {
+        match (self.run_start, self.last_t) {
+            (Some(s), Some(t)) if self.still_now => t - s,
+            _ => 0.0,
+        }
+    }
+
+    /// Whether each sensor's own samples are still (for the live view).
+    pub fn sensor_still(&self, c: &Cycle, k: usize) -> bool {
+        match &c.samples[k] {
+            Some(s) => self.sample_still(s, k),
+            None => false,
+        }
+    }
+
+    fn sample_still(&self, s: &Sample, k: usize) -> bool {
+        if let Some(g) = &s.gyro {
+            if self.gyro_alive[k] && (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt() > self.cfg.gyro_still_dps {
+                return false;
+            }
+        }
+        if let (Some(a), Some(m)) = (&s.acc, &self.acc_mean[k]) {
+            let d = ((a[0] - m[0]).powi(2) + (a[1] - m[1]).powi(2) + (a[2] - m[2]).powi(2)).sqrt();
+            if d > self.cfg.acc_still {
+                return false;
+            }
+        }
+        true
+    }
+
+    /// Feeds one cycle; returns the sensors' averages, start and end times
+    /// of a still run that just ended long enough to be a pose.
+    pub fn push(&mut self, c: &Cycle) -> Option<(Vec<SensorPose>, f64, f64)> {
+        let gap = self.last_t.map(|t| c.t_ms - t);
+        let mut ended = None;
+        // A jump backwards or a long gap ends the run (a new recording, lost data).
+        if matches!(gap, Some(g) if !(0.0..=self.cfg.max_gap_ms).contains(&g)) {
+            ended = self.end_run();
+            self.acc_mean = [None; MAX_SENSORS];
+        }
+        let dt = gap.filter(|g| *g >= 0.0 && *g <= self.cfg.max_gap_ms).unwrap_or(0.0);
+        for (k, s) in c.samples.iter().enumerate() {
+            if let Some(g) = s.as_ref().and_then(|s| s.gyro) {
+                if g != [0.0; 3] {
+                    self.gyro_alive[k] = true;
+                }
+            }
+        }
+        let any = c.samples.iter().any(|s| s.is_some());
+        let still = any
+            && c.samples
+                .iter()
+                .enumerate()
+                .all(|(k, s)| s.as_ref().is_none_or(|s| self.sample_still(s, k)));
+        // Update the running means after judging, so a jump is seen.
+        let alpha = if self.cfg.acc_mean_ms > 0.0 { (dt / self.cfg.acc_mean_ms).min(1.0) } else { 1.0 };
+        for (k, s) in c.samples.iter().enumerate() {
+            if let Some(a) = s.as_ref().and_then(|s| s.acc) {
+                self.acc_mean[k] = Some(match self.acc_mean[k] {
+                    Some(m) if still => [m[0] + alpha * (a[0] - m[0]), m[1] + alpha * (a[1] - m[1]), m[2] + alpha * (a[2] - m[2])],
+                    Some(m) => [m[0] + alpha.max(0.3) * (a[0] - m[0]), m[1] + alpha.max(0.3) * (a[1] - m[1]), m[2] + alpha.max(0.3) * (a[2] - m[2])],
+                    None => a,
+                });
+            }
+        }
+        self.last_t = Some(c.t_ms);
+        self.recent.push_back(*c);
+        while self.recent.len() > MAX_BUFFERED_CYCLES
+            || self.recent.front().is_some_and(|f| c.t_ms - f.t_ms > self.cfg.capture_ms)
+        {
+            self.recent.pop_front();
+        }
+        if !still {
+            self.still_now = false;
+            return ended.or_else(|| self.end_run());
+        }
+        self.still_now = true;
+        let start = *self.run_start.get_or_insert(c.t_ms);
+        if c.t_ms - start < self.cfg.trim_ms {
+            return ended; // settling
+        }
+        self.pending.push_back(*c);
+        while self.pending.len() > MAX_BUFFERED_CYCLES
+            || self.pending.front().is_some_and(|f| c.t_ms - f.t_ms > self.cfg.trim_ms)
+        {
+            if let Some(old) = self.pending.pop_front() {
+                for s in old.samples.iter().flatten() {
+                    self.committed[s.sensor as usize % MAX_SENSORS].add(s);
+                }
+                self.committed_t.0 = self.committed_t.0.min(old.t_ms);
+                self.committed_t.1 = self.committed_t.1.max(old.t_ms);
+            }
+        }
+        ended
+    }
+
+    /// Ends the current run (motion, a gap, or the end of the input) and
+    /// returns it if it was long enough.
+    pub fn end_run(&mut self) -> Option<(Vec<SensorPose>, f64, f64)> {
+        let start = self.run_start.take()?;
+        self.pending.clear();
+        let sums = std::mem::take(&mut self.committed);
+        let (t0, t1) = std::mem::replace(&mut self.committed_t, (f64::INFINITY, f64::NEG_INFINITY));
+        let end = self.last_t.unwrap_or(start);
+        if end - start < self.cfg.min_still_ms || !(t1 >= t0) {
+            return None;
+        }
+        let sensors: Vec<SensorPose> = (0..MAX_SENSORS).filter_map(|k| sums[k].pose(k as u8)).collect();
+        if sensors.is_empty() {
+            return None;
+        }
+        Some((sensors, t0, t1))
+    }
+
+    /// Averages the last `capture_ms` of data ("Capture pose"); `None` when
+    /// there is none.
+    pub fn capture(&self) -> Option<(Vec<SensorPose>, f64, f64)> {
+        if self.recent.is_empty() {
+            return None;
+        }
+        let (sensors, t0, t1) = average(self.recent.iter().copied());
+        (!sensors.is_empty()).then_some((sensors, t0, t1))
+    }
+
+    /// Resets the gyroscope liveness and running state (new session).
+    pub fn reset(&mut self) {
+        *self = PoseDetector::new(self.cfg);
+    }
+}
+
+/// Groups samples into cycles: a cycle closes when a sensor repeats or the
+/// timestamp moves on by more than [`CycleConfig::tolerance_ms`].
+#[derive(Debug, Clone, Default)]
+pub struct CycleBuilder {
+    tolerance_ms: f64,
+    current: Option<Cycle>,
+}
+
+impl CycleBuilder {
+    pub fn new(tolerance_ms: f64) -> Self {
+        CycleBuilder { tolerance_ms, current: None }
+    }
+
+    /// Adds a sample; returns the cycle it closed, if any.
+    pub fn push(&mut self, s: Sample) -> Option<Cycle> {
+        let k = s.sensor as usize;
+        if k >= MAX_SENSORS {
+            return None;
+        }
+        let closes = match &self.current {
+            Some(c) => c.samples[k].is_some() || (s.t_ms - c.t_ms).abs() > self.tolerance_ms,
+            None => false,
+        };
+        let done = if closes { self.current.take() } else { None };
+        let c = self.current.get_or_insert_with(|| Cycle { t_ms: s.t_ms, samples: [None; MAX_SENSORS] });
+        c.samples[k] = Some(s);
+        done
+    }
+
+    /// Closes the open cycle (end of input).
+    pub fn flush(&mut self) -> Option<Cycle> {
+        self.current.take()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample(t: f64, k: u8, acc: [f64; 3], gyro: [f64; 3]) -> Sample {
+        Sample { t_ms: t, sensor: k, acc: Some(acc), gyro: Some(gyro), mag: Some([20.0, 0.0, -44.0]) }
+    }
+
+    /// Holds of `hold` ms separated by `mv` ms of turning at 30 deg/s.
+    fn run(holds: usize, hold: f64, mv: f64) -> Vec<(Vec<SensorPose>, f64, f64)> {
+        let mut d = PoseDetector::new(PoseConfig::default());
+        let mut cb = CycleBuilder::new(5.0);
+        let mut out = Vec::new();
+        let mut t = 0.0;
+        for h in 0..holds {
+            let acc = [0.1 * h as f64, 0.0, 9.8];
+            let end = t + hold;
+            while t < end {
+                for k in 0..6 {
+                    if let Some(c) = cb.push(sample(t, k, acc, [0.2, -0.1, 0.0])) {
+                        out.extend(d.push(&c));
+                    }
+                }
+                t += 10.0;
+            }
+            let end = t + mv;
+            while t < end {
+                for k in 0..6 {
+                    if let Some(c) = cb.push(sample(t, k, [3.0, 1.0, 9.0], [30.0, 0.0, 0.0])) {
+                        out.extend(d.push(&c));
+                    }
+                }
+                t += 10.0;
+            }
+        }
+        if let Some(c) = cb.flush() {
+            out.extend(d.push(&c));
+        }
+        out.extend(d.end_run());
+        out
+    }
+
+    #[test]
+    fn one_pose_per_hold_none_from_motion() {
+        let poses = run(13, 3000.0, 1500.0);
+        assert_eq!(poses.len(), 13);
+        for (i, (s, t0, t1)) in poses.iter().enumerate() {
+            assert_eq!(s.len(), 6);
+            let acc = s[0].acc.expect("acc");
+            assert!((acc[0] - 0.1 * i as f64).abs() < 1e-12, "pose {i} mixes in motion: {acc:?}");
+            assert!(t1 - t0 > 2000.0 && t1 - t0 < 3000.0);
+        }
+    }
+
+    #[test]
+    fn short_holds_are_not_poses() {
+        assert_eq!(run(5, 800.0, 1500.0).len(), 0);
+    }
+
+    #[test]
+    fn cycles_close_on_repeat_or_time() {
+        let mut cb = CycleBuilder::new(5.0);
+        assert!(cb.push(sample(0.0, 0, [0.0; 3], [0.0; 3])).is_none());
+        assert!(cb.push(sample(0.0, 1, [0.0; 3], [0.0; 3])).is_none());
+        let c = cb.push(sample(10.0, 0, [0.0; 3], [0.0; 3])).expect("closed");
+        assert!(c.samples[0].is_some() && c.samples[1].is_some() && c.samples[2].is_none());
+        let c = cb.push(sample(10.0, 0, [0.0; 3], [0.0; 3])).expect("repeat closes");
+        assert_eq!(c.t_ms, 10.0);
+    }
+
+    #[test]
+    fn capture_averages_recent_data() {
+        let mut d = PoseDetector::new(PoseConfig::default());
+        assert!(d.capture().is_none());
+        let mut cb = CycleBuilder::new(5.0);
+        for i in 0..300 {
+            if let Some(c) = cb.push(sample(i as f64 * 10.0, 0, [1.0, 2.0, 9.0], [0.0; 3])) {
+                d.push(&c);
+            }
+        }
+        let (s, t0, t1) = d.capture().expect("data");
+        assert_eq!(s[0].acc, Some([1.0, 2.0, 9.0]));
+        assert!(t1 - t0 <= 1000.0);
+    }
+}

@@ -1,1 +1,414 @@
-//! (in progress)
+//! The `rodcal.report/1` document (docs/report.md), and its CSV and C
+//! header exports. Matrices are row-major and map sensor k's vectors into
+//! the reference frame, `x_ref = R x_k` (eq. 1). Units: µT, m/s², deg/s.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+
+use serde::{Deserialize, Serialize};
+
+use crate::protocol::{Format, RejectReason};
+
+/// The schema name and version.
+pub const SCHEMA: &str = "rodcal.report/1";
+
+pub type Mat = [[f64; 3]; 3];
+pub type Vec3 = [f64; 3];
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    pub schema: String,
+    /// "rodcal X.Y.Z".
+    pub generator: String,
+    pub reference: usize,
+    /// Poses used.
+    pub poses: usize,
+    pub input: InputSummary,
+    pub tolerance: Tolerance,
+    /// Every sensor except the reference that has data.
+    pub sensors: Vec<SensorReport>,
+    /// Every sensor with data, the reference included.
+    pub intrinsic: Vec<Intrinsic>,
+    pub homogeneity: Homogeneity,
+    pub warnings: Vec<Warning>,
+}
+
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct InputSummary {
+    pub format: Option<Format>,
+    pub bytes: u64,
+    pub lines: u64,
+    pub samples_per_sensor: Vec<u64>,
+    pub rejected_lines: u64,
+    pub rejected_by_reason: BTreeMap<RejectReason, u64>,
+    pub timestamps_synthesized: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Tolerance {
+    /// Largest accepted `|det R − 1|` (eq. 9).
+    pub det: f64,
+    /// Largest accepted `‖R'R − I‖_F` (eq. 8).
+    pub orthogonality: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SensorReport {
+    pub sensor: usize,
+    /// Poses in which both this sensor and the reference have data.
+    pub poses_used: usize,
+    pub least_squares: LeastSquaresPair,
+    /// The recommended rotation, or `null` when no quantity determines it.
+    pub rotation: Option<Rotation>,
+    pub by_quantity: ByQuantity,
+    /// Angles between the per-quantity rotations, degrees, keyed
+    /// `"magnetometer_accelerometer"` and the like.
+    pub disagreement_deg: BTreeMap<String, f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LeastSquaresPair {
+    pub magnetometer: Option<Eq7Check>,
+    pub accelerometer: Option<Eq7Check>,
+}
+
+/// The paper's eq. 7 matrix with its checks.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Eq7Check {
+    /// `null` when `Xk Xk'` is singular (then `singular` is true and `message` says why).
+    pub matrix: Option<Mat>,
+    pub det: Option<f64>,
+    pub orthogonality_error: Option<f64>,
+    /// `|det − 1| ≤ tolerance.det` and `orthogonality_error ≤ tolerance.orthogonality`.
+    pub pass: bool,
+    pub singular: bool,
+    pub message: Option<String>,
+    pub polar: Option<PolarReport>,
+    /// Eq. 7 again on the intrinsically calibrated vectors.
+    pub calibrated: Option<Eq7Calibrated>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Eq7Calibrated {
+    pub matrix: Mat,
+    pub det: f64,
+    pub orthogonality_error: f64,
+    pub pass: bool,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PolarReport {
+    /// The orthogonal factor (a rotation when `proper`).
+    pub rotation: Mat,
+    /// The symmetric stretch: gains and non-orthogonality.
+    pub stretch: Mat,
+    /// Angle of the rotation factor, degrees.
+    pub angle_deg: f64,
+    pub proper: bool,
+}
+
+/// A proper rotation (det +1) with its uncertainty.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Rotation {
+    pub matrix: Mat,
+    pub det: f64,
+    /// Rotation angle, degrees.
+    pub angle_deg: f64,
+    /// Unit rotation axis, reference frame.
+    pub axis: Vec3,
+    /// One-sigma RMS angle error, degrees: `√tr P` with `P` the inverse
+    /// Fisher information scaled by the residuals.
+    pub uncertainty_deg: f64,
+    /// Quantities combined into it.
+    pub quantities: Vec<String>,
+}
+
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct ByQuantity {
+    pub magnetometer: Option<QuantityRotation>,
+    pub accelerometer: Option<QuantityRotation>,
+    pub gyroscope: Option<QuantityRotation>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct QuantityRotation {
+    pub matrix: Mat,
+    pub angle_deg: f64,
+    pub uncertainty_deg: f64,
+    /// RMS residual per component, in the quantity's unit.
+    pub residual_rms: f64,
+    /// Vector pairs used.
+    pub pairs: u64,
+    /// How the vectors were prepared: "calibrated", "centred" (offsets
+    /// removed by subtracting means; gains not corrected) or "bias_removed".
+    pub vectors: String,
+    /// Part of the recommended rotation.
+    pub used: bool,
+    /// Why not, when not used.
+    pub dropped_because: Option<String>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Intrinsic {
+    pub sensor: usize,
+    pub magnetometer: Option<MagIntrinsic>,
+    pub accelerometer: Option<AccIntrinsic>,
+    pub gyroscope: Option<GyroIntrinsic>,
+}
+
+/// `calibrated = soft_iron · (raw − offset)`, µT.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MagIntrinsic {
+    pub offset: Vec3,
+    /// Symmetric, det 1 (the overall scale of a magnetometer is not observable).
+    pub soft_iron: Mat,
+    /// Field magnitude after calibration (geometric-mean radius), µT.
+    pub field_ut: f64,
+    /// "ellipsoid", "diagonal" or "sphere": the richest model the data determine.
+    pub model: String,
+    pub field_spread_pct: f64,
+    pub raw_field_spread_pct: f64,
+    pub gaps: u32,
+    pub wobble_pct: f64,
+    pub fit_error_pct: f64,
+    pub outliers: usize,
+    /// Points fitted (pose means or voxel-thinned samples).
+    pub points: usize,
+    /// "motion" when fitted on thinned samples of the whole stream, "poses" otherwise.
+    pub source: String,
+    pub pass: QualityPass,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct QualityPass {
+    pub gaps: bool,
+    pub field_spread: bool,
+    pub wobble: bool,
+    pub fit_error: bool,
+}
+
+/// `calibrated = scale · (raw − bias)`, m/s².
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AccIntrinsic {
+    pub bias: Vec3,
+    pub scale: Mat,
+    pub model: String,
+    pub magnitude_spread_pct: f64,
+    pub raw_magnitude_spread_pct: f64,
+    pub points: usize,
+    pub outliers: usize,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GyroIntrinsic {
+    /// Mean rate at rest, deg/s.
+    pub bias: Vec3,
+    pub poses: usize,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Homogeneity {
+    /// "homogeneous", "sensor_error", "field_inhomogeneous" or "undetermined".
+    pub verdict: String,
+    pub message: String,
+    pub sensors: Vec<HomogeneitySensor>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HomogeneitySensor {
+    pub sensor: usize,
+    /// Mean calibrated field magnitude over the poses, µT.
+    pub field_ut: f64,
+    /// Its spread over the poses (std / mean), %.
+    pub field_spread_pct: f64,
+    /// The spread noise alone would give, %.
+    pub expected_field_spread_pct: f64,
+    /// Mean angle between the field and gravity, degrees.
+    pub dip_deg: f64,
+    /// Its spread over the poses after allowing for a fixed
+    /// magnetometer-to-accelerometer misalignment, degrees.
+    pub dip_spread_deg: f64,
+    pub expected_dip_spread_deg: f64,
+    pub homogeneous: bool,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Warning {
+    /// Stable code (docs/report.md).
+    pub code: String,
+    pub sensor: Option<usize>,
+    pub quantity: Option<String>,
+    /// Plain words: what happened and what to do.
+    pub message: String,
+}
+
+impl Report {
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
+    }
+
+    /// The rotations, intrinsic calibrations and checks as CSV, one row per
+    /// sensor and item.
+    pub fn to_csv(&self) -> String {
+        let mut s = String::from("sensor,item,r00,r01,r02,r10,r11,r12,r20,r21,r22,det,angle_deg,uncertainty_deg,pass\n");
+        let row = |s: &mut String, sensor: usize, item: &str, m: &Mat, det: f64, ang: Option<f64>, unc: Option<f64>, pass: Option<bool>| {
+            let _ = write!(s, "{sensor},{item}");
+            for r in m {
+                for v in r {
+                    let _ = write!(s, ",{v:.9}");
+                }
+            }
+            let opt = |v: Option<f64>| v.map(|v| format!("{v:.6}")).unwrap_or_default();
+            let _ = writeln!(s, ",{det:.9},{},{},{}", opt(ang), opt(unc), pass.map(|p| p.to_string()).unwrap_or_default());
+        };
+        for sr in &self.sensors {
+            if let Some(r) = &sr.rotation {
+                row(&mut s, sr.sensor, "rotation", &r.matrix, r.det, Some(r.angle_deg), Some(r.uncertainty_deg), None);
+            }
+            for (name, c) in [("eq7_magnetometer", &sr.least_squares.magnetometer), ("eq7_accelerometer", &sr.least_squares.accelerometer)] {
+                if let Some(Eq7Check { matrix: Some(m), det: Some(d), pass, .. }) = c {
+                    row(&mut s, sr.sensor, name, m, *d, None, None, Some(*pass));
+                }
+            }
+        }
+        for i in &self.intrinsic {
+            if let Some(m) = &i.magnetometer {
+                let det = crate::solve::from_rows(&m.soft_iron).determinant();
+                row(&mut s, i.sensor, "mag_soft_iron", &m.soft_iron, det, None, None, None);
+                let _ = writeln!(s, "{},mag_offset_ut,{:.6},{:.6},{:.6},,,,,,,,,,", i.sensor, m.offset[0], m.offset[1], m.offset[2]);
+            }
+            if let Some(a) = &i.accelerometer {
+                let det = crate::solve::from_rows(&a.scale).determinant();
+                row(&mut s, i.sensor, "acc_scale", &a.scale, det, None, None, None);
+                let _ = writeln!(s, "{},acc_bias,{:.6},{:.6},{:.6},,,,,,,,,,", i.sensor, a.bias[0], a.bias[1], a.bias[2]);
+            }
+            if let Some(g) = &i.gyroscope {
+                let _ = writeln!(s, "{},gyro_bias_dps,{:.6},{:.6},{:.6},,,,,,,,,,", i.sensor, g.bias[0], g.bias[1], g.bias[2]);
+            }
+        }
+        s
+    }
+
+    /// A C header for the rod's firmware: per sensor the rotation into the
+    /// reference frame and the intrinsic calibration, applied as
+    /// `v = R · (S · (raw − o))`. Sensors without a value get the identity / zero
+    /// and a `valid` flag of 0.
+    pub fn to_c_header(&self) -> String {
+        let n = crate::MAX_SENSORS;
+        let mut rot = vec![None; n];
+        for sr in &self.sensors {
+            if let Some(r) = &sr.rotation {
+                rot[sr.sensor] = Some(r.matrix);
+            }
+        }
+        if self.reference < n {
+            rot[self.reference] = Some([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]);
+        }
+        let mut mag_o = vec![None; n];
+        let mut mag_s = vec![None; n];
+        let mut acc_b = vec![None; n];
+        let mut acc_s = vec![None; n];
+        let mut gyr_b = vec![None; n];
+        for i in &self.intrinsic {
+            if i.sensor >= n {
+                continue;
+            }
+            if let Some(m) = &i.magnetometer {
+                mag_o[i.sensor] = Some(m.offset);
+                mag_s[i.sensor] = Some(m.soft_iron);
+            }
+            if let Some(a) = &i.accelerometer {
+                acc_b[i.sensor] = Some(a.bias);
+                acc_s[i.sensor] = Some(a.scale);
+            }
+            if let Some(g) = &i.gyroscope {
+                gyr_b[i.sensor] = Some(g.bias);
+            }
+        }
+        let ident = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        let mut s = String::new();
+        let _ = writeln!(s, "/* Calibration of the measuring rod, written by {}.", self.generator);
+        let _ = writeln!(s, " * Reference sensor {}; {} poses. Units: uT, m/s^2, deg/s.", self.reference, self.poses);
+        let _ = writeln!(s, " * Apply per sensor k: v_ref = R[k] * (S[k] * (raw - o[k])).");
+        let _ = writeln!(s, " * A *_valid entry of 0 means the data did not determine that value (identity / zero given). */");
+        let _ = writeln!(s, "#ifndef RODCAL_CALIBRATION_H\n#define RODCAL_CALIBRATION_H\n");
+        let _ = writeln!(s, "#define RODCAL_SENSORS {n}");
+        let _ = writeln!(s, "#define RODCAL_REFERENCE {}\n", self.reference);
+        let mats = |s: &mut String, name: &str, v: &[Option<Mat>], def: &Mat| {
+            let _ = writeln!(s, "static const float {name}[RODCAL_SENSORS][3][3] = {{");
+            for (k, m) in v.iter().enumerate() {
+                let m = m.as_ref().unwrap_or(def);
+                let _ = writeln!(
+                    s,
+                    "    {{{{{:.7}f, {:.7}f, {:.7}f}}, {{{:.7}f, {:.7}f, {:.7}f}}, {{{:.7}f, {:.7}f, {:.7}f}}}}, /* sensor {k} */",
+                    m[0][0], m[0][1], m[0][2], m[1][0], m[1][1], m[1][2], m[2][0], m[2][1], m[2][2]
+                );
+            }
+            let _ = writeln!(s, "}};");
+            let flags: Vec<&str> = v.iter().map(|m| if m.is_some() { "1" } else { "0" }).collect();
+            let _ = writeln!(s, "static const unsigned char {name}_valid[RODCAL_SENSORS] = {{{}}};\n", flags.join(", "));
+        };
+        let vecs = |s: &mut String, name: &str, v: &[Option<Vec3>]| {
+            let _ = writeln!(s, "static const float {name}[RODCAL_SENSORS][3] = {{");
+            for (k, x) in v.iter().enumerate() {
+                let x = x.unwrap_or([0.0; 3]);
+                let _ = writeln!(s, "    {{{:.6}f, {:.6}f, {:.6}f}}, /* sensor {k} */", x[0], x[1], x[2]);
+            }
+            let _ = writeln!(s, "}};");
+            let flags: Vec<&str> = v.iter().map(|m| if m.is_some() { "1" } else { "0" }).collect();
+            let _ = writeln!(s, "static const unsigned char {name}_valid[RODCAL_SENSORS] = {{{}}};\n", flags.join(", "));
+        };
+        let _ = writeln!(s, "/* x_ref = R x_k (eq. 1 of the rod paper), row-major. */");
+        mats(&mut s, "rodcal_rotation", &rot, &ident);
+        let _ = writeln!(s, "/* Magnetometer hard-iron offset (uT) and soft-iron matrix (det 1), as MotionCal: cal = S (raw - o). */");
+        vecs(&mut s, "rodcal_mag_offset", &mag_o);
+        mats(&mut s, "rodcal_mag_soft_iron", &mag_s, &ident);
+        let _ = writeln!(s, "/* Accelerometer bias (m/s^2) and scale: cal = S (raw - b). */");
+        vecs(&mut s, "rodcal_acc_bias", &acc_b);
+        mats(&mut s, "rodcal_acc_scale", &acc_s, &ident);
+        let _ = writeln!(s, "/* Gyroscope bias (deg/s): cal = raw - b. */");
+        vecs(&mut s, "rodcal_gyro_bias", &gyr_b);
+        let _ = writeln!(s, "#endif /* RODCAL_CALIBRATION_H */");
+        s
+    }
+
+    /// The single-IMU calibration as MotionCal shows it: hard-iron offsets
+    /// in µT and the 3×3 soft-iron matrix, plus the accelerometer and
+    /// gyroscope figures, as plain text.
+    pub fn to_motioncal_text(&self, sensor: usize) -> String {
+        let mut s = String::new();
+        let Some(i) = self.intrinsic.iter().find(|i| i.sensor == sensor) else {
+            return format!("No intrinsic calibration for sensor {sensor}.\n");
+        };
+        match &i.magnetometer {
+            Some(m) => {
+                let _ = writeln!(s, "Magnetic offset (uT):  {:.2}  {:.2}  {:.2}", m.offset[0], m.offset[1], m.offset[2]);
+                let _ = writeln!(s, "Magnetic mapping (soft iron):");
+                for r in &m.soft_iron {
+                    let _ = writeln!(s, "  {:+.4}  {:+.4}  {:+.4}", r[0], r[1], r[2]);
+                }
+                let _ = writeln!(s, "Magnetic field: {:.2} uT", m.field_ut);
+                let _ = writeln!(
+                    s,
+                    "Gaps {:.1}%  Variance {:.2}%  Wobble {:.2}%  Fit error {:.2}%",
+                    m.gaps as f64, m.field_spread_pct, m.wobble_pct, m.fit_error_pct
+                );
+            }
+            None => s.push_str("Magnetometer: not determined by the data.\n"),
+        }
+        match &i.accelerometer {
+            Some(a) => {
+                let _ = writeln!(s, "Accelerometer bias (m/s^2):  {:.4}  {:.4}  {:.4}", a.bias[0], a.bias[1], a.bias[2]);
+                let _ = writeln!(s, "Accelerometer scale:");
+                for r in &a.scale {
+                    let _ = writeln!(s, "  {:+.5}  {:+.5}  {:+.5}", r[0], r[1], r[2]);
+                }
+            }
+            None => s.push_str("Accelerometer: not determined by the data.\n"),
+        }
+        if let Some(g) = &i.gyroscope {
+            let _ = writeln!(s, "Gyroscope bias (deg/s):  {:.3}  {:.3}  {:.3}", g.bias[0], g.bias[1], g.bias[2]);
+        }
+        s
+    }
+}
