@@ -117,7 +117,18 @@ fn uncertainty_deg(info: &Matrix3<f64>) -> f64 {
 
 /// Rotation from paired vectors with uniform weights; the noise estimated
 /// from the residual (floored).
-fn vector_rotation(q: Quantity, r: &[Vector3<f64>], k: &[Vector3<f64>], vectors: &'static str, floor: f64) -> Option<QRot> {
+///
+/// `directions`: the reference-frame vectors before any centring, whose
+/// spread of directions decides the excitation (centred vectors of poses
+/// that all point one way are noise, not directions).
+fn vector_rotation(
+    q: Quantity,
+    r: &[Vector3<f64>],
+    k: &[Vector3<f64>],
+    directions: &[Vector3<f64>],
+    vectors: &'static str,
+    floor: f64,
+) -> Option<QRot> {
     if r.len() < 2 {
         return None;
     }
@@ -136,7 +147,7 @@ fn vector_rotation(q: Quantity, r: &[Vector3<f64>], k: &[Vector3<f64>], vectors:
         residual_rms: (fit.weighted_sse / (3.0 * n)).sqrt(),
         pairs: r.len() as u64,
         vectors,
-        excitation: excitation(r),
+        excitation: excitation(directions),
         info: fit.information / sigma2,
     })
 }
@@ -394,6 +405,23 @@ pub fn analyse(inp: &Inputs, reference: usize, cfg: &SolveConfig) -> Result<Repo
         intrinsic.push(Intrinsic { sensor: s, magnetometer: mag, accelerometer: acc, gyroscope: gyro });
     }
 
+    // One field, one magnitude: scale every magnetometer to the common
+    // (geometric-mean) field so calibrated vectors of different sensors
+    // compare (a magnetometer's absolute gain is not observable).
+    let radii: Vec<f64> = mag_fit.iter().flatten().map(|f| f.fit.radius).collect();
+    if !radii.is_empty() {
+        let common = (radii.iter().map(|r| r.ln()).sum::<f64>() / radii.len() as f64).exp();
+        for f in mag_fit.iter_mut().flatten() {
+            f.m = f.fit.w * common;
+        }
+        for i in intrinsic.iter_mut() {
+            if let (Some(m), Some(f)) = (i.magnetometer.as_mut(), mag_fit[i.sensor].as_ref()) {
+                m.soft_iron = to_rows(&f.m);
+                m.field_ut = common;
+            }
+        }
+    }
+
     // Homogeneity, per sensor, on the calibrated pose vectors.
     let mut homog = Vec::new();
     for &s in &present {
@@ -551,10 +579,12 @@ pub fn analyse(inp: &Inputs, reference: usize, cfg: &SolveConfig) -> Result<Repo
         };
         let mut qrots: Vec<QRot> = Vec::new();
         if let Some((r, kk, how)) = prep(&mr, &mk, &mag_fit[reference], &mag_fit[k]) {
-            qrots.extend(vector_rotation(Quantity::Magnetometer, &r, &kk, how, cfg.mag_floor_ut));
+            let dirs = if how == "calibrated" { &r } else { &mr };
+            qrots.extend(vector_rotation(Quantity::Magnetometer, &r, &kk, dirs, how, cfg.mag_floor_ut));
         }
         if let Some((r, kk, how)) = prep(&ar, &ak, &acc_fit[reference], &acc_fit[k]) {
-            qrots.extend(vector_rotation(Quantity::Accelerometer, &r, &kk, how, cfg.acc_floor));
+            let dirs = if how == "calibrated" { &r } else { &ar };
+            qrots.extend(vector_rotation(Quantity::Accelerometer, &r, &kk, dirs, how, cfg.acc_floor));
         }
         if usable[reference][2] && usable[k][2] {
             if let (Some((br, _)), Some((bk, _))) = (gyro_bias[reference], gyro_bias[k]) {
@@ -610,6 +640,21 @@ pub fn analyse(inp: &Inputs, reference: usize, cfg: &SolveConfig) -> Result<Repo
                 quantities: used.iter().map(|q| q.q.name().to_string()).collect(),
             })
         };
+        if let Some(rot) = &rotation {
+            let centred: Vec<&str> = used.iter().filter(|q| q.vectors == "centred").map(|q| q.q.name()).collect();
+            if !centred.is_empty() && !used.iter().any(|q| q.vectors == "calibrated") {
+                warnings.push(warn(
+                    "uncalibrated_rotation",
+                    Some(k),
+                    None,
+                    format!(
+                        "Sensor {k}'s rotation rests on {} vectors whose gains could not be calibrated from these poses (offsets are removed). Gain errors of a few % can turn it by up to a degree or two; its ±{:.2}° includes what the residuals show. Add poses in other directions to calibrate the gains.",
+                        centred.join(" and "),
+                        rot.uncertainty_deg
+                    ),
+                ));
+            }
+        }
         if rotation.is_none() {
             warnings.push(warn(
                 "no_rotation",
@@ -879,5 +924,31 @@ mod tests {
         assert!(between.expect("angle") > 20.0);
         assert!(w.iter().any(|w| w.code == "sensor_disagreement"));
         assert_eq!(w.iter().filter(|w| w.code == "not_orthogonal").count(), 2);
+    }
+}
+
+/// The paper's eq. 10 checked, for the page's "Paper example" and `rodcal paper`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PaperExample {
+    pub source: String,
+    pub magnetometer: Eq7Check,
+    pub accelerometer: Eq7Check,
+    /// Angle between the two polar rotations, degrees.
+    pub angle_between_deg: Option<f64>,
+    /// The dets the paper prints (eq. 11), for comparison.
+    pub paper_det: [f64; 2],
+    pub warnings: Vec<Warning>,
+}
+
+pub fn paper_example(cfg: &SolveConfig) -> PaperExample {
+    let (m, a) = paper_matrices();
+    let (cm, ca, between, warnings) = check_pair(&m, &a, 1, cfg);
+    PaperExample {
+        source: "Eq. 10 of the rod paper: R_mag and R_acc from 13 poses by eq. 7".into(),
+        magnetometer: cm,
+        accelerometer: ca,
+        angle_between_deg: between,
+        paper_det: [0.794, 1.03],
+        warnings,
     }
 }

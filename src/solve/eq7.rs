@@ -24,8 +24,10 @@ pub struct LeastSquares {
 }
 
 /// Largest condition number of `Xk Xk'` still inverted; beyond it the matrix
-/// is reported singular rather than as numbers.
-pub const MAX_CONDITION: f64 = 1e12;
+/// is reported singular rather than as numbers. At 1e6 the weakest direction
+/// carries a thousandth of the strongest one's length: with MEMS noise of
+/// 0.1 % that direction is noise, and the "matrix" would be noise too.
+pub const MAX_CONDITION: f64 = 1e6;
 
 /// Solves eq. 7 for vectors paired by index (`xr[i]` and `xk[i]` from pose i).
 ///
