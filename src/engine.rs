@@ -222,6 +222,9 @@ impl Engine {
         for r in recs {
             match r {
                 Record::Sample(s) => {
+                    if let Some(slot) = self.last.get_mut(s.sensor as usize) {
+                        *slot = Some(*s);
+                    }
                     if let Some(c) = self.cycles.push(*s) {
                         self.on_cycle(c);
                     }
@@ -236,7 +239,6 @@ impl Engine {
         let mut turning = false;
         for (k, s) in c.samples.iter().enumerate() {
             let Some(s) = s else { continue };
-            self.last[k] = Some(*s);
             if let Some(m) = &s.mag {
                 self.health[k][0].add(m);
                 self.mag_thin[k].add(m);

@@ -1,7 +1,4 @@
-//! `rodcal`: the command-line face of the same engine the page runs.
-//!
-//! Exit codes: 0 success; 1 the input cannot be read or holds no usable
-//! poses; 2 a usage error; 3 output could not be written (e.g. a closed pipe).
+//! The command line proper: arguments, files, output and exit codes.
 
 use std::fs::File;
 use std::io::{self, Read, Write};
@@ -39,7 +36,7 @@ enum Fail {
     Output(String),
 }
 
-fn main() -> ExitCode {
+pub fn main() -> ExitCode {
     // One line, no backtrace, even if something unforeseen panics.
     std::panic::set_hook(Box::new(|info| {
         let msg = info
