@@ -44,6 +44,8 @@ pub struct EngineStats {
     pub rejected_by_reason: BTreeMap<String, u64>,
     pub format: Option<Format>,
     pub poses: usize,
+    /// Poses found but not kept because [`MAX_POSES`] were held.
+    pub poses_not_kept: u64,
     pub timestamps_synthesized: bool,
     /// Cycles seen.
     pub cycles: u64,
@@ -94,6 +96,10 @@ pub struct Coverage {
 /// Points kept for the live plot per sensor.
 const TRACE_LEN: usize = 600;
 
+/// Most poses kept. A calibration needs tens; past this the engine keeps
+/// its memory flat on an endless stream and counts what it did not keep.
+pub const MAX_POSES: usize = 1000;
+
 /// The whole state of a session that survives a reload.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct Session {
@@ -135,6 +141,8 @@ pub struct Engine {
     trace_t: VecDeque<f64>,
     trace_f: Vec<VecDeque<f64>>,
     n_cycles: u64,
+    /// Poses found after [`MAX_POSES`] was reached.
+    poses_not_kept: u64,
     /// Stats carried over from a restored session (the parser restarts).
     base_stats: ParseStats,
     base_format: Option<Format>,
@@ -186,6 +194,7 @@ impl Engine {
             trace_t: VecDeque::new(),
             trace_f: vec![VecDeque::new(); MAX_SENSORS],
             n_cycles: 0,
+            poses_not_kept: 0,
             base_stats: ParseStats::default(),
             base_format: None,
         }
@@ -303,13 +312,18 @@ impl Engine {
             }
             None => {
                 let t = row.pose as f64;
-                self.add_pose(PoseSource::Table, vec![sp], t, t);
-                self.table.insert(row.pose, self.poses.len() - 1);
+                if self.add_pose(PoseSource::Table, vec![sp], t, t) != 0 {
+                    self.table.insert(row.pose, self.poses.len() - 1);
+                }
             }
         }
     }
 
     fn add_pose(&mut self, source: PoseSource, sensors: Vec<SensorPose>, t0: f64, t1: f64) -> u32 {
+        if self.poses.len() >= MAX_POSES {
+            self.poses_not_kept += 1;
+            return 0;
+        }
         let id = self.next_id;
         self.next_id += 1;
         self.poses.push(Pose { id, source, t_start_ms: t0, t_end_ms: t1, sensors });
@@ -322,6 +336,9 @@ impl Engine {
             .detector
             .capture()
             .ok_or_else(|| Error::new(ErrorKind::NoPoses, "no recent data to capture: connect the rod or start the demo first"))?;
+        if self.poses.len() >= MAX_POSES {
+            return Err(Error::new(ErrorKind::TooFewVectors, format!("already {MAX_POSES} poses: remove some first")));
+        }
         Ok(self.add_pose(PoseSource::Manual, sensors, t0, t1))
     }
 
@@ -362,6 +379,7 @@ impl Engine {
                 .collect(),
             format: self.parser.format().or(self.base_format),
             poses: self.poses.len(),
+            poses_not_kept: self.poses_not_kept,
             timestamps_synthesized: p.timestamps_synthesized,
             cycles: self.n_cycles,
         }
@@ -442,6 +460,32 @@ impl Engine {
             input: self.input_summary(),
         };
         let mut r = analysis::analyse(&inputs, reference, &self.cfg.solve)?;
+        if self.poses_not_kept > 0 {
+            r.warnings.push(crate::report::Warning {
+                code: "pose_limit".into(),
+                sensor: None,
+                quantity: None,
+                message: format!(
+                    "{} more poses were found after the first {MAX_POSES} and not kept; start a new session for a new calibration.",
+                    self.poses_not_kept
+                ),
+            });
+        }
+        for p in self.poses.iter().filter(|p| p.source == PoseSource::Manual) {
+            let moving = p.sensors.iter().any(|s| {
+                let acc = s.acc_std.map(|d| (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()).unwrap_or(0.0);
+                let rate = s.gyro.map(|g| (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt()).unwrap_or(0.0);
+                acc > self.cfg.pose.acc_still || rate > 2.0 * self.cfg.pose.gyro_still_dps
+            });
+            if moving {
+                r.warnings.push(crate::report::Warning {
+                    code: "pose_not_still".into(),
+                    sensor: None,
+                    quantity: None,
+                    message: format!("Pose {} was captured while the rod moved; remove it and capture again with the rod at rest.", p.id),
+                });
+            }
+        }
         let s = &r.input;
         if s.lines >= 20 && s.rejected_lines * 2 > s.lines {
             let msg = if s.rejected_by_reason.contains_key(&crate::protocol::RejectReason::NotText) {
@@ -668,5 +712,25 @@ mod tests {
         assert_eq!(e.poses().len(), 2);
         assert_eq!(e.poses()[0].sensors.len(), 2);
         assert_eq!(e.poses()[0].source, PoseSource::Table);
+    }
+
+    #[test]
+    fn poses_are_capped_and_counted() {
+        let mut e = Engine::default();
+        let mut t = String::from("pose,sensor,mx,my,mz,ax,ay,az\n");
+        for i in 0..(MAX_POSES + 5) {
+            let a = i as f64 * 0.7;
+            for k in 0..2 {
+                t += &format!("{i},{k},{},{},{},{},{},9.0\n", 40.0 * a.cos(), 40.0 * a.sin(), 10.0 + k as f64, a.sin(), a.cos());
+            }
+        }
+        e.feed(t.as_bytes());
+        e.finish();
+        assert_eq!(e.poses().len(), MAX_POSES);
+        // Two rows per pose beyond the cap, none merged into kept poses.
+        assert_eq!(e.stats().poses_not_kept, 10);
+        assert!(e.poses().iter().all(|p| p.sensors.len() == 2));
+        let r = e.report(0).expect("report");
+        assert!(r.warnings.iter().any(|w| w.code == "pose_limit"));
     }
 }
