@@ -396,7 +396,7 @@ impl CycleBuilder {
             None => false,
         };
         let done = if closes { self.current.take() } else { None };
-        let c = self.current.get_or_insert_with(|| Cycle { t_ms: s.t_ms, samples: [None; MAX_SENSORS] });
+        let c = self.current.get_or_insert(Cycle { t_ms: s.t_ms, samples: [None; MAX_SENSORS] });
         c.samples[k] = Some(s);
         done
     }
