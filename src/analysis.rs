@@ -455,7 +455,8 @@ pub fn analyse(inp: &Inputs, reference: usize, cfg: &SolveConfig) -> Result<Repo
         let exp_a = mean_var(&var_a).sqrt() / cfg.gravity;
         let exp_spread_pct = exp_f * 100.0;
         let exp_dip_deg = (exp_f * exp_f + exp_a * exp_a).sqrt().to_degrees();
-        let (dip, dip_sd) = dip_spread(&mags, &accs).unwrap_or((f64::NAN, 0.0));
+        // The accelerometer points up at rest: inclination = angle(B, up) − 90°.
+        let Some((dip, dip_sd)) = dip_spread(&mags, &accs).map(|(a, sd)| (a - 90.0, sd)) else { continue };
         let ok = spread_pct <= (cfg.homogeneity_sigma * exp_spread_pct).max(cfg.homogeneity_field_floor_pct)
             && dip_sd <= (cfg.homogeneity_sigma * exp_dip_deg).max(cfg.homogeneity_dip_floor_deg);
         homog.push(HomogeneitySensor {
@@ -519,6 +520,8 @@ pub fn analyse(inp: &Inputs, reference: usize, cfg: &SolveConfig) -> Result<Repo
                         det: ls.det,
                         orthogonality_error: ls.orthogonality_error,
                         pass: passes(ls.det, ls.orthogonality_error),
+                        det_pass: (ls.det - 1.0).abs() <= tol,
+                        orthogonality_pass: ls.orthogonality_error <= tol,
                     })
                 }
                 _ => None,
@@ -536,6 +539,8 @@ pub fn analyse(inp: &Inputs, reference: usize, cfg: &SolveConfig) -> Result<Repo
                         det: Some(ls.det),
                         orthogonality_error: Some(ls.orthogonality_error),
                         pass: passes(ls.det, ls.orthogonality_error),
+                        det_pass: (ls.det - 1.0).abs() <= tol,
+                        orthogonality_pass: ls.orthogonality_error <= tol,
                         singular: false,
                         message: None,
                         polar: pol,
@@ -547,6 +552,8 @@ pub fn analyse(inp: &Inputs, reference: usize, cfg: &SolveConfig) -> Result<Repo
                     det: None,
                     orthogonality_error: None,
                     pass: false,
+                    det_pass: false,
+                    orthogonality_pass: false,
                     singular: e.kind == ErrorKind::Singular,
                     message: Some(e.to_string()),
                     polar: None,
@@ -740,10 +747,10 @@ pub fn analyse(inp: &Inputs, reference: usize, cfg: &SolveConfig) -> Result<Repo
                             gain_error_pct(&f.m)
                         ))
                     } else {
-                        let gains = f.m / cfg.gravity;
+                        // m = W g = A⁻¹ for raw = A f + b: the same form as the magnetometer's.
                         Some(format!(
                             "sensor {s}'s accelerometer carries a {off:.2} m/s² bias and scale errors up to {:.1} %",
-                            gain_error_pct(&gains) 
+                            gain_error_pct(&f.m)
                         ))
                     }
                 };
@@ -848,6 +855,8 @@ pub fn check_pair(mag: &Matrix3<f64>, acc: &Matrix3<f64>, sensor: usize, cfg: &S
             det: Some(det),
             orthogonality_error: Some(orth),
             pass: (det - 1.0).abs() <= tol && orth <= tol,
+            det_pass: (det - 1.0).abs() <= tol,
+            orthogonality_pass: orth <= tol,
             singular: false,
             message: None,
             polar: p.map(|p| PolarReport {

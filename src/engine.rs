@@ -46,6 +46,12 @@ pub struct EngineStats {
     pub poses: usize,
     /// Poses found but not kept because [`MAX_POSES`] were held.
     pub poses_not_kept: u64,
+    /// Poses recommended (13, as the paper): the page shows the count against it.
+    pub pose_target: usize,
+    /// Changes whenever the pose list changes.
+    pub pose_revision: u64,
+    /// Whether the pose of the still run in progress is in the list already.
+    pub pose_open: bool,
     pub timestamps_synthesized: bool,
     /// Cycles seen.
     pub cycles: u64,
@@ -143,6 +149,11 @@ pub struct Engine {
     n_cycles: u64,
     /// Poses found after [`MAX_POSES`] was reached.
     poses_not_kept: u64,
+    /// The pose of the still run in progress (shown before the rod moves on),
+    /// or 0 when it was removed by the user.
+    open_pose: Option<u32>,
+    /// Bumped whenever the pose list changes, so the page re-reads only then.
+    revision: u64,
     /// Stats carried over from a restored session (the parser restarts).
     base_stats: ParseStats,
     base_format: Option<Format>,
@@ -195,6 +206,8 @@ impl Engine {
             trace_f: vec![VecDeque::new(); MAX_SENSORS],
             n_cycles: 0,
             poses_not_kept: 0,
+            open_pose: None,
+            revision: 0,
             base_stats: ParseStats::default(),
             base_format: None,
         }
@@ -223,7 +236,58 @@ impl Engine {
             self.on_cycle(c);
         }
         if let Some((sensors, t0, t1)) = self.detector.end_run() {
-            self.add_pose(PoseSource::Auto, sensors, t0, t1);
+            self.close_run(sensors, t0, t1);
+        }
+        self.open_pose = None;
+    }
+
+    /// A break in the stream (port unplugged or closed): a partial line is
+    /// dropped, not parsed. The still run goes on when data comes back.
+    pub fn break_line(&mut self) -> bool {
+        self.parser.break_line()
+    }
+
+    /// A still run ended: its final averages replace the provisional pose.
+    fn close_run(&mut self, sensors: Vec<SensorPose>, t0: f64, t1: f64) {
+        match self.open_pose.take() {
+            Some(0) => {} // removed by the user while it was held
+            Some(id) => {
+                if let Some(p) = self.poses.iter_mut().find(|p| p.id == id) {
+                    p.sensors = sensors;
+                    p.t_start_ms = t0;
+                    p.t_end_ms = t1;
+                    self.revision += 1;
+                }
+            }
+            None => {
+                self.add_pose(PoseSource::Auto, sensors, t0, t1);
+            }
+        }
+    }
+
+    /// Shows a still run as a pose once it is long enough, and refreshes it
+    /// now and then (every 32 cycles) while the rod stays still.
+    fn update_open_pose(&mut self) {
+        match self.open_pose {
+            Some(0) => {}
+            Some(id) => {
+                if self.n_cycles % 32 == 0 {
+                    if let Some((sensors, t0, t1)) = self.detector.provisional() {
+                        if let Some(p) = self.poses.iter_mut().find(|p| p.id == id) {
+                            p.sensors = sensors;
+                            p.t_start_ms = t0;
+                            p.t_end_ms = t1;
+                            self.revision += 1;
+                        }
+                    }
+                }
+            }
+            None => {
+                if let Some((sensors, t0, t1)) = self.detector.provisional() {
+                    let id = self.add_pose(PoseSource::Auto, sensors, t0, t1);
+                    self.open_pose = Some(id);
+                }
+            }
         }
     }
 
@@ -282,7 +346,11 @@ impl Engine {
             self.trace_t.pop_front();
         }
         if let Some((sensors, t0, t1)) = self.detector.push(&c) {
-            self.add_pose(PoseSource::Auto, sensors, t0, t1);
+            self.close_run(sensors, t0, t1);
+        } else if self.detector.is_still() {
+            self.update_open_pose();
+        } else {
+            self.open_pose = None;
         }
         self.last_cycle = Some(c);
     }
@@ -327,6 +395,7 @@ impl Engine {
         let id = self.next_id;
         self.next_id += 1;
         self.poses.push(Pose { id, source, t_start_ms: t0, t_end_ms: t1, sensors });
+        self.revision += 1;
         id
     }
 
@@ -346,6 +415,10 @@ impl Engine {
     pub fn remove_pose(&mut self, id: u32) -> bool {
         let before = self.poses.len();
         self.poses.retain(|p| p.id != id);
+        if self.open_pose == Some(id) {
+            self.open_pose = Some(0);
+        }
+        self.revision += 1;
         self.table.clear();
         for (i, p) in self.poses.iter().enumerate() {
             if p.source == PoseSource::Table {
@@ -380,6 +453,9 @@ impl Engine {
             format: self.parser.format().or(self.base_format),
             poses: self.poses.len(),
             poses_not_kept: self.poses_not_kept,
+            pose_target: self.cfg.solve.min_poses,
+            pose_revision: self.revision,
+            pose_open: matches!(self.open_pose, Some(id) if id != 0),
             timestamps_synthesized: p.timestamps_synthesized,
             cycles: self.n_cycles,
         }

@@ -356,6 +356,19 @@ impl PoseDetector {
         Some((sensors, t0, t1))
     }
 
+    /// The current still run's averages so far, once it has lasted long
+    /// enough to be a pose: the pose shows while the rod is still held, and
+    /// [`PoseDetector::end_run`] later gives its final averages.
+    pub fn provisional(&self) -> Option<(Vec<SensorPose>, f64, f64)> {
+        let start = self.run_start?;
+        let end = self.last_t?;
+        if !self.still_now || end - start < self.cfg.min_still_ms || !(self.committed_t.1 >= self.committed_t.0) {
+            return None;
+        }
+        let sensors: Vec<SensorPose> = (0..MAX_SENSORS).filter_map(|k| self.committed[k].pose(k as u8)).collect();
+        (!sensors.is_empty()).then_some((sensors, self.committed_t.0, self.committed_t.1))
+    }
+
     /// Averages the last `capture_ms` of data ("Capture pose"); `None` when
     /// there is none.
     pub fn capture(&self) -> Option<(Vec<SensorPose>, f64, f64)> {

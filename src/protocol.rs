@@ -96,6 +96,9 @@ pub enum RejectReason {
     BadHeader,
     /// A line of another format than the one the stream started with.
     WrongFormat,
+    /// A line cut off by a break in the stream (the port was unplugged or
+    /// closed mid-line); dropped, since its last field may be truncated.
+    CutOff,
 }
 
 /// Parser settings.
@@ -367,6 +370,25 @@ impl Parser {
             self.st.line(&self.buf, self.max_line_bytes, out);
             self.buf.clear();
         }
+    }
+
+    /// A break in the stream (a port closed or unplugged): a partial line
+    /// is dropped and counted as [`RejectReason::CutOff`], never parsed,
+    /// since a cut number still looks like a number. Returns whether there
+    /// was one.
+    pub fn break_line(&mut self) -> bool {
+        if self.discarding {
+            self.discarding = false;
+            self.st.too_long_line();
+            return true;
+        }
+        if self.buf.is_empty() {
+            return false;
+        }
+        self.buf.clear();
+        self.st.stats.lines += 1;
+        self.st.reject(RejectReason::CutOff);
+        true
     }
 
     /// What the parser has seen so far.

@@ -81,6 +81,10 @@ pub struct Eq7Check {
     pub orthogonality_error: Option<f64>,
     /// `|det − 1| ≤ tolerance.det` and `orthogonality_error ≤ tolerance.orthogonality`.
     pub pass: bool,
+    /// The eq. 9 check alone.
+    pub det_pass: bool,
+    /// The eq. 8 check alone.
+    pub orthogonality_pass: bool,
     pub singular: bool,
     pub message: Option<String>,
     pub polar: Option<PolarReport>,
@@ -94,6 +98,8 @@ pub struct Eq7Calibrated {
     pub det: f64,
     pub orthogonality_error: f64,
     pub pass: bool,
+    pub det_pass: bool,
+    pub orthogonality_pass: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -226,7 +232,8 @@ pub struct HomogeneitySensor {
     pub field_spread_pct: f64,
     /// The spread noise alone would give, %.
     pub expected_field_spread_pct: f64,
-    /// Mean angle between the field and gravity, degrees.
+    /// Mean inclination of the field (below the horizontal, positive
+    /// downwards, as on a geomagnetic chart), degrees.
     pub dip_deg: f64,
     /// Its spread over the poses after allowing for a fixed
     /// magnetometer-to-accelerometer misalignment, degrees.

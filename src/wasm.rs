@@ -50,6 +50,13 @@ impl WasmEngine {
         self.inner.finish();
     }
 
+    /// A break in the stream (unplugged, closed): drops a partial line
+    /// (counted as `cut_off`) instead of gluing it to the next bytes.
+    #[wasm_bindgen(js_name = breakLine)]
+    pub fn break_line(&mut self) -> bool {
+        self.inner.break_line()
+    }
+
     pub fn stats(&self) -> Result<JsValue, JsError> {
         to_js(&self.inner.stats())
     }
