@@ -15,7 +15,7 @@
 //! that cannot identify a full soft-iron matrix (too few directions) is not
 //! over-fitted. Outliers are rejected by a robust (MAD) residual threshold.
 
-use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, ErrorKind, Result};
@@ -215,7 +215,11 @@ fn sphere_init(pts: &[Vector3<f64>], w: &[f64], mask: &[bool]) -> Option<(Vector
     }
 }
 
-fn params_to(model: Model, p: &DVector<f64>) -> (Vector3<f64>, Matrix3<f64>) {
+/// Parameters: offset (3) then the matrix (1, 3 or 6 of the 9 slots used).
+type Params = SVector<f64, 9>;
+type Normal = SMatrix<f64, 9, 9>;
+
+fn params_to(model: Model, p: &Params) -> (Vector3<f64>, Matrix3<f64>) {
     let o = Vector3::new(p[0], p[1], p[2]);
     let w = match model {
         Model::Sphere => Matrix3::identity() * p[3],
@@ -225,57 +229,69 @@ fn params_to(model: Model, p: &DVector<f64>) -> (Vector3<f64>, Matrix3<f64>) {
     (o, w)
 }
 
-/// Residuals `√wᵢ (‖W dᵢ‖ − 1)` and their Jacobian.
-fn residuals(
-    model: Model,
-    p: &DVector<f64>,
-    pts: &[Vector3<f64>],
-    w: &[f64],
-    mask: &[bool],
-    jac: Option<&mut DMatrix<f64>>,
-) -> DVector<f64> {
-    let (o, wm) = params_to(model, p);
-    let np = model.params();
-    let mut r = DVector::zeros(pts.len());
-    let mut jac = jac;
-    for (i, x) in pts.iter().enumerate() {
-        if !mask[i] {
-            if let Some(j) = jac.as_deref_mut() {
-                for c in 0..np {
-                    j[(i, c)] = 0.0;
-                }
+/// The residual `‖W d‖ − 1` of one point and its gradient (unused slots 0).
+fn residual_row(model: Model, o: &Vector3<f64>, wm: &Matrix3<f64>, x: &Vector3<f64>) -> (f64, Params) {
+    let d = x - o;
+    let u = wm * d;
+    let nu = u.norm().max(1e-300);
+    let mut j = Params::zeros();
+    let dno = -(wm * u) / nu; // W symmetric
+    for c in 0..3 {
+        j[c] = dno[c];
+    }
+    match model {
+        Model::Sphere => j[3] = u.dot(&d) / nu,
+        Model::Diagonal | Model::Ellipsoid => {
+            for a in 0..3 {
+                j[3 + a] = u[a] * d[a] / nu;
             }
-            continue;
-        }
-        let sw = w[i].sqrt();
-        let d = x - o;
-        let u = wm * d;
-        let nu = u.norm().max(1e-300);
-        r[i] = sw * (nu - 1.0);
-        if let Some(j) = jac.as_deref_mut() {
-            let dno = -(wm * u) / nu; // W symmetric
-            for c in 0..3 {
-                j[(i, c)] = sw * dno[c];
-            }
-            match model {
-                Model::Sphere => j[(i, 3)] = sw * (u.dot(&d)) / nu,
-                Model::Diagonal => {
-                    for a in 0..3 {
-                        j[(i, 3 + a)] = sw * u[a] * d[a] / nu;
-                    }
-                }
-                Model::Ellipsoid => {
-                    for a in 0..3 {
-                        j[(i, 3 + a)] = sw * u[a] * d[a] / nu;
-                    }
-                    for (c, (a, b)) in [(0usize, 1usize), (0, 2), (1, 2)].into_iter().enumerate() {
-                        j[(i, 6 + c)] = sw * (u[a] * d[b] + u[b] * d[a]) / nu;
-                    }
+            if model == Model::Ellipsoid {
+                for (c, (a, b)) in [(0usize, 1usize), (0, 2), (1, 2)].into_iter().enumerate() {
+                    j[6 + c] = (u[a] * d[b] + u[b] * d[a]) / nu;
                 }
             }
         }
     }
-    r
+    (nu - 1.0, j)
+}
+
+/// Unweighted residuals of every point (for the outlier masks).
+fn residual_values(model: Model, p: &Params, pts: &[Vector3<f64>]) -> Vec<f64> {
+    let (o, wm) = params_to(model, p);
+    pts.iter().map(|x| (wm * (x - o)).norm() - 1.0).collect()
+}
+
+/// Weighted sum of squared residuals over the inliers.
+fn cost(model: Model, p: &Params, pts: &[Vector3<f64>], w: &[f64], mask: &[bool]) -> f64 {
+    let (o, wm) = params_to(model, p);
+    pts.iter()
+        .zip(w)
+        .zip(mask)
+        .filter(|(_, &m)| m)
+        .map(|((x, wi), _)| wi * ((wm * (x - o)).norm() - 1.0).powi(2))
+        .sum()
+}
+
+/// The normal equations `JᵀWJ`, `JᵀWr` and the cost, accumulated point by
+/// point (no matrix of all residuals is ever built). Unused parameter slots
+/// get a unit diagonal so the 9×9 system stays solvable and leaves them at 0.
+fn normal_equations(model: Model, p: &Params, pts: &[Vector3<f64>], w: &[f64], mask: &[bool]) -> (Normal, Params, f64) {
+    let (o, wm) = params_to(model, p);
+    let mut jtj = Normal::zeros();
+    let mut jtr = Params::zeros();
+    let mut sse = 0.0;
+    for ((x, &wi), _) in pts.iter().zip(w).zip(mask).filter(|(_, &m)| m) {
+        let (r, j) = residual_row(model, &o, &wm, x);
+        jtj += (j * j.transpose()) * wi;
+        jtr += j * (wi * r);
+        sse += wi * r * r;
+    }
+    let np = model.params();
+    let mean_diag = (0..np).map(|c| jtj[(c, c)]).sum::<f64>() / np as f64;
+    for c in np..9 {
+        jtj[(c, c)] = if mean_diag > 0.0 && mean_diag.is_finite() { mean_diag } else { 1.0 };
+    }
+    (jtj, jtr, sse)
 }
 
 fn fit_model(pts: &[Vector3<f64>], w: &[f64], model: Model, cfg: &EllipsoidConfig) -> Result<EllipsoidFit> {
@@ -296,7 +312,7 @@ fn fit_model(pts: &[Vector3<f64>], w: &[f64], model: Model, cfg: &EllipsoidConfi
         mask = new_mask;
         (o0, r0) = sphere_init(pts, w, &mask).ok_or_else(no_sphere)?;
     }
-    let mut p = DVector::zeros(np);
+    let mut p = Params::zeros();
     p[0] = o0.x;
     p[1] = o0.y;
     p[2] = o0.z;
@@ -308,9 +324,8 @@ fn fit_model(pts: &[Vector3<f64>], w: &[f64], model: Model, cfg: &EllipsoidConfi
         if pass == 3 {
             break;
         }
-        // Robust residual scale (MAD), then reject beyond the threshold.
-        let r = residuals(model, &p, pts, &vec![1.0; pts.len()], &vec![true; pts.len()], None);
-        let new_mask = robust_mask(r.as_slice(), &mask, cfg);
+        let r = residual_values(model, &p, pts);
+        let new_mask = robust_mask(&r, &mask, cfg);
         if new_mask == mask {
             break;
         }
@@ -326,8 +341,7 @@ fn fit_model(pts: &[Vector3<f64>], w: &[f64], model: Model, cfg: &EllipsoidConfi
             format!("{model:?} model needs more than {np} points, have {m}"),
         ));
     }
-    let mut j = DMatrix::zeros(pts.len(), np);
-    let r = residuals(model, &p, pts, w, &mask, Some(&mut j));
+    let (jtj, _, sse) = normal_equations(model, &p, pts, w, &mask);
     let (o, wm) = params_to(model, &p);
     let det = wm.determinant();
     if !(det > 0.0) || !det.is_finite() {
@@ -335,15 +349,13 @@ fn fit_model(pts: &[Vector3<f64>], w: &[f64], model: Model, cfg: &EllipsoidConfi
     }
     let radius = det.powf(-1.0 / 3.0);
     let wsum: f64 = w.iter().zip(&mask).filter(|(_, &k)| k).map(|(v, _)| v).sum();
-    let sse = r.norm_squared();
     let mean_w = wsum / m as f64;
     let residual_rms = (sse / wsum.max(1e-300)).sqrt() * radius;
     // Standard errors from (JᵀJ)⁻¹ with the residual variance, floored.
-    let jtj = j.transpose() * &j;
     let sigma2_resid = sse / (m - np) as f64 / mean_w.max(1e-300);
     let floor = (cfg.noise_floor_rel).powi(2);
     let sigma2 = sigma2_resid.max(floor) * mean_w;
-    let eig = jtj.clone().symmetric_eigenvalues();
+    let eig = jtj.symmetric_eigenvalues();
     let (emin, emax) = (eig.min(), eig.max());
     if !(emin > 1e-12 * emax) {
         return Err(Error::new(
@@ -381,37 +393,32 @@ fn model_name(m: Model) -> &'static str {
 
 fn levenberg_marquardt(
     model: Model,
-    mut p: DVector<f64>,
+    mut p: Params,
     pts: &[Vector3<f64>],
     w: &[f64],
     mask: &[bool],
     iters: usize,
-) -> Result<DVector<f64>> {
+) -> Result<Params> {
     let np = model.params();
-    let mut j = DMatrix::zeros(pts.len(), np);
-    let mut r = residuals(model, &p, pts, w, mask, Some(&mut j));
-    let mut cost = r.norm_squared();
+    let (mut jtj, mut g, mut cost_now) = normal_equations(model, &p, pts, w, mask);
     let mut lambda = 1e-3;
     for _ in 0..iters {
-        let jtj = j.transpose() * &j;
-        let g = j.transpose() * &r;
         let mut improved = false;
         for _ in 0..10 {
-            let mut a = jtj.clone();
+            let mut a = jtj;
             for c in 0..np {
                 a[(c, c)] += lambda * jtj[(c, c)].max(1e-12);
             }
-            let Some(delta) = a.cholesky().map(|ch| ch.solve(&(-&g))) else {
+            let Some(delta) = a.cholesky().map(|ch| ch.solve(&(-g))) else {
                 lambda *= 10.0;
                 continue;
             };
-            let cand = &p + &delta;
-            let rc = residuals(model, &cand, pts, w, mask, None);
-            let cc = rc.norm_squared();
-            if cc.is_finite() && cc <= cost {
-                let rel = (cost - cc) / cost.max(1e-300);
+            let cand = p + delta;
+            let cc = cost(model, &cand, pts, w, mask);
+            if cc.is_finite() && cc <= cost_now {
+                let rel = (cost_now - cc) / cost_now.max(1e-300);
                 p = cand;
-                cost = cc;
+                cost_now = cc;
                 lambda = (lambda / 10.0).max(1e-12);
                 improved = true;
                 if rel < 1e-14 || delta.norm() < 1e-13 * p.norm().max(1.0) {
@@ -424,7 +431,7 @@ fn levenberg_marquardt(
         if !improved {
             break;
         }
-        r = residuals(model, &p, pts, w, mask, Some(&mut j));
+        (jtj, g, cost_now) = normal_equations(model, &p, pts, w, mask);
     }
     if p.iter().all(|v| v.is_finite()) {
         Ok(p)
