@@ -108,12 +108,16 @@ impl QRot {
     }
 }
 
+/// At most 180°, the largest angle error there is: an information matrix
+/// that cannot be inverted (or whose inverse overflows) means "anything".
 fn uncertainty_deg(info: &Matrix3<f64>) -> f64 {
     match info.try_inverse() {
-        Some(p) if p.trace() >= 0.0 => p.trace().sqrt().to_degrees(),
-        _ => f64::INFINITY,
+        Some(p) if p.trace() >= 0.0 => p.trace().sqrt().to_degrees().min(MAX_UNCERTAINTY_DEG),
+        _ => MAX_UNCERTAINTY_DEG,
     }
 }
+
+const MAX_UNCERTAINTY_DEG: f64 = 180.0;
 
 /// Rotation from paired vectors with uniform weights; the noise estimated
 /// from the residual (floored).

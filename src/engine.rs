@@ -52,6 +52,9 @@ pub struct EngineStats {
     pub pose_revision: u64,
     /// Whether the pose of the still run in progress is in the list already.
     pub pose_open: bool,
+    /// One sentence when the input looks wrong as a whole (most lines
+    /// rejected: wrong baud rate, wrong firmware), else `null`.
+    pub input_warning: Option<String>,
     pub timestamps_synthesized: bool,
     /// Cycles seen.
     pub cycles: u64,
@@ -456,6 +459,7 @@ impl Engine {
             pose_target: self.cfg.solve.min_poses,
             pose_revision: self.revision,
             pose_open: matches!(self.open_pose, Some(id) if id != 0),
+            input_warning: input_warning(&p).map(String::from),
             timestamps_synthesized: p.timestamps_synthesized,
             cycles: self.n_cycles,
         }
@@ -465,7 +469,8 @@ impl Engine {
         let sensors = (0..MAX_SENSORS)
             .map(|k| {
                 let s = self.last[k];
-                let norm = |v: &[f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+                // hypot: no overflow to infinity for huge (still finite) readings.
+                let norm = |v: &[f64; 3]| Some(v[0].hypot(v[1]).hypot(v[2])).filter(|n| n.is_finite());
                 let h = &self.health[k];
                 let statuses = [h[0].status(200.0), h[1].status(4.0 * 9.80665), h[2].status(2000.0)];
                 let status = if s.is_none() {
@@ -483,12 +488,12 @@ impl Engine {
                     mag: s.and_then(|s| s.mag),
                     acc: s.and_then(|s| s.acc),
                     gyro: s.and_then(|s| s.gyro),
-                    field_ut: s.and_then(|s| s.mag).map(|m| norm(&m)),
+                    field_ut: s.and_then(|s| s.mag).and_then(|m| norm(&m)),
                     tilt_deg: s.and_then(|s| s.acc).and_then(|a| {
-                        let n = norm(&a);
+                        let n = norm(&a)?;
                         (n > 0.0).then(|| (a[2] / n).clamp(-1.0, 1.0).acos().to_degrees())
                     }),
-                    rate_dps: s.and_then(|s| s.gyro).map(|g| norm(&g)),
+                    rate_dps: s.and_then(|s| s.gyro).and_then(|g| norm(&g)),
                     still: self.last_cycle.as_ref().is_some_and(|c| c.samples[k].is_some() && self.detector.sensor_still(c, k)),
                     status,
                 }
@@ -562,13 +567,7 @@ impl Engine {
                 });
             }
         }
-        let s = &r.input;
-        if s.lines >= 20 && s.rejected_lines * 2 > s.lines {
-            let msg = if s.rejected_by_reason.contains_key(&crate::protocol::RejectReason::NotText) {
-                "Most lines received are not text: check the baud rate (the rod sends at 115200 by default) and that the right port is open."
-            } else {
-                "Most lines received were rejected: check the baud rate and that the firmware prints the rod protocol (docs/protocol.md)."
-            };
+        if let Some(msg) = input_warning(&self.parse_stats()) {
             r.warnings.insert(
                 0,
                 crate::report::Warning { code: "input_rejected".into(), sensor: None, quantity: None, message: msg.into() },
@@ -666,6 +665,21 @@ impl Engine {
         }
         Ok(e)
     }
+}
+
+/// The whole input looks wrong: most of (at least 20) lines rejected.
+/// Lines of noise, as a wrong baud rate gives, are mostly `not_text`; cut
+/// into lines at random, they also come out too short or too long.
+fn input_warning(p: &ParseStats) -> Option<&'static str> {
+    if p.lines < 20 || p.rejected_lines * 2 <= p.lines {
+        return None;
+    }
+    let not_text = p.rejected_by_reason.get(&crate::protocol::RejectReason::NotText).copied().unwrap_or(0);
+    Some(if not_text * 3 >= p.rejected_lines {
+        "Most lines received are not text: check the baud rate (the rod sends at 115200 by default) and that the right port is open."
+    } else {
+        "Most lines received were rejected: check the baud rate and that the firmware prints the rod protocol (docs/protocol.md)."
+    })
 }
 
 /// Which way to turn next: the direction (in the reference sensor's frame)
@@ -808,5 +822,23 @@ mod tests {
         assert!(e.poses().iter().all(|p| p.sensors.len() == 2));
         let r = e.report(0).expect("report");
         assert!(r.warnings.iter().any(|w| w.code == "pose_limit"));
+    }
+
+    #[test]
+    fn noise_says_check_the_baud_rate() {
+        let mut e = Engine::default();
+        let mut x: u32 = 12345;
+        let noise: Vec<u8> = (0..20_000)
+            .map(|_| {
+                x = x.wrapping_mul(1_103_515_245).wrapping_add(12_345);
+                (x >> 16) as u8
+            })
+            .collect();
+        e.feed(&noise);
+        let w = e.stats().input_warning.expect("a warning");
+        assert!(w.contains("check the baud rate"), "{w}");
+        let mut ok = Engine::default();
+        ok.feed(b"0,0,0,0,9.8,0,0,0,20,0,-44\n");
+        assert!(ok.stats().input_warning.is_none());
     }
 }

@@ -201,7 +201,9 @@ impl GyroPairs {
             .iter()
             .map(|s| {
                 s.as_ref().and_then(|s| s.gyro).filter(|g| {
-                    g.iter().all(|x| x.is_finite())
+                    // Beyond 1e100 deg/s a rate is a corrupt reading whose
+                    // products would overflow the sums to infinity.
+                    g.iter().all(|x| x.abs() < 1e100)
                         && (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt() >= min_rate_dps
                 })
             })

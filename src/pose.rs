@@ -162,8 +162,11 @@ impl SensorSums {
         if n == 0 {
             return None;
         }
-        let opt = |m: &Moments3| (m.n > 0).then_some(m.mean);
-        let opt_std = |m: &Moments3| (m.n > 0).then(|| m.std());
+        // Huge (finite) readings can overflow the sums: such a vector is
+        // left out of the pose rather than carried as NaN or infinity.
+        let finite = |v: &[f64; 3]| v.iter().all(|x| x.is_finite());
+        let opt = |m: &Moments3| (m.n > 0 && finite(&m.mean)).then_some(m.mean);
+        let opt_std = |m: &Moments3| opt(m).map(|_| m.std()).filter(finite);
         Some(SensorPose {
             sensor,
             n,

@@ -73,12 +73,13 @@ pub fn eq7(xr: &[Vector3<f64>], xk: &[Vector3<f64>]) -> Result<LeastSquares> {
     if !matrix.iter().all(|v| v.is_finite()) {
         return Err(Error::new(ErrorKind::Singular, "Xk Xk' is singular (overflow)"));
     }
-    Ok(LeastSquares {
-        matrix,
-        det: matrix.determinant(),
-        orthogonality_error: orthogonality_error(&matrix),
-        condition,
-    })
+    let det = matrix.determinant();
+    let orthogonality_error = orthogonality_error(&matrix);
+    // A finite matrix of huge entries can still overflow its checks.
+    if !det.is_finite() || !orthogonality_error.is_finite() {
+        return Err(Error::new(ErrorKind::NotFinite, "the eq. 7 matrix is too large for its det and R'R checks"));
+    }
+    Ok(LeastSquares { matrix, det, orthogonality_error, condition })
 }
 
 #[cfg(test)]

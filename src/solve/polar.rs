@@ -26,18 +26,28 @@ pub fn polar(a: &Matrix3<f64>) -> Result<Polar> {
     if !a.iter().all(|v| v.is_finite()) {
         return Err(Error::new(ErrorKind::NotFinite, "matrix holds NaN or infinity"));
     }
-    if a.norm() == 0.0 {
+    // Scale first: the SVD of a matrix with entries near 1e300 (or 1e-300)
+    // overflows (underflows) inside and gives NaN.
+    let scale = a.amax();
+    if scale == 0.0 {
         return Err(Error::new(ErrorKind::Degenerate, "zero matrix has no polar decomposition"));
     }
-    let svd = a.svd(true, true);
+    let an = a / scale;
+    let svd = an.svd(true, true);
     let (u, vt) = match (svd.u, svd.v_t) {
         (Some(u), Some(vt)) => (u, vt),
         _ => return Err(Error::new(ErrorKind::Singular, "SVD failed")),
     };
     let s = Matrix3::from_diagonal(&svd.singular_values);
     let rotation = u * vt;
-    let stretch = vt.transpose() * s * vt;
-    Ok(Polar { rotation, stretch, proper: a.determinant() > 0.0 })
+    let stretch = vt.transpose() * s * vt * scale;
+    if !rotation.iter().chain(stretch.iter()).all(|v| v.is_finite()) {
+        return Err(Error::new(ErrorKind::NotFinite, "polar factors not finite"));
+    }
+    // `det A > 0` decides, unless A is so near singular that the factor the
+    // SVD found is a reflection all the same.
+    let proper = an.determinant() > 0.0 && rotation.determinant() > 0.0;
+    Ok(Polar { rotation, stretch, proper })
 }
 
 #[cfg(test)]

@@ -1,0 +1,395 @@
+"""Collects the measurements of one `make bench` run into the table.
+
+    python bench/report.py WORKDIR results.json RESULTS.md
+
+Reads the JSON files that scripts/bench.sh wrote into WORKDIR and writes
+bench/results.json (every number, with the raw inputs) and bench/RESULTS.md
+(the table: what, ours, the reference, the ratio, the target, pass/fail, and
+what the profiles say about the misses). Prints the table.
+"""
+
+import datetime
+import json
+import os
+import platform
+import statistics
+import sys
+
+LINE_RATE = 921_600 / 10  # 921 600 baud, 8N1: 10 bits a byte -> 92 160 B/s
+KB = 1000
+MB = 1000 * 1000
+
+
+def load(work, name, required=True):
+    p = os.path.join(work, name)
+    if not os.path.exists(p):
+        if required:
+            sys.exit(f"report: {p} is missing (a measurement did not run)")
+        return None
+    with open(p) as f:
+        return json.load(f)
+
+
+def fmt_s(s):
+    if s < 1e-3:
+        return f"{s * 1e6:.1f} µs"
+    if s < 1:
+        return f"{s * 1e3:.2f} ms"
+    return f"{s:.2f} s"
+
+
+def fmt_b(b):
+    return f"{b / KB:.1f} kB" if b < MB else f"{b / MB:.1f} MB"
+
+
+def fmt_rate(r):
+    return f"{r / MB:.1f} MB/s" if r >= MB else f"{r / KB:.1f} kB/s"
+
+
+def main(work, out_json, out_md):
+    acc = load(work, "accuracy.json")
+    acc_sp = load(work, "accuracy_scipy.json")
+    solve = load(work, "solve.json")
+    solve_sp = load(work, "solve_scipy.json")
+    stream = load(work, "stream.json")
+    batch = load(work, "batch.json")
+    pandas = load(work, "pandas.json")
+    br = load(work, "browser.json")
+    size = load(work, "size.json")
+    br_o3 = load(work, "browser_o3.json", required=False)
+
+    rows = []
+
+    def row(id_, what, ours, ref, ratio, target, ok, **extra):
+        rows.append(
+            {"id": id_, "what": what, "ours": ours, "reference": ref, "ratio": ratio, "target": target, "pass": ok, **extra}
+        )
+
+    # 1. Accuracy against the Cramér–Rao bound.
+    sp_by = {(c["scenario"], c["n_poses"]): c for c in acc_sp["cases"]}
+    beside = []
+    for c in acc["cases"]:
+        key = (c["scenario"], c["n_poses"])
+        sp = sp_by[key]
+        label = f"N = {c['n_poses']}, {'rod noise' if c['scenario'] == 'rod' else 'heavy noise'}"
+        row(
+            "1",
+            f"accuracy, {label}: RMS angle error of the rotation (Wahba, weights 1/σ²) / Cramér–Rao bound ({c['estimates']} estimates)",
+            f"{c['wahba_rms_deg']:.4g}°",
+            f"CRB {c['crb_rms_deg']:.4g}°",
+            f"{c['wahba_ratio']:.3f} ± {c['wahba_ratio_se']:.3f}",
+            "≤ 1.1",
+            c["wahba_ratio"] <= 1.1,
+        )
+        se = c["wahba_ratio_se"]
+        same = abs(sp["scipy_ratio"] - c["wahba_ratio"]) <= 2 * se
+        row(
+            "1",
+            f"accuracy, {label}: SciPy Rotation.align_vectors on the same vectors (largest angle between its and our rotation: {sp['max_angle_ours_vs_scipy_deg']:.1e}°)",
+            f"{c['wahba_rms_deg']:.4g}°",
+            f"SciPy {sp['scipy_rms_deg']:.4g}°",
+            f"{sp['scipy_ratio'] / c['wahba_ratio']:.4f}",
+            "= 1 within MC noise (±2 SE)",
+            same,
+        )
+        beside.append((label, c, sp))
+
+    # 2. Solve speed against SciPy.
+    sp_by = {c["n_poses"]: c for c in solve_sp["cases"]}
+    wasm_by = {c["n_poses"]: c for c in br["solve"]}
+    for c in solve["cases"]:
+        n = c["n_poses"]
+        ref = sp_by[n]["seconds"]
+        for where, t in (("native", c["seconds"]), ("wasm, Chromium", wasm_by[n]["seconds"])):
+            row(
+                "2",
+                f"solve all 5 sensors, N = {n:,} poses, ours {where} vs SciPy align_vectors + NumPy eq. 7".replace(",", " "),
+                fmt_s(t),
+                fmt_s(ref),
+                f"{ref / t:.1f}×",
+                "≥ 5× faster",
+                ref / t >= 5,
+            )
+    for c in br["engine_table"]:
+        n = c["n_poses"]
+        ref = sp_by[n]["seconds"]
+        row(
+            "2",
+            f"(beside) the whole shipped Engine on a pose table, N = {n}: new Engine + feed + finish + report(0), wasm",
+            fmt_s(c["seconds"]),
+            fmt_s(ref),
+            f"{ref / c['seconds']:.2f}×",
+            "—",
+            None,
+        )
+    rep = br["report"]
+    row(
+        "2",
+        f"one full report(0) with all diagnostics, 6 sensors, {rep['stream_poses']} poses of a streamed rod, wasm (median)",
+        fmt_s(rep["report_ms"] / 1e3),
+        "1 ms",
+        f"{rep['report_ms']:.1f}× the budget",
+        "< 1 ms",
+        rep["report_ms"] < 1,
+    )
+    row(
+        "2",
+        f"(beside) the same report natively, and reportJson(0) in wasm",
+        fmt_s(stream["report_seconds"]),
+        f"reportJson {fmt_s(rep['report_json_ms'] / 1e3)}",
+        "—",
+        "—",
+        None,
+    )
+
+    # 3. Stream throughput.
+    st = br["stream"]
+    row(
+        "3",
+        f"stream: protocol bytes through Engine.feed in {st['chunk_bytes']} B chunks, wasm, vs the 921 600 baud line rate",
+        fmt_rate(st["engine_bytes_per_s"]),
+        fmt_rate(LINE_RATE),
+        f"{st['engine_bytes_per_s'] / LINE_RATE:.0f}×",
+        "≥ 200×",
+        st["engine_bytes_per_s"] / LINE_RATE >= 200,
+    )
+    row(
+        "3",
+        "stream: Engine.feed (parse + pose detection + accumulation) vs a plain JS parser (split + parseFloat), same chunks, same page",
+        fmt_rate(st["engine_bytes_per_s"]),
+        fmt_rate(st["js_bytes_per_s"]),
+        f"{st['engine_bytes_per_s'] / st['js_bytes_per_s']:.2f}×",
+        "> 1× (faster)",
+        st["engine_bytes_per_s"] > st["js_bytes_per_s"],
+    )
+    row(
+        "3",
+        f"(beside) stream natively, Engine::feed in {stream['chunk_bytes']} B chunks",
+        fmt_rate(stream["bytes_per_s"]),
+        fmt_rate(LINE_RATE),
+        f"{stream['bytes_per_s'] / LINE_RATE:.0f}×",
+        "—",
+        None,
+    )
+
+    # 4. The page.
+    site = br["site"]
+    row(
+        "4",
+        f"page: total transfer size of the served site, gzip -9 ({len(site['files'])} files of dist/, wasm included)",
+        fmt_b(site["gzip9"]),
+        "200 kB",
+        f"{site['gzip9'] / (200 * KB):.2f}",
+        "≤ 200 kB",
+        site["gzip9"] <= 200 * KB,
+    )
+    ld = br["load"]
+    row(
+        "4",
+        "page: cold load to ready (rodcal-ready mark), fresh context, localhost, median of 10",
+        f"{ld['ready_ms_median']:.0f} ms" if ld["ready_ms_median"] is not None else "not ready",
+        "300 ms",
+        f"{ld['ready_ms_median'] / 300:.2f}" if ld["ready_ms_median"] is not None else "—",
+        "≤ 300 ms",
+        ld["ready_ms_median"] is not None and ld["ready_ms_median"] <= 300,
+    )
+
+    # 5. Batch.
+    row(
+        "5",
+        f"batch: rodcal solve --json on a {fmt_b(batch['bytes'])} recording (parse, poses, solve) vs pandas.read_csv merely parsing it",
+        f"{fmt_s(batch['seconds'])} ({fmt_rate(batch['bytes_per_s'])})",
+        f"{fmt_s(pandas['seconds'])} ({fmt_rate(pandas['bytes_per_s'])})",
+        f"{pandas['seconds'] / batch['seconds']:.2f}",
+        "≥ 1 (as fast)",
+        pandas["seconds"] / batch["seconds"] >= 1,
+    )
+    row(
+        "5",
+        "batch: max RSS of rodcal solve on that recording",
+        fmt_b(batch["max_rss_bytes"]),
+        f"64 MiB (pandas: {fmt_b(pandas['max_rss_bytes'])})",
+        f"{batch['max_rss_bytes'] / (64 * 1024 * 1024):.2f}",
+        "< 64 MiB",
+        batch["max_rss_bytes"] < 64 * 1024 * 1024,
+    )
+
+    # 6. All day.
+    for s in br["soak"]:
+        label = "rod moved all day (a pose every 6 s)" if s["label"] == "moving" else "rod left still (12 long holds)"
+        hours = s["duration_s"] / 3600
+        row(
+            "6",
+            f"all day, {hours:.1f} h, {label}: wasm linear memory growth after the first minute",
+            fmt_b(s["wasm_growth_after_1min_bytes"]),
+            "1 MB",
+            f"{s['wasm_growth_after_1min_bytes'] / MB:.2f}",
+            "< 1 MB",
+            s["wasm_growth_after_1min_bytes"] < MB,
+        )
+        row(
+            "6",
+            f"all day, {hours:.1f} h, {label}: JS heap growth after the first minute (after gc())",
+            fmt_b(max(s["js_heap_growth_after_1min_bytes"], 0)),
+            "1 MB",
+            f"{s['js_heap_growth_after_1min_bytes'] / MB:.2f}",
+            "< 1 MB",
+            s["js_heap_growth_after_1min_bytes"] < MB,
+        )
+        row(
+            "6",
+            f"all day, {hours:.1f} h, {label}: lines received (stats().lines) = lines sent",
+            f"{s['stats']['lines']:,}".replace(",", " "),
+            f"{s['lines_sent']:,}".replace(",", " "),
+            f"{s['stats']['lines'] / s['lines_sent']:.6f}",
+            "= 1",
+            s["stats"]["lines"] == s["lines_sent"] and s["stats"]["bytes"] == s["bytes_sent"],
+        )
+
+    targets = [r for r in rows if r["pass"] is not None]
+    passed = sum(1 for r in targets if r["pass"])
+    failed = [r for r in targets if not r["pass"]]
+
+    meta = {
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}",
+        "chromium": br.get("chromium"),
+        "python": acc_sp["versions"],
+        "pandas": pandas.get("pandas"),
+    }
+    results = {
+        "meta": meta,
+        "summary": {"targets": len(targets), "passed": passed, "failed": len(failed)},
+        "measurements": rows,
+        "raw": {
+            "accuracy": acc,
+            "accuracy_scipy": acc_sp,
+            "solve": solve,
+            "solve_scipy": solve_sp,
+            "stream_native": stream,
+            "batch": batch,
+            "pandas": pandas,
+            "browser": br,
+            "wasm_size": size,
+            "browser_opt_level_3": br_o3,
+        },
+    }
+    with open(out_json, "w") as f:
+        json.dump(results, f, indent=2)
+        f.write("\n")
+
+    # ------------------------------------------------------------ RESULTS.md
+    def res(r):
+        return "—" if r["pass"] is None else ("**pass**" if r["pass"] else "**FAIL**")
+
+    md = []
+    md.append("# rodcal benchmarks (`make bench`)\n")
+    md.append(
+        f"Generated by `scripts/bench.sh` on {meta['date']} ({meta['machine']}; Chromium {meta['chromium']}; "
+        f"NumPy {meta['python'].get('numpy')}, SciPy {meta['python'].get('scipy')}, pandas {meta['pandas']}). "
+        "Every number below comes from that one run; timings are medians of repeated samples on a shared 2-core machine. "
+        "What each measurement does: bench/README.md. Every number with its inputs: bench/results.json.\n"
+    )
+    md.append(f"**{passed} of {len(targets)} targets met.** Failed: " + ("none." if not failed else "; ".join(r["what"].split(":")[0] for r in failed) + ".") + "\n")
+    md.append("| # | what | ours | reference | ratio | target | result |")
+    md.append("| --- | --- | --- | --- | --- | --- | --- |")
+    for r in rows:
+        md.append(f"| {r['id']} | {r['what']} | {r['ours']} | {r['reference']} | {r['ratio']} | {r['target']} | {res(r)} |")
+    md.append("")
+
+    md.append("## 1. Beside the recommended rotation\n")
+    md.append(
+        "Same simulated pose sets (the simulator's rod, intrinsic errors zero, isotropic noise on both sensors; "
+        "magnetometer and accelerometer together, σ of a pose mean as given). The bound is "
+        "`sqrt(trace F⁻¹)`, `F = Σ (|r|² I − r rᵀ)/(2σ²)` over both vector sets, RMS over the estimates. "
+        "The whole engine gets the same vectors as a pose table and also fits every sensor's offsets and gains, "
+        "so the bound for known intrinsics does not strictly apply to it.\n"
+    )
+    md.append("| case | σ mag, acc | CRB | ours (Wahba) | eq. 7 + polar | SciPy align_vectors | whole engine (pose table) |")
+    md.append("| --- | --- | --- | --- | --- | --- | --- |")
+    for label, c, sp in beside:
+        md.append(
+            f"| {label} | {c['sigma_mag_ut']:.3g} µT, {c['sigma_acc']:.3g} m/s² | {c['crb_rms_deg']:.4g}° | {c['wahba_ratio']:.3f} | "
+            f"{c['eq7_polar_ratio']:.3f} | {sp['scipy_ratio']:.3f} | {c['engine_ratio']:.3f} |"
+        )
+    md.append("")
+
+    md.append("## Why the misses, from the profiles\n")
+    findings = []
+    # Size.
+    groups = size["groups"][:8]
+    shipped = size["shipped"]
+    secs = {s["section"]: s for s in shipped["sections"]}
+    code, data = secs.get("code"), secs.get("data")
+    js_gz = site["gzip9"] - next((f["gzip9"] for f in site["files"] if f["file"].endswith(".wasm")), 0)
+    findings.append(
+        f"**Site size.** {fmt_b(site['gzip9'])} gzip in all: the wasm {fmt_b(shipped['gzip9'])} "
+        f"(code section {fmt_b(code['gzip9']) if code else '?'} gzip, data section {fmt_b(data['gzip9']) if data else '?'} gzip: string literals, messages, tables), "
+        f"everything else {fmt_b(js_gz)}. Brotli (quality 11) would make the whole site {fmt_b(site['brotli'])}, if the host serves it. "
+        "Code by origin (named build of the same wasm, raw bytes): "
+        + ", ".join(f"{g['group']} {g['bytes'] / 1024:.0f} KiB ({100 * g['share']:.0f} %)" for g in groups)
+        + ". The export shims carry the inlined serde-wasm-bindgen conversion of each returned object (report, session, stats, live, …); "
+        "serde_json is almost all the deserializer that `Engine.restore` (session JSON text) needs."
+    )
+    # Load.
+    loads = [l for l in ld["loads"] if l["ready_ms"] is not None]
+    if loads:
+        med = lambda k: statistics.median(l[k] for l in loads if l[k] is not None)
+        each = ", ".join(f"{l['ready_ms']:.0f}" for l in loads)
+        findings.append(
+            f"**Cold load.** Median over the 10 loads: HTML response end {med('response_end_ms'):.0f} ms, "
+            f"wasm response end {med('wasm_response_end_ms'):.0f} ms, DOMContentLoaded {med('dom_content_loaded_ms'):.0f} ms, "
+            f"ready {med('ready_ms'):.0f} ms (each: {each} ms). "
+            f"{loads[0]['requests']} requests per load. Ready waits for the module graph (every page script is its own request), "
+            "the wasm download and compile, then main(): restore from IndexedDB and a first report."
+        )
+    # Report.
+    findings.append(
+        f"**report() in wasm.** {rep['report_ms']:.1f} ms in wasm, {stream['report_seconds'] * 1e3:.1f} ms natively for the same 100-pose session: "
+        "the time is in the core, not in the conversion to JS. Native profile of report() (perf record, top symbols):"
+    )
+    for name in ("report", "batch"):
+        p = os.path.join(work, f"profile-{name}.txt")
+        if os.path.exists(p):
+            lines = [l.strip() for l in open(p) if l.strip()]
+            top = []
+            for l in lines[:8]:
+                parts = l.split()
+                if len(parts) >= 3:
+                    top.append(f"`{parts[2]}` {parts[0]}")
+            if name == "report":
+                findings[-1] += " " + ", ".join(top) + "."
+            else:
+                findings.append(
+                    f"**Batch.** rodcal solve reads {fmt_rate(batch['bytes_per_s'])}, pandas.read_csv {fmt_rate(pandas['bytes_per_s'])} "
+                    f"(pandas' RSS {fmt_b(pandas['max_rss_bytes'])}, ours {fmt_b(batch['max_rss_bytes'])}). Profile of rodcal solve (perf record, top symbols): "
+                    + ", ".join(top)
+                    + "."
+                )
+    if br_o3:
+        o3 = {c["n_poses"]: c for c in br_o3["solve"]}
+        findings.append(
+            "**opt-level 3 (BENCH_WASM_O3=1).** The same solve kernel at opt-level 3 + wasm-opt -Oz: "
+            + ", ".join(f"N = {n}: {fmt_s(o3[n]['seconds'])} (shipped settings {fmt_s(wasm_by[n]['seconds'])})" for n in sorted(o3))
+            + f"; report(0) {br_o3['report']['report_ms']:.1f} ms; Engine.feed {fmt_rate(br_o3['stream']['engine_bytes_per_s'])}."
+        )
+    for f in findings:
+        md.append(f"- {f}")
+    md.append("")
+    with open(out_md, "w") as f:
+        f.write("\n".join(md))
+
+    # The table on stdout.
+    w = max(len(r["what"]) for r in rows)
+    w = min(w, 90)
+    print(f"{'#':<2} {'what':<{w}} {'ours':>18} {'reference':>22} {'ratio':>16} {'target':>12} result")
+    for r in rows:
+        what = r["what"] if len(r["what"]) <= w else r["what"][: w - 1] + "…"
+        print(f"{r['id']:<2} {what:<{w}} {r['ours']:>18} {r['reference']:>22} {r['ratio']:>16} {r['target']:>12} {res(r).strip('*')}")
+    print(f"{passed} of {len(targets)} targets met; results in {out_json} and {out_md}")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 4:
+        sys.exit(__doc__)
+    main(*sys.argv[1:])

@@ -1,0 +1,165 @@
+#!/usr/bin/env bash
+# `make bench`: every measurement of issue 5 in one run, on this machine.
+#
+#   scripts/bench.sh             (make bench runs `make setup` first)
+#   BENCH_WASM_O3=1 scripts/bench.sh   also builds and times the solve kernel
+#                                      at opt-level 3 (an experiment; +2 min)
+#
+# It builds the release CLI, the release wasm and dist/ (`make dist`) and the
+# wasm solve kernel (bench/wasm-solve), installs NumPy/SciPy/pandas into
+# bench/.venv if they are missing, runs the measurements (bench/README.md),
+# prints the table and writes bench/results.json and bench/RESULTS.md.
+# Scratch files (vectors, the 100 MB recording, build output) go to
+# bench/work/. A missed target is reported, not an error: the exit code is
+# non-zero only when something could not be measured.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export PATH="${CARGO_HOME:-$HOME/.cargo}/bin:$PATH"
+
+WORK=bench/work
+VENV=bench/.venv
+PY="$VENV/bin/python"
+mkdir -p "$WORK"
+start=$SECONDS
+step() { echo "bench: [$((SECONDS - start)) s] $*" >&2; }
+die() {
+  echo "bench: error: $*" >&2
+  exit 1
+}
+
+# --- Python peers, in a virtual environment of their own ------------------------
+if ! "$PY" -c 'import numpy, scipy, pandas' 2>/dev/null; then
+  step "installing numpy scipy pandas into $VENV (pip)"
+  python3 -m venv "$VENV" || die "python3 -m venv failed (Debian: apt-get install python3-venv)"
+  "$VENV/bin/pip" install --quiet --disable-pip-version-check numpy scipy pandas || die "pip install numpy scipy pandas failed"
+fi
+
+# --- builds ---------------------------------------------------------------------
+step "building the release CLI and the native bench (cargo build --release)"
+cargo build --quiet --release --bin rodcal --example bench || die "cargo build --release failed"
+step "building the release wasm and dist/ (make dist)"
+make --no-print-directory dist >&2 || die "make dist failed"
+
+# The solve kernel as wasm: its own small crate, whose manifest is written
+# here (so nothing of it is in the main build), built like the shipped wasm:
+# the same profile settings (opt-level "s", LTO) and the same wasm-opt flags.
+bindgen_version="$(awk '
+  /^\[\[package\]\]/ { name = "" }
+  /^name = "wasm-bindgen"$/ { name = "wasm-bindgen" }
+  name == "wasm-bindgen" && /^version = / { gsub(/"/, "", $3); print $3; exit }
+' Cargo.lock)"
+[ -n "$bindgen_version" ] || die "Cargo.lock pins no wasm-bindgen"
+wasm_opt_flags=(-Oz --enable-bulk-memory --enable-bulk-memory-opt --enable-multivalue --enable-mutable-globals
+  --enable-nontrapping-float-to-int --enable-reference-types --enable-sign-ext)
+KDIR="$WORK/wasm-solve"
+mkdir -p "$KDIR"
+cat >"$KDIR/Cargo.toml" <<EOF
+# Written by scripts/bench.sh; the source is bench/wasm-solve/lib.rs.
+[package]
+name = "rodcal-bench-wasm"
+version = "0.0.0"
+edition = "2021"
+publish = false
+
+[workspace]
+
+[lib]
+path = "../../wasm-solve/lib.rs"
+crate-type = ["cdylib"]
+
+[dependencies]
+rodcal = { path = "../../.." }
+nalgebra = { version = "0.35", default-features = false, features = ["std"] }
+wasm-bindgen = "=$bindgen_version"
+
+# As the shipped wasm ([profile.wasm-release] of Cargo.toml).
+[profile.release]
+opt-level = "s"
+lto = true
+codegen-units = 1
+panic = "abort"
+
+[profile.o3]
+inherits = "release"
+opt-level = 3
+EOF
+cp Cargo.lock "$KDIR/Cargo.lock"
+build_kernel() { # profile, out dir
+  (cd "$KDIR" && cargo build --quiet --profile "$1" --target wasm32-unknown-unknown --target-dir ../wasm-target) || die "building the wasm solve kernel ($1) failed"
+  rm -rf "$2"
+  wasm-bindgen --target web --out-dir "$2" --out-name solve "$WORK/wasm-target/wasm32-unknown-unknown/$1/rodcal_bench_wasm.wasm" || die "wasm-bindgen (solve kernel) failed"
+  node_modules/.bin/wasm-opt "${wasm_opt_flags[@]}" "$2/solve_bg.wasm" -o "$2/solve_bg.wasm" || die "wasm-opt (solve kernel) failed"
+}
+step "building the wasm solve kernel (bench/wasm-solve)"
+build_kernel release "$KDIR/pkg"
+if [ "${BENCH_WASM_O3:-}" = 1 ]; then
+  step "building the wasm solve kernel at opt-level 3 (BENCH_WASM_O3=1)"
+  build_kernel o3 "$WORK/o3/pkg"
+fi
+
+# A build of the shipped wasm with its name section kept, for the size breakdown.
+step "wasm size breakdown"
+rm -rf "$WORK/size" && mkdir -p "$WORK/size"
+wasm-bindgen --target web --out-dir "$WORK/size" --out-name rodcal target/wasm32-unknown-unknown/wasm-release/rodcal.wasm || die "wasm-bindgen (named build) failed"
+node_modules/.bin/wasm-opt "${wasm_opt_flags[@]}" -g "$WORK/size/rodcal_bg.wasm" -o "$WORK/size/named.wasm" || die "wasm-opt (named build) failed"
+node bench/wasm-size.mjs dist/pkg/rodcal_bg.wasm "$WORK/size/named.wasm" "$WORK/size.json" || die "wasm size breakdown failed"
+
+# --- measurements ---------------------------------------------------------------
+BENCH=target/release/examples/bench
+# NumPy is timed without the OpenBLAS overrides some machines set (they slow
+# a current NumPy); only in these commands, never in tests or CI.
+np() { env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE "$PY" "$@"; }
+
+step "1. accuracy: Monte Carlo against the Cramér–Rao bound (ours, eq. 7 + polar, the engine)"
+"$BENCH" accuracy "$WORK" >"$WORK/accuracy.json" || die "accuracy failed"
+step "1. accuracy: SciPy Rotation.align_vectors on the same vectors"
+np bench/peers.py accuracy "$WORK" "$WORK/accuracy.json" >"$WORK/accuracy_scipy.json" || die "SciPy accuracy failed"
+
+step "2. solve speed: native"
+"$BENCH" solve "$WORK" >"$WORK/solve.json" || die "solve speed failed"
+step "2. solve speed: SciPy align_vectors + NumPy eq. 7"
+np bench/peers.py solve "$WORK" "$WORK/solve.json" >"$WORK/solve_scipy.json" || die "SciPy solve speed failed"
+
+step "3. stream: native Engine::feed"
+"$BENCH" stream >"$WORK/stream.json" || die "native stream failed"
+
+step "5. batch: a 100 MB recording (rodcal simulate), rodcal solve and pandas.read_csv"
+REC="$WORK/recording-100mb.csv"
+# 380 poses of the default rod: 101.8 MB of protocol v1 long form.
+target/release/rodcal simulate --seed 9 --poses 380 >"$REC" || die "rodcal simulate failed"
+"$PY" bench/batch.py target/release/rodcal "$REC" >"$WORK/batch.json" || die "rodcal solve (batch) failed"
+np bench/peers.py pandas "$REC" >"$WORK/pandas.json" || die "pandas.read_csv failed"
+
+# Profiles for the findings (perf record; skipped where perf cannot sample).
+rm -f "$WORK"/profile-*.txt
+if command -v perf >/dev/null 2>&1 && perf record -q -o "$WORK/perf.probe" true >/dev/null 2>&1; then
+  step "profiles (perf record): rodcal solve on the 100 MB recording, report() of 100 poses"
+  prof() { # name, command...
+    local name="$1"
+    shift
+    perf record -q -F 2000 -o "$WORK/perf-$name.data" "$@" >/dev/null 2>&1 &&
+      perf report -i "$WORK/perf-$name.data" --no-children --sort symbol --percent-limit 1 2>/dev/null |
+      grep -v '^#' | grep -v '^$' | head -15 >"$WORK/profile-$name.txt" || rm -f "$WORK/profile-$name.txt"
+    rm -f "$WORK/perf-$name.data"
+  }
+  prof batch target/release/rodcal solve "$REC" --json
+  prof report "$BENCH" profile-report 2
+fi
+rm -f "$WORK/perf.probe"
+
+step "2-4, 6: headless Chromium (cold loads, wasm solve, report, stream, 8 h soak)"
+node bench/browser.mjs "$WORK" "$WORK/browser.json" "$WORK/solve.json" || die "browser measurements failed"
+if [ "${BENCH_WASM_O3:-}" = 1 ]; then
+  step "the solve kernel and the engine at opt-level 3 (BENCH_WASM_O3=1)"
+  mv "$KDIR/pkg" "$KDIR/pkg-s"
+  cp -r "$WORK/o3/pkg" "$KDIR/pkg"
+  BENCH_ONLY=solve,report,stream BENCH_MODULE=/__bench/wasm-solve/pkg/solve.js \
+    node bench/browser.mjs "$WORK" "$WORK/browser_o3.json" "$WORK/solve.json" || die "opt-level 3 measurements failed"
+  rm -rf "$KDIR/pkg" && mv "$KDIR/pkg-s" "$KDIR/pkg"
+else
+  rm -f "$WORK/browser_o3.json"
+fi
+
+step "writing bench/results.json and bench/RESULTS.md"
+"$PY" bench/report.py "$WORK" bench/results.json bench/RESULTS.md || die "report failed"
+step "done in $((SECONDS - start)) s"

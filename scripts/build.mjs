@@ -1,0 +1,399 @@
+#!/usr/bin/env node
+// Builds the wasm module and the static site. Run through the Makefile:
+//
+//   node scripts/build.mjs wasm [--dev]   cargo -> wasm-bindgen -> wasm-opt, into www/pkg/
+//   node scripts/build.mjs dist           www/ -> dist/ and the single file dist/rodcal.html
+//
+// The settings (wasm-bindgen target, out-dir, out-name, cargo profile,
+// wasm-opt flags) come from wasm-pack.toml. wasm-pack itself is not used: it
+// would only wrap the same three tools, and it tries to download binaryen
+// when no wasm-opt is on PATH.
+
+import { spawnSync } from 'node:child_process';
+import { createHash } from 'node:crypto';
+import fs from 'node:fs';
+import path from 'node:path';
+import { fileURLToPath } from 'node:url';
+import { SITE_CSP, metaCsp, singleFileCsp } from './csp.mjs';
+
+const ROOT = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '..');
+const WWW = path.join(ROOT, 'www');
+const DIST = path.join(ROOT, 'dist');
+const BIN = path.join(ROOT, 'node_modules', '.bin');
+
+class BuildError extends Error {}
+const fail = (message) => {
+  throw new BuildError(message);
+};
+const rel = (p) => path.relative(ROOT, p) || '.';
+const log = (line) => console.log(`build: ${line}`);
+const kib = (bytes) => `${(bytes / 1024).toFixed(1)} KiB`;
+
+// --- wasm-pack.toml ---------------------------------------------------------
+
+/**
+ * Reads the TOML subset wasm-pack.toml uses: [a.b] tables, `key = value` with
+ * a "string", true/false, a number or an array of strings (which may span
+ * lines), and # comments. Anything else is an error naming the line.
+ */
+export function parseTomlSubset(text, file = 'wasm-pack.toml') {
+  const out = {};
+  let table = out;
+  const lines = text.split('\n');
+  const stripComment = (s) => {
+    let inString = false;
+    for (let i = 0; i < s.length; i++) {
+      if (s[i] === '"' && s[i - 1] !== '\\') inString = !inString;
+      else if (s[i] === '#' && !inString) return s.slice(0, i);
+    }
+    return s;
+  };
+  const value = (raw, lineNo) => {
+    const v = raw.trim();
+    if (/^"([^"\\]|\\.)*"$/.test(v)) return JSON.parse(v);
+    if (v === 'true' || v === 'false') return v === 'true';
+    if (/^[+-]?\d+(\.\d+)?$/.test(v)) return Number(v);
+    if (v.startsWith('[') && v.endsWith(']')) {
+      const inner = v.slice(1, -1).trim();
+      if (!inner) return [];
+      return inner
+        .split(/,(?=(?:[^"]*"[^"]*")*[^"]*$)/)
+        .map((s) => s.trim())
+        .filter((s) => s !== '')
+        .map((s) => value(s, lineNo));
+    }
+    fail(`${file}:${lineNo}: unsupported value '${v}' (this reader takes strings, booleans, numbers and arrays)`);
+  };
+  for (let i = 0; i < lines.length; i++) {
+    const lineNo = i + 1;
+    let line = stripComment(lines[i]).trim();
+    if (!line) continue;
+    const header = line.match(/^\[([A-Za-z0-9_.-]+)\]$/);
+    if (header) {
+      table = out;
+      for (const key of header[1].split('.')) table = table[key] ??= {};
+      continue;
+    }
+    const kv = line.match(/^([A-Za-z0-9_-]+)\s*=\s*(.*)$/);
+    if (!kv) fail(`${file}:${lineNo}: cannot read '${line}'`);
+    let raw = kv[2];
+    // An array may continue over the following lines until its closing bracket.
+    while (raw.trim().startsWith('[') && !raw.trim().endsWith(']')) {
+      if (++i >= lines.length) fail(`${file}:${lineNo}: array not closed`);
+      raw += ' ' + stripComment(lines[i]).trim();
+    }
+    if (kv[1] in table) fail(`${file}:${lineNo}: '${kv[1]}' set twice`);
+    table[kv[1]] = value(raw, lineNo);
+  }
+  return out;
+}
+
+function readConfig(profileName) {
+  const file = path.join(ROOT, 'wasm-pack.toml');
+  const toml = parseTomlSubset(fs.readFileSync(file, 'utf8'));
+  const build = toml.build ?? fail('wasm-pack.toml: no [build] table');
+  const profile = toml.profile?.[profileName] ?? fail(`wasm-pack.toml: no [profile.${profileName}] table`);
+  const need = (table, key, name, type) => {
+    const v = table[key];
+    if (typeof v !== type) fail(`wasm-pack.toml: [${name}] ${key} must be a ${type}`);
+    return v;
+  };
+  const wasmOpt = profile['wasm-opt'];
+  if (!(wasmOpt === false || (Array.isArray(wasmOpt) && wasmOpt.every((f) => typeof f === 'string')))) {
+    fail(`wasm-pack.toml: [profile.${profileName}] wasm-opt must be false or an array of flags`);
+  }
+  return {
+    target: need(build, 'target', 'build', 'string'),
+    outDir: path.resolve(ROOT, need(build, 'out-dir', 'build', 'string')),
+    outName: need(build, 'out-name', 'build', 'string'),
+    cargoProfile: need(profile, 'cargo-profile', `profile.${profileName}`, 'string'),
+    wasmOpt,
+  };
+}
+
+// --- helpers ------------------------------------------------------------------
+
+function run(cmd, args, opts = {}) {
+  console.log(`+ ${[cmd, ...args].map((a) => (/[\s'"]/.test(a) ? JSON.stringify(a) : a)).join(' ')}`);
+  const r = spawnSync(cmd, args, { cwd: ROOT, stdio: 'inherit', ...opts });
+  if (r.error) fail(`cannot run ${cmd}: ${r.error.message} (run \`make setup\`)`);
+  if (r.status !== 0) fail(`${cmd} exited with ${r.status ?? r.signal}`);
+}
+
+function capture(cmd, args) {
+  const r = spawnSync(cmd, args, { cwd: ROOT, encoding: 'utf8', maxBuffer: 64 << 20 });
+  if (r.error) fail(`cannot run ${cmd}: ${r.error.message}`);
+  if (r.status !== 0) fail(`${cmd} ${args.join(' ')} exited with ${r.status}:\n${r.stderr}`);
+  return r.stdout;
+}
+
+const sha256 = (data, encoding = 'hex') => createHash('sha256').update(data).digest(encoding);
+
+function walk(dir) {
+  const out = [];
+  for (const entry of fs.readdirSync(dir, { withFileTypes: true })) {
+    const p = path.join(dir, entry.name);
+    if (entry.isDirectory()) out.push(...walk(p));
+    else if (entry.isFile()) out.push(p);
+  }
+  return out.sort();
+}
+
+// --- wasm ----------------------------------------------------------------------
+
+function buildWasm(dev) {
+  const cfg = readConfig(dev ? 'dev' : 'release');
+  const meta = JSON.parse(capture('cargo', ['metadata', '--format-version', '1', '--no-deps']));
+  const pkg = meta.packages.find((p) => path.dirname(p.manifest_path) === ROOT) ?? meta.packages[0];
+  const lib = pkg.targets.find((t) => t.kind.includes('cdylib')) ?? fail('Cargo.toml: no cdylib target');
+  const profileDir = { dev: 'debug', test: 'debug', bench: 'release' }[cfg.cargoProfile] ?? cfg.cargoProfile;
+  const input = path.join(meta.target_directory, 'wasm32-unknown-unknown', profileDir, `${lib.name.replace(/-/g, '_')}.wasm`);
+
+  run('cargo', ['build', '--lib', '--target', 'wasm32-unknown-unknown', '--profile', cfg.cargoProfile]);
+
+  // wasm-bindgen and wasm-opt (about 15 s for a release build) run again only
+  // when cargo's output or the settings changed since the last build.
+  const wasm = path.join(cfg.outDir, `${cfg.outName}_bg.wasm`);
+  const stampPath = path.join(cfg.outDir, '.build-stamp');
+  const stamp = JSON.stringify({ input: sha256(fs.readFileSync(input)), cfg, dev, bindgen: capture('wasm-bindgen', ['--version']).trim() });
+  const outputs = [wasm, path.join(cfg.outDir, `${cfg.outName}.js`)];
+  if (fs.existsSync(stampPath) && fs.readFileSync(stampPath, 'utf8') === stamp && outputs.every((f) => fs.existsSync(f))) {
+    log(`${rel(wasm)} is up to date (${kib(fs.statSync(wasm).size)})`);
+    return;
+  }
+
+  fs.rmSync(cfg.outDir, { recursive: true, force: true });
+  run('wasm-bindgen', ['--target', cfg.target, '--out-dir', cfg.outDir, '--out-name', cfg.outName, ...(dev ? ['--debug', '--keep-debug'] : []), input]);
+
+  const before = fs.statSync(wasm).size;
+  if (cfg.wasmOpt) {
+    const wasmOpt = path.join(BIN, 'wasm-opt');
+    if (!fs.existsSync(wasmOpt)) fail(`${rel(wasmOpt)} is missing (npm package binaryen; run \`make setup\`)`);
+    run(wasmOpt, [...cfg.wasmOpt, wasm, '-o', wasm]);
+    log(`wasm-opt: ${kib(before)} -> ${kib(fs.statSync(wasm).size)}`);
+  }
+  fs.writeFileSync(stampPath, stamp);
+  log(`${rel(wasm)} ${kib(fs.statSync(wasm).size)} (cargo profile ${cfg.cargoProfile}, wasm-bindgen --target ${cfg.target})`);
+}
+
+// --- dist ----------------------------------------------------------------------
+
+// Files of www/pkg that only editors and bundlers read.
+const SKIP = [/\.d\.ts$/, /(^|\/)package\.json$/, /(^|\/)\.[^/]*$/, /(^|\/)README\.md$/];
+
+// The placeholder the service worker carries in www/sw.js; dist/sw.js gets a
+// hash of the whole site instead, so each deploy gets its own cache name.
+const VERSION_PLACEHOLDER = '__VERSION__';
+
+async function buildDist() {
+  const cfg = readConfig('release');
+  for (const required of ['index.html', 'sw.js']) {
+    if (!fs.existsSync(path.join(WWW, required))) fail(`www/${required} is missing`);
+  }
+  const glue = path.join(cfg.outDir, `${cfg.outName}.js`);
+  const wasm = path.join(cfg.outDir, `${cfg.outName}_bg.wasm`);
+  if (!fs.existsSync(glue) || !fs.existsSync(wasm)) fail(`${rel(glue)} is missing: run \`make wasm\` first`);
+  if (!cfg.outDir.startsWith(WWW + path.sep)) fail('wasm-pack.toml: out-dir must be inside www/ for the site to load it');
+
+  fs.rmSync(DIST, { recursive: true, force: true });
+  const files = walk(WWW).filter((f) => !SKIP.some((re) => re.test(path.relative(WWW, f).split(path.sep).join('/'))));
+  for (const f of files) {
+    const to = path.join(DIST, path.relative(WWW, f));
+    fs.mkdirSync(path.dirname(to), { recursive: true });
+    fs.copyFileSync(f, to);
+  }
+
+  // The site's CSP goes into dist/index.html. www/index.html may state it too
+  // (for a development server on www/), but then it must be the same policy
+  // that scripts/serve.mjs sends, or the two would silently differ.
+  const indexPath = path.join(DIST, 'index.html');
+  let index = fs.readFileSync(indexPath, 'utf8');
+  const stated = metaCsp(index);
+  if (stated === null) {
+    index = insertInHead(index, `<meta http-equiv="Content-Security-Policy" content="${SITE_CSP}">`);
+    fs.writeFileSync(indexPath, index);
+  } else if (stated !== SITE_CSP) {
+    fail(`www/index.html states a CSP that differs from SITE_CSP in scripts/csp.mjs; make them the same.\n  index.html: ${stated}\n  csp.mjs:    ${SITE_CSP}`);
+  }
+
+  // Cache name of the service worker: a hash of every file it may serve.
+  const swPath = path.join(DIST, 'sw.js');
+  const sw = fs.readFileSync(swPath, 'utf8');
+  if (!sw.includes(VERSION_PLACEHOLDER)) fail(`www/sw.js has no ${VERSION_PLACEHOLDER} placeholder to stamp the cache version into`);
+  const siteHash = createHash('sha256');
+  for (const f of walk(DIST)) siteHash.update(path.relative(DIST, f)).update('\0').update(fs.readFileSync(f)).update('\0');
+  const version = siteHash.digest('hex').slice(0, 16);
+  fs.writeFileSync(swPath, sw.split(VERSION_PLACEHOLDER).join(version));
+  log(`dist/sw.js cache version ${version}`);
+
+  await buildSingleFile(cfg, index);
+
+  let total = 0;
+  for (const f of walk(DIST)) total += fs.statSync(f).size;
+  log(`dist/: ${walk(DIST).length} files, ${kib(total)}`);
+}
+
+function insertInHead(html, tag) {
+  // Right after <meta charset>, which must stay within the first 1024 bytes;
+  // the CSP has to come before any script or style it governs.
+  const charset = html.match(/<meta\s+charset\s*=[^>]*>/i);
+  if (charset) return html.replace(charset[0], `${charset[0]}\n${tag}`);
+  const head = html.match(/<head[^>]*>/i) ?? fail('index.html has no <head>');
+  return html.replace(head[0], `${head[0]}\n<meta charset="utf-8">\n${tag}`);
+}
+
+const attr = (tag, name) => {
+  const m = tag.match(new RegExp(`\\s${name}\\s*=\\s*(?:"([^"]*)"|'([^']*)'|([^\\s>]+))`, 'i'));
+  return m ? (m[1] ?? m[2] ?? m[3]) : null;
+};
+const isLocal = (url) => url !== null && !/^(data:|blob:|#|[a-z][a-z0-9+.-]*:)/i.test(url);
+const stripQuery = (url) => url.split(/[?#]/)[0];
+
+const MIME = { '.svg': 'image/svg+xml', '.png': 'image/png', '.ico': 'image/x-icon', '.webp': 'image/webp', '.jpg': 'image/jpeg' };
+const dataUrl = (file) => {
+  const mime = MIME[path.extname(file).toLowerCase()] ?? fail(`${rel(file)}: unknown image type, cannot inline it`);
+  if (!fs.existsSync(file)) fail(`${rel(file)} is missing`);
+  return `data:${mime};base64,${fs.readFileSync(file).toString('base64')}`;
+};
+
+/**
+ * dist/rodcal.html: the page as one file that works from disk. Every module
+ * script is bundled (esbuild) into one inline module with the wasm bytes in
+ * it, stylesheets are inlined, icons become data: URLs, and the manifest link
+ * is dropped (a manifest cannot be inline). The CSP allows exactly that inline
+ * script and those styles by hash.
+ */
+async function buildSingleFile(cfg, index) {
+  const esbuild = await import('esbuild').catch(() => fail('npm package esbuild is missing (run `make setup`)'));
+  const wasmPath = path.join(cfg.outDir, `${cfg.outName}_bg.wasm`);
+  const gluePath = path.join(cfg.outDir, `${cfg.outName}.js`);
+
+  // Any import of the glue gets a wrapper whose init() always instantiates the
+  // inlined bytes, so the page's `await init()` works unchanged from file://.
+  const inlineWasm = {
+    name: 'inline-wasm',
+    setup(build) {
+      build.onResolve({ filter: /.*/ }, (args) => {
+        if (args.namespace === 'inline-wasm' || args.kind === 'entry-point') return undefined;
+        const resolved = path.resolve(args.resolveDir, args.path);
+        return resolved === gluePath ? { path: gluePath, namespace: 'inline-wasm' } : undefined;
+      });
+      build.onLoad({ filter: /.*/, namespace: 'inline-wasm' }, () => ({
+        resolveDir: path.dirname(gluePath),
+        loader: 'js',
+        contents: [
+          `import bytes from ${JSON.stringify(wasmPath)};`,
+          `import init from ${JSON.stringify(gluePath)};`,
+          `export * from ${JSON.stringify(gluePath)};`,
+          'export default function initInlined() { return init({ module_or_path: bytes }); }',
+        ].join('\n'),
+      }));
+    },
+  };
+
+  let html = index.replace(/<meta\s[^>]*http-equiv\s*=\s*["']?Content-Security-Policy[^>]*>\s*/i, '');
+  const scriptHashes = [];
+  const styleHashes = [];
+
+  // Module scripts, in document order, become one bundle at the first one's place.
+  const scripts = [...html.matchAll(/<script\b[^>]*>[\s\S]*?<\/script\s*>/gi)];
+  const entries = [];
+  for (const m of scripts) {
+    const open = m[0].match(/^<script\b[^>]*>/i)[0];
+    const src = attr(open, 'src');
+    if (src === null) fail(`index.html: inline <script> is not supported, move it into a module (${open})`);
+    if (!isLocal(src)) fail(`index.html: external script ${src} cannot go into a self-contained file`);
+    if ((attr(open, 'type') ?? '').toLowerCase() !== 'module') fail(`index.html: ${src} must be a type="module" script`);
+    entries.push(path.join(WWW, stripQuery(src)));
+  }
+  if (entries.length === 0) fail('index.html: no <script type="module" src=...>');
+  const entry = entries.map((e) => `import ${JSON.stringify(e)};`).join('\n');
+  const result = await esbuild.build({
+    stdin: { contents: entry, resolveDir: WWW, sourcefile: 'rodcal-single-file.js', loader: 'js' },
+    bundle: true,
+    format: 'esm',
+    platform: 'browser',
+    target: 'es2022',
+    minify: true,
+    legalComments: 'none',
+    charset: 'ascii',
+    write: false,
+    logLevel: 'warning',
+    loader: { '.wasm': 'binary' },
+    plugins: [inlineWasm],
+  });
+  let js = result.outputFiles[0].text.trim();
+  // The HTML parser would end the script early at these sequences.
+  js = js.replace(/<\/(script)/gi, '<\\/$1').replace(/<!--/g, '<\\!--');
+  scriptHashes.push(sha256(js, 'base64'));
+  let first = true;
+  for (const m of scripts) {
+    html = html.replace(m[0], first ? () => `<script type="module">${js}</script>` : '');
+    first = false;
+  }
+
+  // Stylesheets, with url() assets as data: URLs.
+  for (const m of [...html.matchAll(/<link\b[^>]*>/gi)]) {
+    const tag = m[0];
+    const relAttr = (attr(tag, 'rel') ?? '').toLowerCase().split(/\s+/);
+    const href = attr(tag, 'href');
+    if (relAttr.includes('stylesheet')) {
+      if (!isLocal(href)) fail(`index.html: external stylesheet ${href} cannot go into a self-contained file`);
+      const css = await esbuild.build({
+        entryPoints: [path.join(WWW, stripQuery(href))],
+        bundle: true,
+        minify: true,
+        write: false,
+        charset: 'ascii',
+        logLevel: 'warning',
+        loader: { '.svg': 'dataurl', '.png': 'dataurl', '.woff2': 'dataurl', '.woff': 'dataurl' },
+      });
+      const text = css.outputFiles[0].text.trim().replace(/<\/(style)/gi, '<\\/$1');
+      styleHashes.push(sha256(text, 'base64'));
+      html = html.replace(tag, () => `<style>${text}</style>`);
+    } else if (relAttr.includes('manifest') || relAttr.includes('modulepreload') || relAttr.includes('preload') || relAttr.includes('prefetch')) {
+      html = html.replace(tag, '');
+    } else if (relAttr.some((r) => r === 'icon' || r === 'apple-touch-icon' || r === 'mask-icon') && isLocal(href)) {
+      html = html.replace(tag, () => tag.replace(href, dataUrl(path.join(WWW, stripQuery(href)))));
+    } else if (isLocal(href)) {
+      fail(`index.html: <link rel="${relAttr.join(' ')}" href="${href}"> would load a file next to rodcal.html`);
+    }
+  }
+  for (const m of [...html.matchAll(/<style\b[^>]*>([\s\S]*?)<\/style\s*>/gi)]) {
+    const hash = sha256(m[1], 'base64');
+    if (!styleHashes.includes(hash)) styleHashes.push(hash);
+  }
+
+  // Images become data: URLs.
+  for (const m of [...html.matchAll(/<img\b[^>]*>/gi)]) {
+    const src = attr(m[0], 'src');
+    if (!isLocal(src)) continue;
+    html = html.replace(m[0], () => m[0].replace(src, dataUrl(path.join(WWW, stripQuery(src)))));
+  }
+
+  // Nothing else may point at a file beside it: the page must work alone.
+  const withoutScripts = html.replace(/<script\b[^>]*>[\s\S]*?<\/script\s*>/gi, '').replace(/<style\b[^>]*>[\s\S]*?<\/style\s*>/gi, '');
+  for (const m of withoutScripts.matchAll(/<(img|source|iframe|embed|object|audio|video|track|input)\b[^>]*>/gi)) {
+    const src = attr(m[0], 'src') ?? attr(m[0], 'data') ?? attr(m[0], 'srcset');
+    if (isLocal(src)) fail(`index.html: ${m[0]} would load a file next to rodcal.html`);
+  }
+  if (/\sstyle\s*=/i.test(withoutScripts)) fail('index.html: a style="" attribute is blocked by the CSP; use a class');
+
+  html = insertInHead(html, `<meta http-equiv="Content-Security-Policy" content="${singleFileCsp(scriptHashes, styleHashes)}">`);
+  const out = path.join(DIST, 'rodcal.html');
+  fs.writeFileSync(out, html);
+  log(`${rel(out)} ${kib(Buffer.byteLength(html))} (self-contained: wasm ${kib(fs.statSync(wasmPath).size)} inlined)`);
+}
+
+// --- main ----------------------------------------------------------------------
+
+const [step, ...flags] = process.argv.slice(2);
+try {
+  if (step === 'wasm') buildWasm(flags.includes('--dev'));
+  else if (step === 'dist') await buildDist();
+  else fail('usage: node scripts/build.mjs wasm [--dev] | dist');
+} catch (e) {
+  if (!(e instanceof BuildError)) throw e;
+  console.error(`build: error: ${e.message}`);
+  process.exit(1);
+}

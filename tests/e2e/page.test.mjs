@@ -1,0 +1,49 @@
+// The page from dist/, served over HTTP by scripts/serve.mjs.
+import assert from 'node:assert/strict';
+import fs from 'node:fs';
+import path from 'node:path';
+import { after, before, test } from 'node:test';
+import { DIST, assertNoErrors, crateVersion, openPage, serveDist, waitForText } from './harness.mjs';
+
+let server;
+before(async () => {
+  server = await serveDist();
+});
+after(() => server?.close());
+
+test('dist/ over HTTP: the page starts with no console errors and shows the wasm version', { timeout: 60_000 }, async (t) => {
+  await openPage(t, 'http start', async ({ page, errors }) => {
+    const response = await page.goto(server.url);
+    assert.equal(response.status(), 200);
+    assert.match(response.headers()['content-security-policy'] ?? '', /script-src 'self' 'wasm-unsafe-eval'/);
+    assert.doesNotMatch(response.headers()['content-security-policy'], /'unsafe-eval'|'unsafe-inline'/);
+    // The version comes from the wasm module: it shows once the module is instantiated.
+    await waitForText(page.getByTestId('version'), crateVersion());
+    await page.waitForLoadState('networkidle');
+    assertNoErrors(assert, errors);
+  });
+});
+
+test('dist/ over HTTP: the service worker caches the site under its stamped version and serves it offline', { timeout: 60_000 }, async (t) => {
+  const sw = fs.readFileSync(path.join(DIST, 'sw.js'), 'utf8');
+  assert.ok(!sw.includes('__VERSION__'), 'dist/sw.js still has the __VERSION__ placeholder');
+  await openPage(t, 'http offline', async ({ context, page, errors }) => {
+    await page.goto(server.url);
+    await waitForText(page.getByTestId('version'), crateVersion());
+    const caches = await page.evaluate(async () => {
+      await navigator.serviceWorker.ready;
+      return window.caches.keys();
+    });
+    const stamp = caches.map((name) => name.match(/[0-9a-f]{16}/)?.[0]).find((hex) => hex && sw.includes(hex));
+    assert.ok(stamp, `no cache is named after the version stamped into dist/sw.js (caches: ${caches.join(', ') || 'none'})`);
+
+    // Once the worker controls the page, the page loads with the network gone.
+    await page.reload();
+    await page.waitForFunction(() => navigator.serviceWorker.controller !== null, null, { timeout: 10_000 });
+    await context.setOffline(true);
+    await page.reload();
+    await waitForText(page.getByTestId('version'), crateVersion());
+    await context.setOffline(false);
+    assertNoErrors(assert, errors);
+  });
+});

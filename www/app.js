@@ -1,0 +1,941 @@
+// rodcal page: wiring between the controls, the byte sources (serial port,
+// demo rod, imported file) and the wasm engine. JS moves bytes and draws
+// pixels; every number, threshold and decision comes from the engine.
+//
+// WASM INITIALISATION (the contract the single-file builder follows):
+//
+//   import init, * as rodcal from './pkg/rodcal.js';
+//   await init(wasmSource());
+//
+// wasmSource() returns `{ module_or_path: globalThis.__RODCAL_WASM__ }` when
+// that global is set, else `undefined` (wasm-bindgen then fetches
+// pkg/rodcal_bg.wasm next to pkg/rodcal.js). __RODCAL_WASM__ may be a
+// Uint8Array, an ArrayBuffer, a WebAssembly.Module, or a base64 string (decoded
+// here); a builder may set it in a script that runs before app.js. Today's
+// scripts/build.mjs does not need it: its esbuild plugin replaces the glue's
+// default export by an init() that always instantiates the inlined bytes, and
+// this call works unchanged. The page has no top-level await, so app.js bundles as
+// ESM or IIFE alike. The service worker is registered only over http(s).
+//
+// Accessible names and data-testids the end-to-end tests rely on are in
+// index.html (static controls), live.js (sensor cards), poses.js (pose list)
+// and render.js (results).
+
+import init, * as rodcal from './pkg/rodcal.js';
+import { $, el, setText, fmt, fmtBytes, fmtInt, download, stamp } from './dom.js';
+import { SerialLink, serialUnavailableReason } from './serial.js';
+import { DemoRod } from './demo.js';
+import { Recording, DEFAULT_CAP } from './recording.js';
+import { importFile, MAX_IMPORT_BYTES } from './importer.js';
+import { LiveView } from './live.js';
+import { LivePlot } from './plot.js';
+import { CoverageSphere } from './sphere.js';
+import { renderPoses } from './poses.js';
+import { renderReport, renderPaper } from './render.js';
+import { openStore } from './store.js';
+
+/** The paper's number of poses; shown only until the engine gives its own target. */
+const DEFAULT_POSE_TARGET = 13;
+/** Least time between two reports; longer when the report itself is slow (many poses). */
+const REPORT_EVERY_MS = 250;
+/** Least time between two redraws of the pose list and the sphere. */
+const POSES_EVERY_MS = 250;
+/** Least time between two saves when poses arrive. */
+const SAVE_EVERY_MS = 1000;
+const REPORT_WHILE_FLOWING_MS = 3000;
+const COVERAGE_WHILE_FLOWING_MS = 500;
+const SAVE_WHILE_FLOWING_MS = 5000;
+const NEWLINE = new Uint8Array([10]);
+
+// ------------------------------------------------------------------ state
+
+const settings = {
+  baud: 115200,
+  reference: 0,
+  source: null, // 'serial' | 'demo' | 'import' | null: where this session's bytes came from
+  demo: null, // the demo form's values
+};
+
+let Engine = null;
+let engine = null;
+let link = null;
+let demo = null;
+let store = null;
+let storeQueue = Promise.resolve();
+let storageFailed = false;
+const recording = new Recording(DEFAULT_CAP);
+let recordingCapNoted = false;
+let importAbort = null;
+let lastByte = 10;
+
+let liveView;
+let plot;
+let sphere;
+
+let frameQueued = false;
+let bytesSinceFrame = 0;
+let lastDataAt = -Infinity;
+let shownPoseCount = -1;
+let lastCoverageAt = 0;
+let lastFlowReportAt = 0;
+let lastSaveAt = 0;
+let reportTimer = 0;
+let lastReportAt = -Infinity;
+let lastReportCost = 0;
+let lastPosesAt = -Infinity;
+let lastPosesCost = 0;
+let resultsMode = 'report'; // or 'paper'
+const openDetails = new Set();
+const missing = new Set();
+let streamErrors = 0;
+
+// ------------------------------------------------------------ small utils
+
+function message(text, level = 'info') {
+  const m = $('#message');
+  m.dataset.level = level;
+  setText(m, text);
+}
+
+function noteMissing(name) {
+  if (missing.has(name)) return;
+  missing.add(name);
+  const b = $('#engine-missing');
+  b.hidden = false;
+  setText(b, `engine not available: ${[...missing].join(', ')}. The page shows what it can.`);
+}
+
+/** Call an engine method; a missing export is reported once, errors are returned. */
+function call(name, ...args) {
+  if (!engine) return { ok: false, missing: true };
+  if (typeof engine[name] !== 'function') {
+    noteMissing(`Engine.${name}`);
+    return { ok: false, missing: true };
+  }
+  try {
+    return { ok: true, value: engine[name](...args) };
+  } catch (e) {
+    return { ok: false, error: e };
+  }
+}
+
+function value(name, ...args) {
+  const r = call(name, ...args);
+  return r.ok ? r.value : null;
+}
+
+function errorText(e) {
+  return e?.message ?? String(e);
+}
+
+function wasmSource() {
+  let w = globalThis.__RODCAL_WASM__;
+  if (!w) return undefined;
+  if (typeof w === 'string') {
+    const bin = atob(w);
+    const bytes = new Uint8Array(bin.length);
+    for (let i = 0; i < bin.length; i++) bytes[i] = bin.charCodeAt(i);
+    w = bytes;
+  }
+  return { module_or_path: w };
+}
+
+// ------------------------------------------------------------ bytes in
+
+/** Every source's bytes come through here: serial, demo rod, imported file. */
+function ingest(bytes) {
+  if (!engine) return;
+  recording.append(bytes);
+  if (recording.capped && !recordingCapNoted) {
+    recordingCapNoted = true;
+    message(`The recording kept in the page stops at ${fmtBytes(recording.cap)}; calibration goes on, but Save recording will hold only the first ${fmtBytes(recording.cap)}.`, 'warn');
+  }
+  const r = call('feed', bytes);
+  if (!r.ok && r.error) message(`The engine refused the data: ${errorText(r.error)}`, 'error');
+  lastByte = bytes[bytes.byteLength - 1];
+  bytesSinceFrame += bytes.byteLength;
+  requestFrame();
+}
+
+/**
+ * The stream stopped. A cut-off line is ended, so it does not glue onto the
+ * next connection's first line (in the recording too). When the user
+ * disconnected (`final`), the engine also closes the cycle and still run in
+ * progress, so a pose held at the end counts; after an unplug it does not,
+ * so a hold interrupted by a loose cable continues as one pose on reconnect.
+ */
+function endOfStream(final) {
+  if (lastByte !== 10) ingest(NEWLINE);
+  if (final) call('finish');
+  requestFrame();
+}
+
+function sourceActive() {
+  return (link && link.connected) || (demo && demo.running) || importAbort !== null;
+}
+
+function isEmpty() {
+  const s = value('stats');
+  return !s || ((s.bytes ?? 0) === 0 && (s.poses ?? 0) === 0);
+}
+
+// ------------------------------------------------------------ frame loop
+
+function requestFrame() {
+  if (frameQueued) return;
+  frameQueued = true;
+  requestAnimationFrame(frame);
+}
+
+/** Once per animation frame: read the engine once, update every view. */
+function frame(now) {
+  frameQueued = false;
+  if (!engine) return;
+  const flowing = bytesSinceFrame > 0;
+  bytesSinceFrame = 0;
+  if (flowing) lastDataAt = now;
+
+  const stats = value('stats');
+  const live = value('live');
+  liveView.update(stats, live, now);
+  updateStill(live);
+  if (flowing) {
+    const trace = value('trace');
+    if (trace) plot.update(trace);
+  }
+
+  const poses = stats?.poses ?? 0;
+  if (poses !== shownPoseCount) {
+    // New poses: the list, the sphere, the results and the stored session follow,
+    // each at its own pace (a fast import finds hundreds of poses a second).
+    if (now - lastPosesAt >= Math.max(POSES_EVERY_MS, 10 * lastPosesCost)) {
+      refreshPoses();
+      refreshCoverage();
+      lastPosesCost = performance.now() - now;
+    }
+    scheduleReport();
+    saveSoon();
+  } else if (flowing) {
+    if (now - lastCoverageAt > COVERAGE_WHILE_FLOWING_MS) refreshCoverage();
+    if (now - lastFlowReportAt > REPORT_WHILE_FLOWING_MS && poses > 0) {
+      lastFlowReportAt = now;
+      scheduleReport();
+    }
+    if (now - lastSaveAt > SAVE_WHILE_FLOWING_MS) saveSoon();
+  }
+
+  if (sourceActive() || now - lastDataAt < 1500 || poses !== shownPoseCount) requestFrame();
+  else liveView.idle();
+}
+
+function updateStill(live) {
+  const node = $('#rod-still');
+  if (!live || live.t_ms === null || live.t_ms === undefined) {
+    setText(node, 'no data');
+    node.dataset.still = '';
+    return;
+  }
+  if (live.still) {
+    setText(node, `rod still${live.still_for_ms > 0 ? ` for ${fmt(live.still_for_ms / 1000, 1)} s` : ''}`);
+    node.dataset.still = 'true';
+  } else {
+    setText(node, 'rod moving');
+    node.dataset.still = 'false';
+  }
+}
+
+// ----------------------------------------------------------- poses, coverage
+
+function refreshPoses() {
+  lastPosesAt = performance.now();
+  const poses = value('poses') ?? [];
+  shownPoseCount = value('stats')?.poses ?? poses.length;
+  renderPoses($('#pose-list'), poses, removePose);
+  $('#no-poses').hidden = poses.length > 0;
+  setText($('#pose-count'), String(poses.length));
+  const stats = value('stats');
+  const target = stats?.pose_target ?? DEFAULT_POSE_TARGET;
+  setText($('#pose-target'), String(target));
+  $('#pose-more').hidden = poses.length >= target * 2;
+  $('.pose-count').dataset.enough = poses.length >= target ? 'true' : 'false';
+}
+
+function removePose(id, index) {
+  const r = call('removePose', id);
+  if (!r.ok) {
+    message(r.error ? `Could not remove the pose: ${errorText(r.error)}` : 'Removing poses needs the engine.', 'error');
+    return;
+  }
+  message(`Pose ${index + 1} removed.`);
+  refreshPoses();
+  refreshCoverage();
+  scheduleReport();
+  saveSoon();
+  // Keep the keyboard where it was: the next remove button, or the list's heading.
+  const buttons = document.querySelectorAll('#pose-list button');
+  (buttons[Math.min(index, buttons.length - 1)] ?? $('#poses-h')).focus?.();
+}
+
+function refreshCoverage() {
+  lastCoverageAt = performance.now();
+  const r = call('coverage', settings.reference);
+  if (!r.ok) {
+    sphere.update(null);
+    setText($('#coverage-hint'), '');
+    return;
+  }
+  const cov = r.value;
+  sphere.update(cov);
+  setText($('#coverage-hint'), cov?.hint ?? '');
+  // Empty regions out of 100 equal-area ones, as MotionCal counts them.
+  const parts = [];
+  if (Number.isFinite(cov?.gaps)) parts.push(`${cov.gaps} / 100`);
+  if (Number.isFinite(cov?.gravity_gaps)) parts.push(`gravity ${cov.gravity_gaps} / 100`);
+  if (Number.isFinite(cov?.field_gaps)) parts.push(`field ${cov.field_gaps} / 100`);
+  $('#gaps-box').hidden = parts.length === 0;
+  setText($('#coverage-gaps'), parts.join(', '));
+}
+
+// ----------------------------------------------------------------- results
+
+function scheduleReport() {
+  if (reportTimer) return;
+  const every = Math.max(REPORT_EVERY_MS, 10 * lastReportCost);
+  const wait = Math.max(0, lastReportAt + every - performance.now());
+  reportTimer = setTimeout(() => {
+    reportTimer = 0;
+    const t0 = performance.now();
+    lastReportAt = t0;
+    computeReport();
+    lastReportCost = performance.now() - t0;
+  }, wait);
+}
+
+function computeReport() {
+  if (resultsMode !== 'report') return;
+  const body = $('#results-body');
+  const poses = value('stats')?.poses ?? 0;
+  if (poses === 0) {
+    body.replaceChildren(el('p', { class: 'muted', text: 'Results appear here as poses arrive. Try the Demo rod, or Paper example for the published matrices.' }));
+    return;
+  }
+  const r = call('report', settings.reference);
+  if (!r.ok) {
+    body.replaceChildren(el('p', { class: 'muted', text: r.missing ? 'engine not available: Engine.report' : `No results yet: ${errorText(r.error)}` }));
+    return;
+  }
+  const focusKey = document.activeElement?.closest?.('#results-body') ? document.activeElement.dataset.focusKey : null;
+  renderReport(body, r.value, openDetails);
+  if (focusKey) body.querySelector(`[data-focus-key="${focusKey}"]`)?.focus();
+}
+
+function showPaper() {
+  if (typeof rodcal.paperExample !== 'function') {
+    noteMissing('paperExample');
+    message('engine not available: paperExample', 'error');
+    return;
+  }
+  let paper;
+  try {
+    paper = rodcal.paperExample();
+  } catch (e) {
+    message(`Paper example failed: ${errorText(e)}`, 'error');
+    return;
+  }
+  resultsMode = 'paper';
+  renderPaper($('#results-body'), paper, () => {
+    resultsMode = 'report';
+    computeReport();
+    $('#results').focus();
+  });
+  $('#results').scrollIntoView({ block: 'start' });
+  $('#results').focus({ preventScroll: true });
+  message('Paper example: the published matrices of eq. 10 through the same checks.');
+}
+
+// ----------------------------------------------------------------- session
+
+function confirmNew(text, okLabel = 'Clear session') {
+  const dialog = $('#confirm');
+  setText($('#confirm-text'), text);
+  setText($('#confirm-ok'), okLabel);
+  return new Promise((resolve) => {
+    const finish = (ok) => {
+      dialog.removeEventListener('close', onClose);
+      $('#confirm-ok').removeEventListener('click', onOk);
+      $('#confirm-cancel').removeEventListener('click', onCancel);
+      if (dialog.open) dialog.close();
+      resolve(ok);
+    };
+    const onOk = () => finish(true);
+    const onCancel = () => finish(false);
+    const onClose = () => finish(false);
+    $('#confirm-ok').addEventListener('click', onOk);
+    $('#confirm-cancel').addEventListener('click', onCancel);
+    dialog.addEventListener('close', onClose);
+    dialog.showModal();
+    $('#confirm-cancel').focus();
+  });
+}
+
+function poseWord(n) {
+  return `${n} pose${n === 1 ? '' : 's'}`;
+}
+
+function sessionSummary() {
+  const s = value('stats');
+  return `${poseWord(s?.poses ?? 0)} and ${fmtBytes(s?.bytes ?? 0)} of data`;
+}
+
+/** Start over: a fresh engine, an empty recording, the stored session cleared. */
+function newSession() {
+  demo?.reset();
+  importAbort?.abort();
+  try {
+    engine?.free?.();
+  } catch {
+    /* already freed */
+  }
+  engine = new Engine();
+  recording.clear();
+  recordingCapNoted = false;
+  lastByte = 10;
+  streamErrors = 0;
+  settings.source = link?.connected ? 'serial' : null;
+  liveView.reset();
+  plot.update(null);
+  shownPoseCount = -1;
+  resultsMode = 'report';
+  enqueueStore((s) => s.clear());
+  refreshPoses();
+  refreshCoverage();
+  computeReport();
+  frame(performance.now());
+  updateControls();
+}
+
+/** Does starting `source` need a fresh session (asked first)? */
+function needsNewSession(source) {
+  if (isEmpty()) return false;
+  if (source === 'import') return true;
+  if (source === 'demo') return settings.source !== 'demo' || !demo?.resumable;
+  return settings.source !== source && settings.source !== null;
+}
+
+// ----------------------------------------------------------------- storage
+
+function enqueueStore(op) {
+  if (!store) return Promise.resolve();
+  storeQueue = storeQueue.then(() => op(store)).catch((e) => storageUnavailable(e));
+  return storeQueue;
+}
+
+function storageUnavailable(e) {
+  if (storageFailed) return;
+  storageFailed = true;
+  store = null;
+  const b = $('#storage-unavailable');
+  b.hidden = false;
+  setText(b, 'Storage unavailable: this session lives only in this tab.');
+  setText($('#storage-state'), '');
+  if (e) console.warn('rodcal storage:', e);
+}
+
+let saveQueued = false;
+let saveTimer = 0;
+/**
+ * Save the session to IndexedDB soon: at most once a second, never during an
+ * import (it is saved when the import ends).
+ */
+function saveSoon() {
+  if (!store || saveQueued || saveTimer || typeof engine?.session !== 'function') return;
+  if (importAbort) return;
+  const wait = Math.max(0, lastSaveAt + SAVE_EVERY_MS - performance.now());
+  saveTimer = setTimeout(() => {
+    saveTimer = 0;
+    saveNow();
+  }, wait);
+}
+
+function saveNow() {
+  lastSaveAt = performance.now();
+  if (!store || saveQueued || typeof engine?.session !== 'function') return;
+  saveQueued = true;
+  enqueueStore(async (s) => {
+    saveQueued = false;
+    let session;
+    try {
+      session = engine.session();
+    } catch (e) {
+      console.warn('rodcal: session() failed', e);
+      return;
+    }
+    await s.save({ session, settings: { ...settings } }, recording);
+    setText($('#storage-state'), `Session saved in this browser at ${new Date().toLocaleTimeString()}.`);
+  });
+}
+
+async function restore() {
+  try {
+    store = await openStore();
+  } catch (e) {
+    storageUnavailable(e);
+    return;
+  }
+  let saved;
+  try {
+    saved = await store.load();
+  } catch (e) {
+    storageUnavailable(e);
+    return;
+  }
+  if (!saved) return;
+  Object.assign(settings, saved.settings ?? {});
+  applySettings();
+  if (saved.session && typeof Engine.restore === 'function') {
+    try {
+      const restored = Engine.restore(saved.session);
+      engine?.free?.();
+      engine = restored;
+      recording.load(saved.recordingBlocks ?? [], saved.tail ?? null, saved.dropped ?? 0);
+      const n = value('stats')?.poses ?? (value('poses') ?? []).length;
+      message(`Session restored: ${poseWord(n)}.`);
+      $('#message').dataset.restored = String(n);
+    } catch (e) {
+      message(`The saved session could not be restored (${errorText(e)}); this is a new one.`, 'warn');
+    }
+  } else if (saved.session) {
+    noteMissing('Engine.restore');
+  }
+}
+
+function applySettings() {
+  $('#baud').value = String(settings.baud);
+  if ($('#baud').value !== String(settings.baud)) $('#baud').value = '115200';
+  $('#reference').value = String(settings.reference);
+  const d = settings.demo;
+  if (d) {
+    for (const [id, key] of DEMO_FIELDS) {
+      const input = $(id);
+      if (!(key in d)) continue;
+      if (input.type === 'checkbox') input.checked = !!d[key];
+      else input.value = String(d[key]);
+    }
+  }
+}
+
+// ------------------------------------------------------------------- demo
+
+const DEMO_FIELDS = [
+  ['#sim-misalignment', 'misalignment_deg'],
+  ['#sim-noise', 'mag_noise_ut'],
+  ['#sim-hard-iron', 'hard_iron_ut'],
+  ['#sim-gain', 'gain_error_pct'],
+  ['#sim-poses', 'poses'],
+  ['#sim-seed', 'seed'],
+  ['#sim-speed', 'speed'],
+  ['#sim-iron', 'iron'],
+  ['#sim-yaw', 'yaw_only'],
+  ['#sim-auto', 'auto'],
+];
+
+function readDemoForm() {
+  const d = {};
+  for (const [id, key] of DEMO_FIELDS) {
+    const input = $(id);
+    d[key] = input.type === 'checkbox' ? input.checked : Number(input.value);
+  }
+  settings.demo = d;
+  return d;
+}
+
+/** SimConfig options (docs/simulator.md) and the playback speed from the form. */
+function simOptions() {
+  const d = readDemoForm();
+  const finite = (x, dflt) => (Number.isFinite(x) ? x : dflt);
+  const options = {
+    seed: Math.max(0, Math.round(finite(d.seed, 1))),
+    poses: Math.max(1, Math.round(finite(d.poses, 13))),
+    misalignment_deg: finite(d.misalignment_deg, 8),
+    mag_noise_ut: finite(d.mag_noise_ut, 0.3),
+    hard_iron_ut: finite(d.hard_iron_ut, 15),
+    gain_error: finite(d.gain_error_pct, 5) / 100,
+    iron: d.iron,
+    motion: d.yaw_only ? 'yaw_only' : 'random',
+  };
+  let speed = finite(d.speed, 1);
+  if (d.auto) {
+    Object.assign(options, { poses: 13, hold_s: 3, move_s: 1 });
+    speed = 2;
+  }
+  return { options, speed, auto: d.auto };
+}
+
+let demoAuto = false;
+
+async function toggleDemo() {
+  if (!demo) {
+    message('engine not available: Simulator', 'error');
+    return;
+  }
+  if (demo.running) {
+    demo.stop();
+    return;
+  }
+  if (needsNewSession('demo')) {
+    const ok = await confirmNew(`The demo rod starts a new session. The current one (${sessionSummary()}) will be cleared; save what you need first.`);
+    if (!ok) return;
+    newSession();
+  }
+  if (link?.connected) await link.disconnect();
+  const { options, speed, auto } = simOptions();
+  demoAuto = auto;
+  settings.source = 'demo';
+  if (demo.resumable) {
+    demo.setSpeed(speed);
+    demo.resume();
+    return;
+  }
+  try {
+    demo.start(options, speed);
+  } catch (e) {
+    message(`The demo rod did not start: ${errorText(e)}`, 'error');
+  }
+}
+
+function onDemoState(state, detail) {
+  const btn = $('#demo');
+  btn.setAttribute('aria-pressed', state === 'running' ? 'true' : 'false');
+  if (state === 'running') {
+    setConnection('demo', 'demo rod running');
+    message('Demo rod running: a simulated rod turns through its poses and holds each still. Press Demo rod again to pause.');
+    requestFrame();
+  } else if (state === 'paused') {
+    setConnection('demo-paused', 'demo rod paused');
+    message('Demo rod paused. Press Demo rod to go on.');
+  } else if (state === 'done') {
+    // The simulated stream has ended: flush its last still run into a pose.
+    call('finish');
+    requestFrame();
+    setConnection('demo-done', 'demo rod finished');
+    const n = value('stats')?.poses ?? 0;
+    message(`The demo rod has held all its poses: ${poseWord(n)} found. The results below are from them.`);
+    saveSoon();
+    scheduleReport();
+    if (demoAuto) $('#results').scrollIntoView({ behavior: 'smooth', block: 'start' });
+  } else if (state === 'error') {
+    setConnection('error', 'demo rod stopped');
+    message(`The demo rod stopped: ${detail}`, 'error');
+  }
+  updateControls();
+}
+
+// ------------------------------------------------------------------ serial
+
+function setConnection(state, text) {
+  const box = $('#connection-box');
+  box.dataset.state = state;
+  const c = $('#connection');
+  c.dataset.state = state;
+  setText(c, text);
+}
+
+function onSerialState(state, detail) {
+  const baud = settings.baud;
+  switch (state) {
+    case 'connecting':
+      setConnection('connecting', 'connecting…');
+      message(detail);
+      break;
+    case 'connected':
+      settings.source = 'serial';
+      setConnection('connected', `connected · ${baud} baud`);
+      message(`${detail} Hold the rod still in a direction for a few seconds to take a pose.`);
+      requestFrame();
+      break;
+    case 'disconnected':
+      endOfStream(false);
+      setConnection('disconnected', 'disconnected');
+      message(detail, 'warn');
+      saveSoon();
+      break;
+    case 'closed':
+      endOfStream(true);
+      setConnection('idle', 'not connected');
+      message(detail);
+      saveSoon();
+      break;
+    case 'idle':
+      message(detail);
+      break;
+    case 'error':
+      setConnection('error', 'not connected');
+      message(detail, 'error');
+      break;
+    default:
+      break;
+  }
+  updateControls();
+}
+
+function onStreamError(name, text) {
+  streamErrors++;
+  message(`Stream error on the port (${name}${text ? `: ${text}` : ''}); reading goes on. Stream errors so far: ${streamErrors}.`, 'warn');
+}
+
+async function connect() {
+  if (!link) return;
+  if (needsNewSession('serial')) {
+    const ok = await confirmNew(`Connecting the rod starts a new session. The current one (${sessionSummary()}) will be cleared; save what you need first.`);
+    if (!ok) return;
+    newSession();
+  }
+  demo?.stop();
+  settings.baud = Number($('#baud').value) || 115200;
+  await link.connect(settings.baud);
+}
+
+// ---------------------------------------------------------------- controls
+
+function updateControls() {
+  const serial = !!link;
+  $('#connect').disabled = !serial || link.connected;
+  $('#disconnect').disabled = !serial || !link.connected;
+  $('#baud').disabled = serial && link.connected;
+}
+
+async function onImport(event) {
+  const input = event.target;
+  const file = input.files?.[0];
+  input.value = '';
+  if (!file || !engine) return;
+  if (file.size > MAX_IMPORT_BYTES) {
+    message(`${file.name} is ${fmtBytes(file.size)}; recordings over 2 GB are not imported in the page (use "rodcal solve" on the command line).`, 'error');
+    return;
+  }
+  if (needsNewSession('import')) {
+    const ok = await confirmNew(`Importing ${file.name} starts a new session. The current one (${sessionSummary()}) will be cleared; save what you need first.`);
+    if (!ok) return;
+    newSession();
+  }
+  demo?.stop();
+  if (link?.connected) await link.disconnect();
+  settings.source = 'import';
+  const box = $('#import-progress');
+  const bar = $('#import-bar');
+  setText($('#import-name'), file.name);
+  bar.value = 0;
+  box.hidden = false;
+  importAbort = new AbortController();
+  const signal = importAbort.signal;
+  setConnection('importing', 'importing a recording');
+  message(`Importing ${file.name} (${fmtBytes(file.size)})…`);
+  requestFrame();
+  try {
+    await importFile(file, {
+      onChunk: ingest,
+      signal,
+      onProgress: (done, total) => {
+        const f = total > 0 ? done / total : 1;
+        bar.value = f;
+        setText($('#import-pct'), `${Math.floor(f * 100)} %`);
+      },
+    });
+    if (signal.aborted) {
+      message(`Import of ${file.name} cancelled.`, 'warn');
+    } else {
+      call('finish');
+      const s = value('stats');
+      const capNote = recording.capped ? ` Save recording keeps only the first ${fmtBytes(recording.cap)} of it (the file itself is the full recording).` : '';
+      message(`Imported ${file.name}: ${fmtInt(s?.lines)} lines (${fmtInt(s?.rejected_lines)} rejected), ${poseWord(s?.poses ?? 0)}.${capNote}`);
+      $('#message').dataset.imported = file.name;
+    }
+  } catch (e) {
+    message(`Could not import ${file.name}: ${errorText(e)}`, 'error');
+  } finally {
+    if (importAbort?.signal === signal) importAbort = null;
+    box.hidden = true;
+    setConnection('idle', 'not connected');
+    shownPoseCount = -1;
+    requestFrame();
+    saveSoon();
+  }
+}
+
+function exportWith(name, method, type) {
+  if ((value('stats')?.poses ?? 0) === 0) {
+    message('Nothing to export yet: the session has no poses.', 'warn');
+    return;
+  }
+  const r = call(method, settings.reference);
+  if (!r.ok) {
+    message(r.missing ? `engine not available: Engine.${method}` : `Export failed: ${errorText(r.error)}`, 'error');
+    return;
+  }
+  download(name, r.value, type);
+  message(`Saved ${name}.`);
+}
+
+function saveRecording() {
+  if (recording.length === 0) {
+    message('Nothing received yet: the recording is empty.', 'warn');
+    return;
+  }
+  const name = `rodcal-recording-${stamp()}.csv`;
+  download(name, recording.toBlob('text/csv'));
+  message(
+    recording.capped
+      ? `Saved ${name}: the first ${fmtBytes(recording.length)} (the page keeps at most ${fmtBytes(recording.cap)}; ${fmtBytes(recording.dropped)} more arrived).`
+      : `Saved ${name} (${fmtBytes(recording.length)}). Reproduce it with: rodcal solve ${name}`,
+  );
+}
+
+function capturePose() {
+  const r = call('capturePose');
+  if (!r.ok) {
+    message(r.missing ? 'engine not available: Engine.capturePose' : `No pose captured: ${errorText(r.error)}`, 'warn');
+    return;
+  }
+  message(`Pose captured.`);
+  refreshPoses();
+  refreshCoverage();
+  scheduleReport();
+  saveSoon();
+}
+
+function wire() {
+  $('#connect').addEventListener('click', connect);
+  $('#disconnect').addEventListener('click', () => link?.disconnect());
+  $('#baud').addEventListener('change', () => {
+    settings.baud = Number($('#baud').value) || 115200;
+  });
+  $('#demo').addEventListener('click', toggleDemo);
+  $('#sim-speed').addEventListener('change', () => {
+    const { speed } = simOptions();
+    demo?.setSpeed(speed);
+  });
+  $('#import').addEventListener('change', onImport);
+  $('#import-cancel').addEventListener('click', () => importAbort?.abort());
+  $('#save-recording').addEventListener('click', saveRecording);
+  $('#capture').addEventListener('click', capturePose);
+  $('#new-session').addEventListener('click', async () => {
+    if (!isEmpty()) {
+      const ok = await confirmNew(`Clear this session (${sessionSummary()})? Save the recording or the report first if you need them.`);
+      if (!ok) return;
+    }
+    newSession();
+    message('New session.');
+  });
+  $('#export-report').addEventListener('click', () => exportWith('rodcal-report.json', 'reportJson', 'application/json'));
+  $('#export-csv').addEventListener('click', () => exportWith('rodcal-report.csv', 'exportCsv', 'text/csv'));
+  $('#export-header').addEventListener('click', () => exportWith('rodcal_calibration.h', 'exportCHeader', 'text/x-c'));
+  $('#paper').addEventListener('click', showPaper);
+  $('#reference').addEventListener('change', () => {
+    settings.reference = Number($('#reference').value) || 0;
+    refreshCoverage();
+    lastReportAt = -Infinity;
+    scheduleReport();
+    saveSoon();
+  });
+  $('#results-body').addEventListener('toggle', (e) => {
+    const key = e.target?.dataset?.openKey;
+    if (!key) return;
+    if (e.target.open) openDetails.add(key);
+    else openDetails.delete(key);
+  }, true);
+  document.addEventListener('visibilitychange', () => {
+    if (document.visibilityState === 'hidden' && !importAbort) saveNow();
+  });
+}
+
+// ------------------------------------------------------------------ start
+
+function registerServiceWorker() {
+  const state = $('#offline-state');
+  if (location.protocol === 'file:') {
+    setText(state, 'Single-file page: works from disk with no server and no network.');
+    return;
+  }
+  if (!/^https?:$/.test(location.protocol) || !('serviceWorker' in navigator)) return;
+  navigator.serviceWorker
+    .register('sw.js')
+    .then(() => navigator.serviceWorker.ready)
+    .then(() => setText(state, 'Works offline: the page is stored in this browser.'))
+    .catch((e) => console.warn('rodcal: no offline support', e));
+}
+
+function fatal(text) {
+  const m = $('#message');
+  m.dataset.level = 'error';
+  setText(m, text);
+  document.documentElement.dataset.ready = 'error';
+}
+
+async function main() {
+  try {
+    await init(wasmSource());
+  } catch (e) {
+    fatal(`The calibration engine (wasm) could not be loaded: ${errorText(e)}`);
+    return;
+  }
+  setText($('#version'), typeof rodcal.version === 'function' ? rodcal.version() : '?');
+
+  liveView = new LiveView($('#sensor-grid'), $('#counters'));
+  plot = new LivePlot($('#plot'));
+  sphere = new CoverageSphere($('#sphere'));
+
+  if (typeof rodcal.Engine === 'function') {
+    Engine = rodcal.Engine;
+    engine = new Engine();
+  } else {
+    noteMissing('Engine');
+  }
+  if (typeof rodcal.Simulator === 'function') {
+    demo = new DemoRod(rodcal.Simulator, { onBytes: ingest, onState: onDemoState });
+  } else {
+    noteMissing('Simulator');
+    $('#demo').disabled = true;
+  }
+  if (typeof rodcal.paperExample !== 'function') {
+    noteMissing('paperExample');
+    $('#paper').disabled = true;
+  }
+
+  const why = serialUnavailableReason();
+  if (why) {
+    const b = $('#serial-unavailable');
+    b.hidden = false;
+    setText(b, why);
+    setConnection('unavailable', 'Web Serial unavailable');
+  } else if (engine) {
+    link = new SerialLink({ onBytes: ingest, onState: onSerialState, onStreamError });
+  }
+  if (!engine) {
+    for (const id of ['#connect', '#demo', '#capture', '#export-report', '#export-csv', '#export-header', '#save-recording', '#new-session']) $(id).disabled = true;
+    $('#import').disabled = true;
+  }
+
+  wire();
+  updateControls();
+  if (engine) await restore();
+  readDemoFormDefaults();
+  refreshPoses();
+  refreshCoverage();
+  computeReport();
+  bytesSinceFrame = 1; // draw the restored state once
+  requestFrame();
+
+  document.documentElement.dataset.ready = '1';
+  performance.mark('rodcal-ready');
+  registerServiceWorker();
+}
+
+function readDemoFormDefaults() {
+  if (!settings.demo) readDemoForm();
+}
+
+window.addEventListener('unhandledrejection', (e) => {
+  message(`Unexpected error: ${errorText(e.reason)}`, 'error');
+});
+
+main();

@@ -1,0 +1,63 @@
+// A canvas that redraws at most once per animation frame, sized to its CSS box
+// times devicePixelRatio (tracked, so it stays sharp when zoomed or moved to
+// another screen).
+
+export class Surface {
+  /** `draw(ctx, width, height)` paints in CSS pixels. */
+  constructor(canvas, draw) {
+    this.canvas = canvas;
+    this.drawFn = draw;
+    this.ctx = canvas.getContext('2d');
+    this.pending = false;
+    this.dpr = 0;
+    new ResizeObserver(() => this.request()).observe(canvas);
+    this.#watchDpr();
+  }
+
+  #watchDpr() {
+    const dpr = window.devicePixelRatio || 1;
+    const mq = window.matchMedia(`(resolution: ${dpr}dppx)`);
+    mq.addEventListener(
+      'change',
+      () => {
+        this.#watchDpr();
+        this.request();
+      },
+      { once: true },
+    );
+  }
+
+  request() {
+    if (this.pending) return;
+    this.pending = true;
+    requestAnimationFrame(() => {
+      this.pending = false;
+      this.paint();
+    });
+  }
+
+  paint() {
+    const { canvas, ctx } = this;
+    const dpr = window.devicePixelRatio || 1;
+    const w = canvas.clientWidth;
+    const h = canvas.clientHeight;
+    if (w === 0 || h === 0) return;
+    const pw = Math.round(w * dpr);
+    const ph = Math.round(h * dpr);
+    if (canvas.width !== pw || canvas.height !== ph) {
+      canvas.width = pw;
+      canvas.height = ph;
+    }
+    ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+    ctx.clearRect(0, 0, w, h);
+    this.drawFn(ctx, w, h);
+  }
+}
+
+/** Read CSS custom properties (colours) from an element, for canvas drawing. */
+export function cssVars(node, names) {
+  const style = getComputedStyle(node);
+  const out = {};
+  for (const n of names) out[n] = style.getPropertyValue(`--${n}`).trim() || '#888';
+  return out;
+}

@@ -1,0 +1,123 @@
+// The live view: six sensor cards from engine.live(), and the stream counters
+// from engine.stats() (rates are differences of the engine's counters over
+// the last second, the only arithmetic done here).
+
+import { el, setText, fmt, fmtInt, fmtBytes, humanize, DASH } from './dom.js';
+
+export const SENSORS = 6;
+
+const STATUS_TEXT = {
+  ok: 'ok',
+  missing: 'missing',
+  dead: 'dead',
+  saturated: 'saturated',
+};
+
+export class LiveView {
+  /**
+   * `grid`: container for the sensor cards; `counters`: the element holding
+   * the [data-testid] counter outputs.
+   */
+  constructor(grid, counters) {
+    this.counters = counters;
+    this.history = [];
+    this.lastRateAt = 0;
+    this.cards = [];
+    for (let k = 0; k < SENSORS; k++) {
+      const status = el('span', { class: 'status status-missing', 'data-testid': `status-${k}`, text: 'missing' });
+      const still = el('span', { class: 'still-dot', 'aria-hidden': 'true' });
+      const stillText = el('span', { class: 'still-text', 'data-testid': `still-${k}`, text: DASH });
+      const field = el('output', { 'data-testid': `field-${k}`, text: DASH });
+      const tilt = el('output', { 'data-testid': `tilt-${k}`, text: DASH });
+      const rate = el('output', { 'data-testid': `rate-${k}`, text: DASH });
+      const samples = el('output', { 'data-testid': `samples-${k}`, text: '0' });
+      const card = el(
+        'article',
+        { class: 'sensor-card', 'data-testid': `sensor-card-${k}`, 'aria-label': `Sensor ${k}` },
+        el('header', {}, el('span', { class: `swatch swatch-${k}`, 'aria-hidden': 'true' }), el('h3', { text: `Sensor ${k}` }), status),
+        el(
+          'dl',
+          { class: 'readings' },
+          el('div', {}, el('dt', { text: 'field' }), el('dd', {}, field, el('span', { class: 'unit', text: ' µT' }))),
+          el('div', {}, el('dt', { text: 'tilt' }), el('dd', {}, tilt, el('span', { class: 'unit', text: ' °' }))),
+          el('div', {}, el('dt', { text: 'rate' }), el('dd', {}, rate, el('span', { class: 'unit', text: ' °/s' }))),
+          el('div', {}, el('dt', { text: 'samples' }), el('dd', {}, samples)),
+        ),
+        el('p', { class: 'still' }, still, stillText),
+      );
+      grid.appendChild(card);
+      this.cards.push({ card, status, still, stillText, field, tilt, rate, samples });
+    }
+  }
+
+  reset() {
+    this.history = [];
+    this.lastRateAt = 0;
+  }
+
+  /** `stats` from engine.stats(), `live` from engine.live() (either may be null). */
+  update(stats, live, now = performance.now()) {
+    const q = (id) => this.counters.querySelector(`[data-testid="${id}"]`);
+    if (stats) {
+      setText(q('bytes'), fmtBytes(stats.bytes));
+      setText(q('lines'), fmtInt(stats.lines));
+      setText(q('rejected'), fmtInt(stats.rejected_lines));
+      setText(q('format'), stats.format ? humanize(stats.format) : DASH);
+      this.#reasons(q('rejected-reasons'), stats.rejected_by_reason);
+      this.#rates(stats, now, q('bytes-per-s'), q('lines-per-s'));
+      const per = stats.samples_per_sensor ?? [];
+      this.cards.forEach((c, k) => setText(c.samples, fmtInt(per[k] ?? 0)));
+    }
+    const sensors = live?.sensors ?? [];
+    this.cards.forEach((c, k) => {
+      const s = sensors.find((x) => x?.sensor === k) ?? sensors[k] ?? null;
+      const status = s?.status ?? 'missing';
+      setText(c.status, STATUS_TEXT[status] ?? humanize(status));
+      const cls = `status status-${STATUS_TEXT[status] ? status : 'other'}`;
+      if (c.status.className !== cls) c.status.className = cls;
+      c.card.dataset.status = status;
+      setText(c.field, fmt(s?.field_ut, 1));
+      setText(c.tilt, fmt(s?.tilt_deg, 1));
+      setText(c.rate, fmt(s?.rate_dps, 1));
+      const still = s?.still === true;
+      const seen = s?.seen !== false && s != null && status !== 'missing';
+      setText(c.stillText, !seen ? 'no data' : still ? 'still' : 'moving');
+      c.still.className = `still-dot ${!seen ? 'none' : still ? 'on' : 'off'}`;
+    });
+  }
+
+  /** Show zero rates once the source has stopped. */
+  idle() {
+    this.history = [];
+    for (const [id, zero] of [['bytes-per-s', '0 B'], ['lines-per-s', '0']]) {
+      const n = this.counters.querySelector(`[data-testid="${id}"]`);
+      if (n) setText(n, zero);
+    }
+  }
+
+  #rates(stats, now, bytesOut, linesOut) {
+    const h = this.history;
+    h.push({ now, bytes: stats.bytes ?? 0, lines: stats.lines ?? 0 });
+    while (h.length > 2 && now - h[1].now > 1000) h.shift();
+    if (now - this.lastRateAt < 250) return;
+    this.lastRateAt = now;
+    const a = h[0];
+    const b = h[h.length - 1];
+    const dt = (b.now - a.now) / 1000;
+    if (dt <= 0.05) return;
+    setText(bytesOut, fmtBytes((b.bytes - a.bytes) / dt));
+    setText(linesOut, fmtInt((b.lines - a.lines) / dt));
+  }
+
+  #reasons(list, byReason) {
+    const entries = Object.entries(byReason ?? {}).filter(([, n]) => n > 0);
+    const key = entries.map(([r, n]) => `${r}:${n}`).join(',');
+    if (list.dataset.key === key) return;
+    list.dataset.key = key;
+    list.replaceChildren(
+      ...(entries.length
+        ? entries.map(([r, n]) => el('li', { 'data-reason': r }, el('span', { text: humanize(r) }), el('span', { class: 'num', text: fmtInt(n) })))
+        : [el('li', { class: 'muted', text: 'none' })]),
+    );
+  }
+}
