@@ -109,9 +109,10 @@ const TRACE_LEN: usize = 600;
 /// its memory flat on an endless stream and counts what it did not keep.
 pub const MAX_POSES: usize = 1000;
 
-/// The whole state of a session that survives a reload.
+/// The whole state of a session that survives a reload: what
+/// [`Engine::session`] gives and [`Engine::from_session`] takes back.
 #[derive(Debug, Clone, Serialize, Deserialize)]
-struct Session {
+pub struct Session {
     schema: String,
     config: EngineConfig,
     poses: Vec<Pose>,
@@ -451,7 +452,7 @@ impl Engine {
             rejected_by_reason: p
                 .rejected_by_reason
                 .iter()
-                .map(|(k, v)| (serde_json::to_value(k).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default(), *v))
+                .map(|(k, v)| (k.as_str().to_string(), *v))
                 .collect(),
             format: self.parser.format().or(self.base_format),
             poses: self.poses.len(),
@@ -617,8 +618,21 @@ impl Engine {
     }
 
     /// The session as JSON text (poses, thinned motion data, counters).
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn session_json(&self) -> String {
-        let s = Session {
+        serde_json::to_string(&self.session()).unwrap_or_default()
+    }
+
+    /// A new engine from [`Engine::session_json`] text.
+    #[cfg(not(target_arch = "wasm32"))]
+    pub fn restore(json: &str) -> Result<Engine> {
+        let s: Session = serde_json::from_str(json).map_err(|e| Error::new(ErrorKind::BadSession, e.to_string()))?;
+        Engine::from_session(s)
+    }
+
+    /// The session state (poses, thinned motion data, counters).
+    pub fn session(&self) -> Session {
+        Session {
             schema: SESSION_SCHEMA.into(),
             config: self.cfg,
             poses: self.poses.clone(),
@@ -631,13 +645,11 @@ impl Engine {
             stats: self.parse_stats(),
             format: self.parser.format().or(self.base_format),
             cycles: self.n_cycles,
-        };
-        serde_json::to_string(&s).unwrap_or_default()
+        }
     }
 
-    /// A new engine from [`Engine::session_json`] text.
-    pub fn restore(json: &str) -> Result<Engine> {
-        let s: Session = serde_json::from_str(json).map_err(|e| Error::new(ErrorKind::BadSession, e.to_string()))?;
+    /// A new engine from a [`Session`]; fails on a damaged one.
+    pub fn from_session(s: Session) -> Result<Engine> {
         if s.schema != SESSION_SCHEMA {
             return Err(Error::new(ErrorKind::BadSession, format!("unknown session schema {:?}", s.schema)));
         }

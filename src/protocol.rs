@@ -101,6 +101,24 @@ pub enum RejectReason {
     CutOff,
 }
 
+impl RejectReason {
+    /// The reason's name as in reports (`input.rejected_by_reason` keys).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            RejectReason::TooFewFields => "too_few_fields",
+            RejectReason::TooManyFields => "too_many_fields",
+            RejectReason::NotANumber => "not_a_number",
+            RejectReason::NotFinite => "not_finite",
+            RejectReason::SensorOutOfRange => "sensor_out_of_range",
+            RejectReason::NotText => "not_text",
+            RejectReason::LineTooLong => "line_too_long",
+            RejectReason::BadHeader => "bad_header",
+            RejectReason::WrongFormat => "wrong_format",
+            RejectReason::CutOff => "cut_off",
+        }
+    }
+}
+
 /// Parser settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ParserConfig {

@@ -253,6 +253,9 @@ pub struct Warning {
 }
 
 impl Report {
+    /// Pretty JSON text (native; the wasm module builds the same document
+    /// with the browser's JSON).
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
     }
@@ -488,7 +491,7 @@ pub mod text {
                     .input
                     .rejected_by_reason
                     .iter()
-                    .map(|(k, n)| format!("{n} {}", serde_json::to_value(k).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default()))
+                    .map(|(k, n)| format!("{n} {}", k.as_str()))
                     .collect();
                 format!(" ({})", v.join(", "))
             }

@@ -16,6 +16,15 @@ fn to_js<T: Serialize + ?Sized>(v: &T) -> Result<JsValue, JsError> {
     v.serialize(&ser).map_err(|e| JsError::new(&e.to_string()))
 }
 
+fn json_text(v: &JsValue, pretty: bool) -> Result<String, JsError> {
+    let text = if pretty {
+        js_sys::JSON::stringify_with_replacer_and_space(v, &JsValue::NULL, &JsValue::from(2))
+    } else {
+        js_sys::JSON::stringify(v)
+    };
+    text.ok().and_then(|s| s.as_string()).ok_or_else(|| JsError::new("cannot write JSON"))
+}
+
 fn err(e: crate::Error) -> JsError {
     JsError::new(&e.to_string())
 }
@@ -97,9 +106,12 @@ impl WasmEngine {
         to_js(&self.inner.report(reference).map_err(err)?)
     }
 
+    /// The report as pretty JSON text: the same document `rodcal solve
+    /// --json` prints (the browser's JSON writes `1` where serde writes `1.0`).
     #[wasm_bindgen(js_name = reportJson)]
     pub fn report_json(&self, reference: usize) -> Result<String, JsError> {
-        Ok(self.inner.report(reference).map_err(err)?.to_json())
+        let v = to_js(&self.inner.report(reference).map_err(err)?)?;
+        json_text(&v, true)
     }
 
     #[wasm_bindgen(js_name = exportCsv)]
@@ -122,12 +134,18 @@ impl WasmEngine {
         to_js(&self.inner.coverage(reference))
     }
 
-    pub fn session(&self) -> String {
-        self.inner.session_json()
+    /// The session as JSON text, for IndexedDB.
+    pub fn session(&self) -> Result<String, JsError> {
+        let v = to_js(&self.inner.session())?;
+        json_text(&v, false)
     }
 
+    /// A new engine from `session()` text; throws on damaged text.
     pub fn restore(json: &str) -> Result<WasmEngine, JsError> {
-        Ok(WasmEngine { inner: Engine::restore(json).map_err(err)? })
+        let v = js_sys::JSON::parse(json).map_err(|_| JsError::new("bad session: not JSON"))?;
+        let s: crate::engine::Session =
+            serde_wasm_bindgen::from_value(v).map_err(|e| JsError::new(&format!("bad session: {e}")))?;
+        Ok(WasmEngine { inner: Engine::from_session(s).map_err(err)? })
     }
 }
 

@@ -110,7 +110,7 @@ fn capture_remove_and_restore_a_session() {
     e.finish();
     let n = Array::from(&e.poses().map_err(JsValue::from).expect("poses")).length();
     assert_eq!(n, 2);
-    let saved = e.session();
+    let saved = e.session().map_err(JsValue::from).expect("session");
     let back = WasmEngine::restore(&saved).map_err(JsValue::from).expect("restored");
     assert_eq!(Array::from(&back.poses().map_err(JsValue::from).expect("poses")).length(), n);
     assert!(WasmEngine::restore("not json").is_err());
