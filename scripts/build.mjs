@@ -203,6 +203,22 @@ async function buildDist() {
     fs.copyFileSync(f, to);
   }
 
+  // Minify the site's scripts and styles (www/ stays readable source): the
+  // page's transfer size counts.
+  const esbuild = await import('esbuild').catch(() => fail('npm package esbuild is missing (run `make setup`)'));
+  let before = 0;
+  let after = 0;
+  for (const f of walk(DIST)) {
+    const ext = path.extname(f);
+    if (ext !== '.js' && ext !== '.css') continue;
+    const code = fs.readFileSync(f, 'utf8');
+    const out = esbuild.transformSync(code, { loader: ext.slice(1), minify: true, target: 'es2022', legalComments: 'none' }).code;
+    before += code.length;
+    after += out.length;
+    fs.writeFileSync(f, out);
+  }
+  log(`dist/: scripts and styles minified, ${kib(before)} -> ${kib(after)}`);
+
   // The site's CSP goes into dist/index.html. www/index.html may state it too
   // (for a development server on www/), but then it must be the same policy
   // that scripts/serve.mjs sends, or the two would silently differ.

@@ -90,7 +90,8 @@ impl Thinned {
             e.0[i] += v[i];
         }
         e.1 += 1;
-        while self.cells.len() > self.max_voxels {
+        // At least 16, as `new` makes it: a restored session may say 0.
+        while self.cells.len() > self.max_voxels.max(16) {
             self.coarsen();
         }
     }

@@ -253,9 +253,7 @@ pub struct Warning {
 }
 
 impl Report {
-    /// Pretty JSON text (native; the wasm module builds the same document
-    /// with the browser's JSON).
-    #[cfg(not(target_arch = "wasm32"))]
+    /// Pretty JSON text.
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
     }

@@ -10,19 +10,12 @@ use wasm_bindgen::prelude::*;
 use crate::engine::{Engine, EngineConfig};
 use crate::sim::{SimConfig, Simulator};
 
+/// Rust value → JS object. Written as JSON text by serde_json and read by
+/// the browser's JSON.parse: smaller and faster than building the object
+/// field by field across the boundary.
 fn to_js<T: Serialize + ?Sized>(v: &T) -> Result<JsValue, JsError> {
-    // Maps as plain objects, so `stats().rejected_by_reason.not_a_number` works.
-    let ser = serde_wasm_bindgen::Serializer::new().serialize_maps_as_objects(true);
-    v.serialize(&ser).map_err(|e| JsError::new(&e.to_string()))
-}
-
-fn json_text(v: &JsValue, pretty: bool) -> Result<String, JsError> {
-    let text = if pretty {
-        js_sys::JSON::stringify_with_replacer_and_space(v, &JsValue::NULL, &JsValue::from(2))
-    } else {
-        js_sys::JSON::stringify(v)
-    };
-    text.ok().and_then(|s| s.as_string()).ok_or_else(|| JsError::new("cannot write JSON"))
+    let text = serde_json::to_string(v).map_err(|e| JsError::new(&e.to_string()))?;
+    js_sys::JSON::parse(&text).map_err(|_| JsError::new("cannot read JSON"))
 }
 
 fn err(e: crate::Error) -> JsError {
@@ -106,12 +99,11 @@ impl WasmEngine {
         to_js(&self.inner.report(reference).map_err(err)?)
     }
 
-    /// The report as pretty JSON text: the same document `rodcal solve
-    /// --json` prints (the browser's JSON writes `1` where serde writes `1.0`).
+    /// The report as pretty JSON text, byte for byte what `rodcal solve
+    /// --json` prints for the same data.
     #[wasm_bindgen(js_name = reportJson)]
     pub fn report_json(&self, reference: usize) -> Result<String, JsError> {
-        let v = to_js(&self.inner.report(reference).map_err(err)?)?;
-        json_text(&v, true)
+        Ok(self.inner.report(reference).map_err(err)?.to_json())
     }
 
     #[wasm_bindgen(js_name = exportCsv)]
@@ -136,8 +128,7 @@ impl WasmEngine {
 
     /// The session as JSON text, for IndexedDB.
     pub fn session(&self) -> Result<String, JsError> {
-        let v = to_js(&self.inner.session())?;
-        json_text(&v, false)
+        serde_json::to_string(&self.inner.session()).map_err(|e| JsError::new(&e.to_string()))
     }
 
     /// A new engine from `session()` text; throws on damaged text.

@@ -418,7 +418,6 @@ fn levenberg_marquardt(
             if cc.is_finite() && cc <= cost_now {
                 let rel = (cost_now - cc) / cost_now.max(1e-300);
                 p = cand;
-                cost_now = cc;
                 lambda = (lambda / 10.0).max(1e-12);
                 improved = true;
                 if rel < 1e-14 || delta.norm() < 1e-13 * p.norm().max(1.0) {
