@@ -49,7 +49,43 @@ pub struct Inputs<'a> {
     /// Per sensor: magnetometer, accelerometer, gyroscope health.
     pub health: &'a [[Health; 3]],
     pub input: InputSummary,
+    /// Magnetometer fits of the motion points already made (by sensor);
+    /// `None` entries are fitted here.
+    pub mag_fits: &'a [Option<Result<MagFit>>],
 }
+
+/// A magnetometer's ellipsoid fit and its figures: the costly part of the
+/// analysis, which the engine may keep between reports.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MagFit {
+    pub fit: EllipsoidFit,
+    pub quality: ellipsoid::Quality,
+    /// Outliers among all the points.
+    pub outliers: usize,
+    /// Points judged (all voxels, or the pose means).
+    pub points: usize,
+    /// "motion" or "poses".
+    pub source: &'static str,
+}
+
+/// Voxel-thinned motion points needed before the fit uses them rather than
+/// the pose means.
+pub const MIN_MOTION_POINTS: usize = 50;
+
+/// Fits a magnetometer's ellipsoid on an even subsample of `pts` (the
+/// voxels already spread the directions evenly) and judges coverage and
+/// outliers on them all.
+pub fn fit_magnetometer(pts: &[Vector3<f64>], source: &'static str, cfg: &SolveConfig) -> Result<MagFit> {
+    let step = pts.len().div_ceil(MAX_FIT_POINTS).max(1);
+    let fit_pts: Vec<Vector3<f64>> = pts.iter().step_by(step).copied().collect();
+    let fit = ellipsoid::fit(&fit_pts, None, Model::Ellipsoid, &cfg.ellipsoid)?;
+    let (quality, outliers) = ellipsoid::quality_on(&fit, pts, &cfg.ellipsoid);
+    Ok(MagFit { fit, quality, outliers, points: pts.len(), source })
+}
+
+/// Most points an ellipsoid is fitted on; more only cost time (the
+/// magnetometer's voxel-thinned motion points are subsampled evenly).
+const MAX_FIT_POINTS: usize = 600;
 
 /// Lengths no healthy reading reaches: 200 µT (Earth's field ≤ 66 µT),
 /// 4 g at rest, 2000 deg/s.
@@ -285,14 +321,15 @@ pub fn analyse(inp: &Inputs, reference: usize, cfg: &SolveConfig) -> Result<Repo
         let pose_gyr: Vec<Vector3<f64>> = inp.poses.iter().filter_map(|p| p.sensor(s)?.gyro.map(v3)).collect();
 
         let mag = if usable[s][0] {
-            let thin = inp.mag_thin.get(s).filter(|t| t.len() >= 50);
-            let (pts, source) = match thin {
-                Some(t) => (t.points(), "motion"),
-                None => (pose_mag.clone(), "poses"),
+            let fitted = match inp.mag_fits.get(s).and_then(|f| f.as_ref()) {
+                Some(cached) => cached.clone(),
+                None => match inp.mag_thin.get(s).filter(|t| t.len() >= MIN_MOTION_POINTS) {
+                    Some(t) => fit_magnetometer(&t.points(), "motion", cfg),
+                    None => fit_magnetometer(&pose_mag, "poses", cfg),
+                },
             };
-            match ellipsoid::fit(&pts, None, Model::Ellipsoid, &cfg.ellipsoid) {
-                Ok(fit) => {
-                    let q = ellipsoid::quality(&fit, &pts);
+            match fitted {
+                Ok(MagFit { fit, quality: q, outliers, points, source }) => {
                     let m = fit.unit_det_matrix();
                     let rep = MagIntrinsic {
                         offset: arr(&fit.offset),
@@ -304,8 +341,8 @@ pub fn analyse(inp: &Inputs, reference: usize, cfg: &SolveConfig) -> Result<Repo
                         gaps: q.gaps,
                         wobble_pct: q.wobble_pct,
                         fit_error_pct: q.fit_error_pct,
-                        outliers: fit.outliers(),
-                        points: pts.len(),
+                        outliers,
+                        points,
                         source: source.into(),
                         pass: QualityPass {
                             gaps: q.gaps < 15,
@@ -314,15 +351,13 @@ pub fn analyse(inp: &Inputs, reference: usize, cfg: &SolveConfig) -> Result<Repo
                             fit_error: q.fit_error_pct < 5.0,
                         },
                     };
-                    if fit.outliers() > 0 {
+                    if outliers > 0 {
                         warnings.push(warn(
                             "outliers",
                             Some(s),
                             Some(Quantity::Magnetometer),
                             format!(
-                                "{} of {} magnetometer points of sensor {s} were far off the fitted ellipsoid (a magnet or tool passing by?) and were left out.",
-                                fit.outliers(),
-                                pts.len()
+                                "{outliers} of {points} magnetometer points of sensor {s} were far off the fitted ellipsoid (a magnet or tool passing by?) and were left out."
                             ),
                         ));
                     }

@@ -1,11 +1,12 @@
 //! The incremental engine: bytes in (any chunks), poses and the report out
 //! at any moment. The page and `rodcal solve` run this same object.
 
+use std::cell::RefCell;
 use std::collections::{BTreeMap, VecDeque};
 
 use serde::{Deserialize, Serialize};
 
-use crate::analysis::{self, Inputs};
+use crate::analysis::{self, Inputs, MagFit, MIN_MOTION_POINTS};
 use crate::diagnose::{Health, SolveConfig, Status};
 use crate::error::{Error, ErrorKind, Result};
 use crate::motion::{GyroPairs, MotionConfig, Thinned};
@@ -158,6 +159,9 @@ pub struct Engine {
     open_pose: Option<u32>,
     /// Bumped whenever the pose list changes, so the page re-reads only then.
     revision: u64,
+    /// The magnetometers' motion fits of the last report, with the sample
+    /// count they were made at (the ellipsoid fit is the costly part).
+    mag_fit_cache: RefCell<Vec<Option<(u64, Result<MagFit>)>>>,
     /// Stats carried over from a restored session (the parser restarts).
     base_stats: ParseStats,
     base_format: Option<Format>,
@@ -212,6 +216,7 @@ impl Engine {
             poses_not_kept: 0,
             open_pose: None,
             revision: 0,
+            mag_fit_cache: RefCell::new(vec![None; MAX_SENSORS]),
             base_stats: ParseStats::default(),
             base_format: None,
         }
@@ -527,8 +532,37 @@ impl Engine {
         }
     }
 
-    /// The full report against `reference`.
+    /// The full report against `reference`, every fit on all the data.
     pub fn report(&self, reference: usize) -> Result<Report> {
+        self.report_with(reference, 0.0)
+    }
+
+    /// The report for a live view: a magnetometer's motion fit is reused
+    /// until its sensor's samples have grown by `max_stale` (a fraction,
+    /// e.g. 0.05) since it was made, so a re-solve on every new pose stays
+    /// cheap. Exports use [`Engine::report`].
+    pub fn report_live(&self, reference: usize, max_stale: f64) -> Result<Report> {
+        self.report_with(reference, max_stale)
+    }
+
+    fn mag_fits(&self, max_stale: f64) -> Vec<Option<Result<MagFit>>> {
+        let mut cache = self.mag_fit_cache.borrow_mut();
+        (0..MAX_SENSORS)
+            .map(|k| {
+                let t = &self.mag_thin[k];
+                if t.len() < MIN_MOTION_POINTS {
+                    return None;
+                }
+                let fresh = matches!(&cache[k], Some((n, _)) if t.samples >= *n && (t.samples - n) as f64 <= max_stale * *n as f64);
+                if !fresh {
+                    cache[k] = Some((t.samples, analysis::fit_magnetometer(&t.points(), "motion", &self.cfg.solve)));
+                }
+                cache[k].as_ref().map(|(_, r)| r.clone())
+            })
+            .collect()
+    }
+
+    fn report_with(&self, reference: usize, max_stale: f64) -> Result<Report> {
         if reference >= MAX_SENSORS {
             return Err(Error::new(ErrorKind::NoSuchSensor, format!("reference sensor {reference} is not in 0..{MAX_SENSORS}")));
         }
@@ -540,6 +574,7 @@ impl Engine {
             gyro_segments: self.gyro_segments,
             health: &self.health,
             input: self.input_summary(),
+            mag_fits: &self.mag_fits(max_stale),
         };
         let mut r = analysis::analyse(&inputs, reference, &self.cfg.solve)?;
         if self.poses_not_kept > 0 {

@@ -34,7 +34,7 @@ pub struct MotionConfig {
 
 impl Default for MotionConfig {
     fn default() -> Self {
-        MotionConfig { mag_voxel_ut: 1.5, acc_voxel: 0.15, max_voxels: 3000, min_rate_dps: 15.0 }
+        MotionConfig { mag_voxel_ut: 1.5, acc_voxel: 0.15, max_voxels: 2000, min_rate_dps: 15.0 }
     }
 }
 

@@ -22,6 +22,9 @@ fn err(e: crate::Error) -> JsError {
     JsError::new(&e.to_string())
 }
 
+/// How much a magnetometer's data may grow before the live report refits it.
+const LIVE_STALE: f64 = 0.05;
+
 /// The crate version.
 #[wasm_bindgen]
 pub fn version() -> String {
@@ -95,8 +98,10 @@ impl WasmEngine {
         self.inner.remove_pose(id)
     }
 
+    /// The report for the live view: motion fits are refreshed once their
+    /// data grew by 5 % (`reportJson` and the exports are always exact).
     pub fn report(&self, reference: usize) -> Result<JsValue, JsError> {
-        to_js(&self.inner.report(reference).map_err(err)?)
+        to_js(&self.inner.report_live(reference, LIVE_STALE).map_err(err)?)
     }
 
     /// The report as pretty JSON text, byte for byte what `rodcal solve

@@ -277,16 +277,27 @@ fn cost(model: Model, p: &Params, pts: &[Vector3<f64>], w: &[f64], mask: &[bool]
 /// get a unit diagonal so the 9×9 system stays solvable and leaves them at 0.
 fn normal_equations(model: Model, p: &Params, pts: &[Vector3<f64>], w: &[f64], mask: &[bool]) -> (Normal, Params, f64) {
     let (o, wm) = params_to(model, p);
+    let np = model.params();
     let mut jtj = Normal::zeros();
     let mut jtr = Params::zeros();
     let mut sse = 0.0;
     for ((x, &wi), _) in pts.iter().zip(w).zip(mask).filter(|(_, &m)| m) {
         let (r, j) = residual_row(model, &o, &wm, x);
-        jtj += (j * j.transpose()) * wi;
-        jtr += j * (wi * r);
+        // Upper triangle of the active block only; mirrored below.
+        for a in 0..np {
+            let ja = j[a] * wi;
+            jtr[a] += ja * r;
+            for b in a..np {
+                jtj[(a, b)] += ja * j[b];
+            }
+        }
         sse += wi * r * r;
     }
-    let np = model.params();
+    for a in 0..np {
+        for b in 0..a {
+            jtj[(a, b)] = jtj[(b, a)];
+        }
+    }
     let mean_diag = (0..np).map(|c| jtj[(c, c)]).sum::<f64>() / np as f64;
     for c in np..9 {
         jtj[(c, c)] = if mean_diag > 0.0 && mean_diag.is_finite() { mean_diag } else { 1.0 };
@@ -420,7 +431,7 @@ fn levenberg_marquardt(
                 p = cand;
                 lambda = (lambda / 10.0).max(1e-12);
                 improved = true;
-                if rel < 1e-14 || delta.norm() < 1e-13 * p.norm().max(1.0) {
+                if rel < 1e-10 || delta.norm() < 1e-10 * p.norm().max(1.0) {
                     return Ok(p);
                 }
                 break;
@@ -463,6 +474,17 @@ pub fn region(u: &Vector3<f64>) -> usize {
     let ang = u.y.atan2(u.x) + std::f64::consts::PI;
     let sector = ((ang / (2.0 * std::f64::consts::PI) * 10.0).floor() as isize).clamp(0, 9) as usize;
     band * 10 + sector
+}
+
+/// Quality figures of `fit` on any set of points (e.g. all the points when
+/// the fit used a subsample), with the outliers among them found by the
+/// fit's own rule; returns the figures and the outlier count.
+pub fn quality_on(fit: &EllipsoidFit, points: &[Vector3<f64>], cfg: &EllipsoidConfig) -> (Quality, usize) {
+    let r: Vec<f64> = points.iter().map(|x| fit.normalised_length(x) - 1.0).collect();
+    let mask = robust_mask(&r, &vec![true; points.len()], cfg);
+    let outliers = mask.iter().filter(|m| !**m).count();
+    let all = EllipsoidFit { inliers: mask, ..fit.clone() };
+    (quality(&all, points), outliers)
 }
 
 /// Quality figures of `fit` on `points` (inliers only).
