@@ -108,7 +108,7 @@ const TRACE_LEN: usize = 600;
 
 /// Most poses kept. A calibration needs tens; past this the engine keeps
 /// its memory flat on an endless stream and counts what it did not keep.
-pub const MAX_POSES: usize = 1000;
+pub const MAX_POSES: usize = 500;
 
 /// The whole state of a session that survives a reload: what
 /// [`Engine::session`] gives and [`Engine::from_session`] takes back.
@@ -159,6 +159,11 @@ pub struct Engine {
     open_pose: Option<u32>,
     /// Bumped whenever the pose list changes, so the page re-reads only then.
     revision: u64,
+    /// Recent (lines, rejected, not_text) counts per fed chunk, covering at
+    /// least the last [`INPUT_WINDOW_LINES`] lines: the input warning judges
+    /// what arrives now, not the whole session.
+    input_window: VecDeque<(u64, u64, u64)>,
+    input_seen: (u64, u64, u64),
     /// The magnetometers' motion fits of the last report, with the sample
     /// count they were made at (the ellipsoid fit is the costly part).
     mag_fit_cache: RefCell<Vec<Option<(u64, Result<MagFit>)>>>,
@@ -199,11 +204,11 @@ impl Engine {
             records: Vec::new(),
             cycles: CycleBuilder::new(cfg.cycle_tolerance_ms),
             detector: PoseDetector::new(cfg.pose),
-            poses: Vec::new(),
+            poses: Vec::with_capacity(MAX_POSES),
             next_id: 1,
             table: BTreeMap::new(),
             mag_thin: (0..MAX_SENSORS).map(|_| Thinned::new(cfg.motion.mag_voxel_ut, cfg.motion.max_voxels)).collect(),
-            acc_thin: (0..MAX_SENSORS).map(|_| Thinned::new(cfg.motion.acc_voxel, cfg.motion.max_voxels)).collect(),
+            acc_thin: (0..MAX_SENSORS).map(|_| Thinned::new(cfg.motion.acc_voxel, cfg.motion.max_acc_voxels)).collect(),
             gyro: GyroPairs::new(),
             gyro_segments: 0,
             gyro_turning: false,
@@ -217,6 +222,8 @@ impl Engine {
             open_pose: None,
             revision: 0,
             mag_fit_cache: RefCell::new(vec![None; MAX_SENSORS]),
+            input_window: VecDeque::new(),
+            input_seen: (0, 0, 0),
             base_stats: ParseStats::default(),
             base_format: None,
         }
@@ -233,6 +240,40 @@ impl Engine {
         self.parser.feed(bytes, &mut recs);
         self.consume(&recs);
         self.records = recs;
+        self.track_input();
+    }
+
+    fn track_input(&mut self) {
+        let st = self.parser.stats();
+        let not_text = st.rejected_by_reason.get(&crate::protocol::RejectReason::NotText).copied().unwrap_or(0);
+        let now = (st.lines, st.rejected_lines, not_text);
+        let d = (now.0 - self.input_seen.0, now.1 - self.input_seen.1, now.2 - self.input_seen.2);
+        self.input_seen = now;
+        if d.0 == 0 {
+            return;
+        }
+        self.input_window.push_back(d);
+        let mut total: u64 = self.input_window.iter().map(|w| w.0).sum();
+        while let Some(&front) = self.input_window.front() {
+            let excess = total.saturating_sub(INPUT_WINDOW_LINES);
+            if excess == 0 {
+                break;
+            }
+            if excess >= front.0 {
+                total -= front.0;
+                self.input_window.pop_front();
+            } else {
+                // Keep only the newest part of the oldest chunk, in proportion.
+                let keep = front.0 - excess;
+                let scale = |x: u64| x * keep / front.0;
+                self.input_window[0] = (keep, scale(front.1), scale(front.2));
+                break;
+            }
+        }
+    }
+
+    fn recent_input(&self) -> (u64, u64, u64) {
+        self.input_window.iter().fold((0, 0, 0), |a, w| (a.0 + w.0, a.1 + w.1, a.2 + w.2))
     }
 
     /// End of input: parses a last unterminated line and closes the open
@@ -465,7 +506,7 @@ impl Engine {
             pose_target: self.cfg.solve.min_poses,
             pose_revision: self.revision,
             pose_open: matches!(self.open_pose, Some(id) if id != 0),
-            input_warning: input_warning(&p).map(String::from),
+            input_warning: input_warning(self.recent_input()).map(String::from),
             timestamps_synthesized: p.timestamps_synthesized,
             cycles: self.n_cycles,
         }
@@ -603,7 +644,11 @@ impl Engine {
                 });
             }
         }
-        if let Some(msg) = input_warning(&self.parse_stats()) {
+        // The report judges the whole input (it must not depend on how the
+        // bytes were chunked); the live stats judge the recent lines.
+        let p = self.parse_stats();
+        let not_text = p.rejected_by_reason.get(&crate::protocol::RejectReason::NotText).copied().unwrap_or(0);
+        if let Some(msg) = input_warning((p.lines, p.rejected_lines, not_text)) {
             r.warnings.insert(
                 0,
                 crate::report::Warning { code: "input_rejected".into(), sensor: None, quantity: None, message: msg.into() },
@@ -714,15 +759,17 @@ impl Engine {
     }
 }
 
-/// The whole input looks wrong: most of (at least 20) lines rejected.
+/// Lines the input warning looks back over.
+const INPUT_WINDOW_LINES: u64 = 200;
+
+/// The input looks wrong: most of (at least 20) recent lines rejected.
 /// Lines of noise, as a wrong baud rate gives, are mostly `not_text`; cut
 /// into lines at random, they also come out too short or too long.
-fn input_warning(p: &ParseStats) -> Option<&'static str> {
-    if p.lines < 20 || p.rejected_lines * 2 <= p.lines {
+fn input_warning((lines, rejected, not_text): (u64, u64, u64)) -> Option<&'static str> {
+    if lines < 20 || rejected * 2 <= lines {
         return None;
     }
-    let not_text = p.rejected_by_reason.get(&crate::protocol::RejectReason::NotText).copied().unwrap_or(0);
-    Some(if not_text * 3 >= p.rejected_lines {
+    Some(if not_text * 3 >= rejected {
         "Most lines received are not text: check the baud rate (the rod sends at 115200 by default) and that the right port is open."
     } else {
         "Most lines received were rejected: check the baud rate and that the firmware prints the rod protocol (docs/protocol.md)."
@@ -875,7 +922,7 @@ mod tests {
     fn noise_says_check_the_baud_rate() {
         let mut e = Engine::default();
         let mut x: u32 = 12345;
-        let noise: Vec<u8> = (0..20_000)
+        let noise: Vec<u8> = (0..60_000)
             .map(|_| {
                 x = x.wrapping_mul(1_103_515_245).wrapping_add(12_345);
                 (x >> 16) as u8
@@ -887,5 +934,13 @@ mod tests {
         let mut ok = Engine::default();
         ok.feed(b"0,0,0,0,9.8,0,0,0,20,0,-44\n");
         assert!(ok.stats().input_warning.is_none());
+        // Noise after a long run of good data (the baud rate changed) is seen too.
+        let good: String = (0..6000).map(|i| format!("{},0,0,0,9.8,0,0,0,20,0,-44\n", i * 10)).collect();
+        ok.feed(good.as_bytes());
+        assert!(ok.stats().input_warning.is_none());
+        for chunk in noise.chunks(512) {
+            ok.feed(chunk);
+        }
+        assert!(ok.stats().input_warning.is_some(), "noise after good data");
     }
 }

@@ -10,6 +10,7 @@
 //!   rotation is solved after each gyroscope's bias is known.
 
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -25,8 +26,10 @@ pub struct MotionConfig {
     pub mag_voxel_ut: f64,
     /// Initial voxel edge for still accelerometer samples, m/s².
     pub acc_voxel: f64,
-    /// Most voxels kept per sensor and quantity.
+    /// Most magnetometer voxels kept per sensor.
     pub max_voxels: usize,
+    /// Most accelerometer voxels kept per sensor (still samples only).
+    pub max_acc_voxels: usize,
     /// Smallest rate (both sensors of a pair) for a gyroscope pair to carry
     /// direction, deg/s.
     pub min_rate_dps: f64,
@@ -34,9 +37,35 @@ pub struct MotionConfig {
 
 impl Default for MotionConfig {
     fn default() -> Self {
-        MotionConfig { mag_voxel_ut: 1.5, acc_voxel: 0.15, max_voxels: 2000, min_rate_dps: 15.0 }
+        MotionConfig { mag_voxel_ut: 1.5, acc_voxel: 0.15, max_voxels: 2000, max_acc_voxels: 500, min_rate_dps: 15.0 }
     }
 }
+
+/// A cheap multiplicative hash for voxel keys (three small integers): the
+/// default SipHash cost an eighth of the whole stream pipeline. Keys come
+/// from sensor readings, which cannot be chosen to collide on purpose in a
+/// way that matters here (the map is capped at `max_voxels`).
+#[derive(Debug, Default, Clone, Copy)]
+pub struct VoxelHasher(u64);
+
+impl Hasher for VoxelHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u32(b as u32);
+        }
+    }
+    fn write_i32(&mut self, i: i32) {
+        self.write_u32(i as u32);
+    }
+    fn write_u32(&mut self, i: u32) {
+        self.0 = (self.0.rotate_left(26) ^ i as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    }
+    fn finish(&self) -> u64 {
+        self.0 ^ (self.0 >> 29)
+    }
+}
+
+type Cells = HashMap<(i32, i32, i32), ([f64; 3], u32), BuildHasherDefault<VoxelHasher>>;
 
 /// Voxel-thinned raw vectors of one sensor and quantity.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -46,7 +75,7 @@ pub struct Thinned {
     max_voxels: usize,
     /// Voxel → (sum, count). Serialized as a list.
     #[serde(with = "voxel_list")]
-    cells: HashMap<(i32, i32, i32), ([f64; 3], u32)>,
+    cells: Cells,
     /// Samples seen.
     pub samples: u64,
 }
@@ -54,7 +83,6 @@ pub struct Thinned {
 mod voxel_list {
     use super::*;
     use serde::{Deserializer, Serializer};
-    type Cells = HashMap<(i32, i32, i32), ([f64; 3], u32)>;
     pub fn serialize<S: Serializer>(c: &Cells, s: S) -> Result<S::Ok, S::Error> {
         let mut v: Vec<(&(i32, i32, i32), &([f64; 3], u32))> = c.iter().collect();
         v.sort_by_key(|(k, _)| **k);
@@ -68,7 +96,10 @@ mod voxel_list {
 
 impl Thinned {
     pub fn new(voxel: f64, max_voxels: usize) -> Self {
-        Thinned { voxel: voxel.max(1e-9), max_voxels: max_voxels.max(16), cells: HashMap::new(), samples: 0 }
+        let max_voxels = max_voxels.max(16);
+        // Reserved up front so memory stays flat as the voxels fill.
+        let cells = Cells::with_capacity_and_hasher(max_voxels + 1, Default::default());
+        Thinned { voxel: voxel.max(1e-9), max_voxels, cells, samples: 0 }
     }
 
     fn key(&self, v: &[f64; 3]) -> Option<(i32, i32, i32)> {
@@ -98,7 +129,8 @@ impl Thinned {
 
     fn coarsen(&mut self) {
         self.voxel *= 2.0;
-        let old = std::mem::take(&mut self.cells);
+        let mut old = Cells::with_capacity_and_hasher(self.max_voxels + 1, Default::default());
+        std::mem::swap(&mut old, &mut self.cells);
         for (_, (sum, n)) in old {
             let mean = [sum[0] / n as f64, sum[1] / n as f64, sum[2] / n as f64];
             if let Some(k) = self.key(&mean) {

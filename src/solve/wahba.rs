@@ -80,6 +80,9 @@ impl WahbaSums {
         }
         let rotation = rotation_from_b(&self.b)?;
         let sv = singular_values_desc(&self.b);
+        if !sv.iter().all(|v| v.is_finite()) {
+            return Err(Error::new(ErrorKind::NotFinite, "vectors too large: their sums overflow"));
+        }
         // Σ w ‖r − R k‖² = Σ w (‖r‖² + ‖k‖²) − 2 tr(R' B)
         let sse = (self.norms - 2.0 * (rotation.transpose() * self.b).trace()).max(0.0);
         Ok(WahbaFit { rotation, singular_values: sv, weighted_sse: sse, information: self.information, n: self.n })
@@ -99,7 +102,9 @@ pub fn wahba<'a>(pairs: impl IntoIterator<Item = (&'a Vector3<f64>, &'a Vector3<
 }
 
 fn singular_values_desc(b: &Matrix3<f64>) -> Vector3<f64> {
-    let mut s = b.singular_values();
+    // Scaled as in `rotation_from_b`: the SVD of entries near 1e200 overflows.
+    let scale = b.amax();
+    let mut s = if scale > 0.0 && scale.is_finite() { (b / scale).singular_values() * scale } else { b.singular_values() };
     let v = s.as_mut_slice();
     v.sort_by(|a, b| b.total_cmp(a));
     s
