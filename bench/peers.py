@@ -2,7 +2,8 @@
 
     python bench/peers.py accuracy WORKDIR ACC_JSON   Rotation.align_vectors on the Monte Carlo vectors
     python bench/peers.py solve WORKDIR SOLVE_JSON    align_vectors + NumPy eq. 7, all five sensors
-    python bench/peers.py pandas CSV                  pandas.read_csv merely parsing a recording
+    python bench/peers.py pandas-worker CSV           pandas.read_csv merely parsing a recording, once
+                                                      per line read on stdin (bench/batch.py drives it)
 
 Each prints one JSON object. The inputs are the raw little-endian f64 files
 that examples/bench.rs wrote (see there for the layouts). Timings are medians
@@ -152,29 +153,23 @@ def solve(work, solve_json):
     return {"cases": out, "versions": versions()}
 
 
-def pandas_parse(csv):
+def pandas_worker(csv):
+    """One read_csv per command line on stdin ("read"), timed; "rss" ends."""
     import pandas as pd
 
-    size = os.path.getsize(csv)
-    ts = []
-    rows = 0
-    for i in range(4):
-        t = time.perf_counter()
-        df = pd.read_csv(csv, comment="#")
-        dt = time.perf_counter() - t
-        rows = len(df)
-        del df
-        if i > 0:  # the first read warms the page cache and pandas itself
-            ts.append(dt)
-    return {
-        "bytes": size,
-        "rows": rows,
-        "seconds": statistics.median(ts),
-        "runs": ts,
-        "bytes_per_s": size / statistics.median(ts),
-        "max_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
-        "pandas": pd.__version__,
-    }
+    print(json.dumps({"ready": True, "pandas": pd.__version__}), flush=True)
+    for line in sys.stdin:
+        if line.strip() == "read":
+            t = time.perf_counter()
+            df = pd.read_csv(csv, comment="#")
+            dt = time.perf_counter() - t
+            rows = len(df)
+            del df
+            print(json.dumps({"seconds": dt, "rows": rows}), flush=True)
+        else:
+            print(json.dumps({"max_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}), flush=True)
+            return None
+    return None
 
 
 if __name__ == "__main__":
@@ -183,8 +178,9 @@ if __name__ == "__main__":
         res = accuracy(sys.argv[2], sys.argv[3])
     elif cmd == "solve":
         res = solve(sys.argv[2], sys.argv[3])
-    elif cmd == "pandas":
-        res = pandas_parse(sys.argv[2])
+    elif cmd == "pandas-worker":
+        res = pandas_worker(sys.argv[2])
     else:
         sys.exit(__doc__)
-    print(json.dumps(res, indent=2))
+    if res is not None:
+        print(json.dumps(res, indent=2))

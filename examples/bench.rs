@@ -59,7 +59,7 @@ fn main() {
         Some("profile-feed") => profile_feed(),
         Some("profile-memory") => profile_memory(args.get(1).map(String::as_str).unwrap_or("still")),
         _ => {
-            eprintln!("usage: bench accuracy|solve|stream [WORKDIR]");
+            eprintln!("usage: bench accuracy|solve WORKDIR | stream | profile-report [SECONDS] | profile-feed | profile-memory moving|still");
             std::process::exit(2);
         }
     };

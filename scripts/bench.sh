@@ -20,6 +20,7 @@ WORK=bench/work
 VENV=bench/.venv
 PY="$VENV/bin/python"
 mkdir -p "$WORK"
+cp /proc/loadavg "$WORK/loadavg_start.txt" 2>/dev/null || true
 start=$SECONDS
 step() { echo "bench: [$((SECONDS - start)) s] $*" >&2; }
 die() {
@@ -115,10 +116,14 @@ step "1. accuracy: Monte Carlo against the Cramér–Rao bound (ours, eq. 7 + po
 step "1. accuracy: SciPy Rotation.align_vectors on the same vectors"
 np bench/peers.py accuracy "$WORK" "$WORK/accuracy.json" >"$WORK/accuracy_scipy.json" || die "SciPy accuracy failed"
 
-step "2. solve speed: native"
-"$BENCH" solve "$WORK" >"$WORK/solve.json" || die "solve speed failed"
-step "2. solve speed: SciPy align_vectors + NumPy eq. 7"
-np bench/peers.py solve "$WORK" "$WORK/solve.json" >"$WORK/solve_scipy.json" || die "SciPy solve speed failed"
+# Two alternating rounds of ours and the peer: the other jobs on the machine
+# come and go, and each side is then taken from its quieter round.
+for round in 1 2; do
+  step "2. solve speed, round $round: native, then SciPy align_vectors + NumPy eq. 7"
+  "$BENCH" solve "$WORK" >"$WORK/solve_r$round.json" || die "solve speed failed"
+  np bench/peers.py solve "$WORK" "$WORK/solve_r$round.json" >"$WORK/solve_scipy_r$round.json" || die "SciPy solve speed failed"
+done
+cp "$WORK/solve_r1.json" "$WORK/solve.json"
 
 step "3. stream: native Engine::feed"
 "$BENCH" stream >"$WORK/stream.json" || die "native stream failed"
@@ -127,8 +132,11 @@ step "5. batch: a 100 MB recording (rodcal simulate), rodcal solve and pandas.re
 REC="$WORK/recording-100mb.csv"
 # 380 poses of the default rod: 101.8 MB of protocol v1 long form.
 target/release/rodcal simulate --seed 9 --poses 380 >"$REC" || die "rodcal simulate failed"
-"$PY" bench/batch.py target/release/rodcal "$REC" >"$WORK/batch.json" || die "rodcal solve (batch) failed"
-np bench/peers.py pandas "$REC" >"$WORK/pandas.json" || die "pandas.read_csv failed"
+"$PY" bench/batch.py target/release/rodcal "$REC" "$PY" >"$WORK/batch.json" || die "rodcal solve / pandas.read_csv (batch) failed"
+
+step "6. all day, natively: the engine's live heap over the moving 8 h stream (counting allocator)"
+rm -f "$WORK/memory_still.json"
+"$BENCH" profile-memory moving >"$WORK/memory_moving.json" || die "native memory profile failed"
 
 # Profiles for the findings (perf record; skipped where perf cannot sample).
 rm -f "$WORK"/profile-*.txt
