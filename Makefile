@@ -17,11 +17,11 @@ SHELL := bash
 # and then its layers with NO_SETUP=1.
 SETUP := $(if $(NO_SETUP),,setup)
 
-.PHONY: help setup wasm dist serve test test-native test-wasm test-e2e bench clean distclean
+.PHONY: help setup wasm dist serve test test-native test-wasm test-e2e test-fuzz bench clean distclean
 
 help:
 	@echo 'make serve      set up, build the wasm (release) and dist/, serve it on http://localhost:$(PORT)/ (PORT=... changes it)'
-	@echo 'make test       set up, then every test: native cargo test, wasm in headless Chromium, page e2e (Playwright)'
+	@echo 'make test       set up, then every test: native cargo test, wasm in headless Chromium, page e2e (Playwright), a short fuzz run'
 	@echo 'make setup      install what is missing: wasm32 target, wasm-bindgen CLI (version from Cargo.lock), Chromium, npm packages'
 	@echo 'make wasm       build the wasm module into www/pkg/ (settings in wasm-pack.toml)'
 	@echo 'make dist       build the static site into dist/, with the single file dist/rodcal.html'
@@ -44,11 +44,11 @@ serve: dist
 # failures; a layer fails if its tests fail or if it ran no test at all.
 test: setup
 	@failed=''; \
-	for layer in native wasm e2e; do \
+	for layer in native wasm e2e fuzz; do \
 	  $(MAKE) --no-print-directory test-$$layer NO_SETUP=1 || failed="$$failed $$layer"; \
 	done; \
 	if [ -n "$$failed" ]; then echo "make test: FAILED:$$failed" >&2; exit 1; fi; \
-	echo 'make test: all three layers passed (native, wasm in Chromium, page e2e)'
+	echo 'make test: all four layers passed (native, wasm in Chromium, page e2e, short fuzz)'
 
 test-native: $(SETUP)
 	scripts/layer.sh native cargo test --all-targets
@@ -61,6 +61,11 @@ test-wasm: $(SETUP)
 
 test-e2e: dist
 	scripts/layer.sh e2e node --test tests/e2e/
+
+# The short fuzz run (both cargo-fuzz targets, FUZZ_SECONDS each; the long
+# run is in docs/reliability.md).
+test-fuzz: $(SETUP)
+	FUZZ_SECONDS=$${FUZZ_SECONDS:-20} scripts/layer.sh fuzz scripts/fuzz-short.sh
 
 bench: setup
 	@if [ -x scripts/bench.sh ]; then scripts/bench.sh; else echo 'make bench: scripts/bench.sh does not exist yet' >&2; exit 1; fi

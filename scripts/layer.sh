@@ -4,8 +4,9 @@
 #
 #   scripts/layer.sh NAME COMMAND [ARGS...]
 #
-# Passed tests are counted from cargo's "test result: ok. N passed" lines and
-# from node's test runner summary ("# pass N" in TAP, "ℹ pass N" in spec).
+# Passed tests are counted from cargo's "test result: ok. N passed" lines,
+# from node's test runner summary ("# pass N" in TAP, "ℹ pass N" in spec)
+# and from a plain "NAME: N passed, N failed" line (the short fuzz run).
 set -uo pipefail
 name="$1"
 shift
@@ -15,7 +16,7 @@ start=$SECONDS
 echo "== test layer $name: $*"
 "$@" 2>&1 | tee "$log"
 rc=${PIPESTATUS[0]}
-passed="$(grep -aoE '(test result: [a-zA-Z]+\. [0-9]+ passed|^(# |ℹ )pass [0-9]+)' "$log" | grep -oE '[0-9]+' | awk '{ s += $1 } END { print s + 0 }')"
+passed="$(grep -aoE '(test result: [a-zA-Z]+\. [0-9]+ passed|^(# |ℹ )pass [0-9]+|^[a-z-]+: [0-9]+ passed, [0-9]+ failed)' "$log" | grep -oE '[0-9]+ passed|pass [0-9]+' | grep -oE '[0-9]+' | awk '{ s += $1 } END { print s + 0 }')"
 took=$((SECONDS - start))
 if [ "$rc" != 0 ]; then
   echo "== test layer $name: FAILED (exit $rc) after $took s" >&2

@@ -118,6 +118,11 @@ pub fn rotation_from_b(b: &Matrix3<f64>) -> Result<Matrix3<f64>> {
     if !(scale > 0.0) || !scale.is_finite() {
         return Err(Error::new(ErrorKind::Degenerate, "all vectors are zero"));
     }
+    // Subnormal sums keep too few bits to tell directions apart: rounding
+    // alone would make parallel vectors look spread.
+    if scale < f64::MIN_POSITIVE / f64::EPSILON {
+        return Err(Error::new(ErrorKind::Degenerate, "the vectors are too small (their products underflow)"));
+    }
     let bn = b / scale;
     let svd = bn.svd(true, true);
     let (u, vt) = match (svd.u, svd.v_t) {
