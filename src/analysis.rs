@@ -274,6 +274,30 @@ pub fn analyse(inp: &Inputs, reference: usize, cfg: &SolveConfig) -> Result<Repo
         ));
     }
 
+    // Sensors that sent nothing between others that did (a rod's sensors
+    // are numbered from 0), and sensors missing from some poses.
+    if let Some(&top) = present.last() {
+        for s in (0..top).filter(|s| !present.contains(s)) {
+            warnings.push(warn(
+                "sensor_missing",
+                Some(s),
+                None,
+                format!("Sensor {s} sent nothing while sensors {} did: check its wiring, or the firmware's sensor numbering.", fmt_list(&present)),
+            ));
+        }
+    }
+    for &s in &present {
+        let n = inp.poses.iter().filter(|p| p.sensor(s).is_some()).count();
+        if n > 0 && n < n_poses {
+            warnings.push(warn(
+                "sensor_missing",
+                Some(s),
+                None,
+                format!("Sensor {s} is missing from {} of the {n_poses} poses; those poses are left out for it.", n_poses - n),
+            ));
+        }
+    }
+
     // Health: quantities of a dead or saturated sensor are left out.
     let mut usable = [[true; 3]; MAX_SENSORS];
     for &s in &present {
@@ -686,6 +710,17 @@ pub fn analyse(inp: &Inputs, reference: usize, cfg: &SolveConfig) -> Result<Repo
                 quantities: used.iter().map(|q| q.q.name().to_string()).collect(),
             })
         };
+        if let Some(rot) = rotation.as_ref().filter(|r| r.uncertainty_deg > 5.0) {
+            warnings.push(warn(
+                "uncertain_rotation",
+                Some(k),
+                None,
+                format!(
+                    "Sensor {k}'s rotation is poorly determined (±{:.1}°): do not use it yet; collect more poses in different directions.",
+                    rot.uncertainty_deg
+                ),
+            ));
+        }
         if let Some(rot) = &rotation {
             let centred: Vec<&str> = used.iter().filter(|q| q.vectors == "centred").map(|q| q.q.name()).collect();
             if !centred.is_empty() && !used.iter().any(|q| q.vectors == "calibrated") {

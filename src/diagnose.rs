@@ -168,12 +168,12 @@ pub enum Status {
 
 impl Health {
     pub fn add(&mut self, v: &[f64; 3]) {
-        self.n += 1;
+        self.n = self.n.saturating_add(1);
         if *v == [0.0; 3] {
-            self.zero += 1;
+            self.zero = self.zero.saturating_add(1);
         }
         if self.last == Some(*v) {
-            self.stuck += 1;
+            self.stuck = self.stuck.saturating_add(1);
         }
         self.last = Some(*v);
         let mut hit = false;
@@ -187,7 +187,7 @@ impl Health {
             }
         }
         if hit {
-            self.at_max += 1;
+            self.at_max = self.at_max.saturating_add(1);
         }
         let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
         if len.is_finite() {

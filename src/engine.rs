@@ -943,4 +943,26 @@ mod tests {
         }
         assert!(ok.stats().input_warning.is_some(), "noise after good data");
     }
+
+    #[test]
+    fn missing_sensors_are_named() {
+        let mut e = Engine::default();
+        let mut t = String::from("pose,sensor,mx,my,mz,ax,ay,az\n");
+        for i in 0..13 {
+            let a = i as f64 * 0.9;
+            for k in [0usize, 1, 3] {
+                if k == 1 && i == 4 {
+                    continue; // sensor 1 missing from one pose
+                }
+                t += &format!("{i},{k},{},{},{},{},{},{}\n", 40.0 * a.cos(), 40.0 * a.sin(), 20.0 * (a * 0.3).sin(), 9.0 * (a * 0.5).cos(), 3.0, 9.0 * (a * 0.5).sin());
+            }
+        }
+        e.feed(t.as_bytes());
+        e.finish();
+        let r = e.report(0).expect("report");
+        let missing: Vec<Option<usize>> = r.warnings.iter().filter(|w| w.code == "sensor_missing").map(|w| w.sensor).collect();
+        assert!(missing.contains(&Some(2)), "{missing:?}");
+        assert!(missing.contains(&Some(1)), "{missing:?}");
+        assert!(!missing.contains(&Some(3)));
+    }
 }

@@ -129,7 +129,12 @@ fn solve(args: &[String]) -> Result<(), Fail> {
     if engine.poses().is_empty() && st.samples_per_sensor.iter().all(|&n| n == 0) {
         let why = if st.rejected_lines > 0 {
             let reasons: Vec<String> = st.rejected_by_reason.iter().map(|(k, v)| format!("{v} {k}")).collect();
-            format!("none of its {} lines could be read ({}); see docs/protocol.md", st.lines, reasons.join(", "))
+            format!(
+                "none of its {} line{} could be read ({}); see docs/protocol.md",
+                st.lines,
+                if st.lines == 1 { "" } else { "s" },
+                reasons.join(", ")
+            )
         } else {
             format!("it holds no samples or poses ({} lines, only comments or headers)", st.lines)
         };
