@@ -303,6 +303,12 @@ pub fn analyse(inp: &Inputs, reference: usize, cfg: &SolveConfig) -> Result<Repo
     for &s in &present {
         for (qi, q) in [Quantity::Magnetometer, Quantity::Accelerometer, Quantity::Gyroscope].into_iter().enumerate() {
             let Some(h) = inp.health.get(s).map(|h| h[qi]) else { continue };
+            // MotionCal sketches print zeros where a board has no gyroscope:
+            // that is no gyroscope, not a dead one.
+            if q == Quantity::Gyroscope && h.n > 0 && h.zero == h.n && inp.input.format == Some(crate::protocol::Format::MotionCal) {
+                usable[s][qi] = false;
+                continue;
+            }
             match h.status(LIMITS[qi]) {
                 Status::Dead => {
                     usable[s][qi] = false;
@@ -375,7 +381,9 @@ pub fn analyse(inp: &Inputs, reference: usize, cfg: &SolveConfig) -> Result<Repo
                             fit_error: q.fit_error_pct < 5.0,
                         },
                     };
-                    if outliers > 0 {
+                    // A few points beyond 5 sigma are noise (a voxel of one
+                    // sample); a magnet waved past leaves a cluster.
+                    if outliers >= 10.max(points / 200) {
                         warnings.push(warn(
                             "outliers",
                             Some(s),

@@ -36,6 +36,13 @@ pub struct PoseConfig {
     pub max_gap_ms: f64,
     /// Span averaged by an on-demand capture ("Capture pose"), in ms.
     pub capture_ms: f64,
+    /// A still run ends when a sensor's running mean accelerometer moves
+    /// this far from where the run began, m/s² (slow turning that each
+    /// sample alone does not show)…
+    pub acc_drift: f64,
+    /// …or its running mean magnetometer this far, µT (the only sign of
+    /// slow turning about gravity for a sensor without gyroscope).
+    pub mag_drift_ut: f64,
 }
 
 impl Default for PoseConfig {
@@ -48,6 +55,8 @@ impl Default for PoseConfig {
             trim_ms: 150.0,
             max_gap_ms: 250.0,
             capture_ms: 1000.0,
+            acc_drift: 0.1,
+            mag_drift_ut: 0.5,
         }
     }
 }
@@ -200,6 +209,10 @@ pub struct PoseDetector {
     cfg: PoseConfig,
     /// Running mean of each accelerometer.
     acc_mean: [Option<[f64; 3]>; MAX_SENSORS],
+    /// Running mean of each magnetometer.
+    mag_mean: [Option<[f64; 3]>; MAX_SENSORS],
+    /// The running means when the current run passed its settling time.
+    run_ref: Option<[(Option<[f64; 3]>, Option<[f64; 3]>); MAX_SENSORS]>,
     last_t: Option<f64>,
     /// Whether each sensor's gyroscope ever read non-zero (hobby streams send zeros).
     gyro_alive: [bool; MAX_SENSORS],
@@ -224,6 +237,8 @@ impl PoseDetector {
         PoseDetector {
             cfg,
             acc_mean: [None; MAX_SENSORS],
+            mag_mean: [None; MAX_SENSORS],
+            run_ref: None,
             last_t: None,
             gyro_alive: [false; MAX_SENSORS],
             run_start: None,
@@ -284,6 +299,7 @@ impl PoseDetector {
         if matches!(gap, Some(g) if !(0.0..=self.cfg.max_gap_ms).contains(&g)) {
             ended = self.end_run();
             self.acc_mean = [None; MAX_SENSORS];
+            self.mag_mean = [None; MAX_SENSORS];
         }
         let dt = gap.filter(|g| *g >= 0.0 && *g <= self.cfg.max_gap_ms).unwrap_or(0.0);
         for (k, s) in c.samples.iter().enumerate() {
@@ -301,14 +317,36 @@ impl PoseDetector {
                 .all(|(k, s)| s.as_ref().is_none_or(|s| self.sample_still(s, k)));
         // Update the running means after judging, so a jump is seen.
         let alpha = if self.cfg.acc_mean_ms > 0.0 { (dt / self.cfg.acc_mean_ms).min(1.0) } else { 1.0 };
+        let ema = |mean: Option<[f64; 3]>, v: [f64; 3]| -> [f64; 3] {
+            // While moving the mean follows quickly, so it has caught up when the rod stops.
+            let a = if still { alpha } else { alpha.max(0.3) };
+            match mean {
+                Some(m) => [m[0] + a * (v[0] - m[0]), m[1] + a * (v[1] - m[1]), m[2] + a * (v[2] - m[2])],
+                None => v,
+            }
+        };
         for (k, s) in c.samples.iter().enumerate() {
             if let Some(a) = s.as_ref().and_then(|s| s.acc) {
-                self.acc_mean[k] = Some(match self.acc_mean[k] {
-                    Some(m) if still => [m[0] + alpha * (a[0] - m[0]), m[1] + alpha * (a[1] - m[1]), m[2] + alpha * (a[2] - m[2])],
-                    Some(m) => [m[0] + alpha.max(0.3) * (a[0] - m[0]), m[1] + alpha.max(0.3) * (a[1] - m[1]), m[2] + alpha.max(0.3) * (a[2] - m[2])],
-                    None => a,
-                });
+                self.acc_mean[k] = Some(ema(self.acc_mean[k], a));
             }
+            // A reading no magnetometer can give (a glitch) must not drag the
+            // running mean away for seconds.
+            if let Some(m) = s.as_ref().and_then(|s| s.mag).filter(|m| m.iter().all(|x| x.abs() < 1e5)) {
+                self.mag_mean[k] = Some(ema(self.mag_mean[k], m));
+            }
+        }
+        // Slow drift of the running means ends a run too.
+        let dist = |a: &[f64; 3], b: &[f64; 3]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+        let drifted = still
+            && self.run_ref.as_ref().is_some_and(|r| {
+                (0..MAX_SENSORS).any(|k| {
+                    let acc = matches!((&r[k].0, &self.acc_mean[k]), (Some(a), Some(b)) if dist(a, b) > self.cfg.acc_drift);
+                    let mag = matches!((&r[k].1, &self.mag_mean[k]), (Some(a), Some(b)) if dist(a, b) > self.cfg.mag_drift_ut);
+                    acc || mag
+                })
+            });
+        if drifted {
+            ended = ended.or_else(|| self.end_run());
         }
         self.last_t = Some(c.t_ms);
         self.recent.push_back(*c);
@@ -325,6 +363,14 @@ impl PoseDetector {
         let start = *self.run_start.get_or_insert(c.t_ms);
         if c.t_ms - start < self.cfg.trim_ms {
             return ended; // settling
+        }
+        // The reference is taken once the running means have settled.
+        if self.run_ref.is_none() && c.t_ms - start >= self.cfg.trim_ms + 2.0 * self.cfg.acc_mean_ms {
+            let mut r = [(None, None); MAX_SENSORS];
+            for k in 0..MAX_SENSORS {
+                r[k] = (self.acc_mean[k], self.mag_mean[k]);
+            }
+            self.run_ref = Some(r);
         }
         self.pending.push_back(*c);
         while self.pending.len() > MAX_BUFFERED_CYCLES
@@ -344,6 +390,7 @@ impl PoseDetector {
     /// Ends the current run (motion, a gap, or the end of the input) and
     /// returns it if it was long enough.
     pub fn end_run(&mut self) -> Option<(Vec<SensorPose>, f64, f64)> {
+        self.run_ref = None;
         let start = self.run_start.take()?;
         self.pending.clear();
         let sums = std::mem::take(&mut self.committed);
@@ -506,5 +553,24 @@ mod tests {
         let (s, t0, t1) = d.capture().expect("data");
         assert_eq!(s[0].acc, Some([1.0, 2.0, 9.0]));
         assert!(t1 - t0 <= 1000.0);
+    }
+
+    #[test]
+    fn slow_turning_without_gyroscope_is_not_a_pose() {
+        // 5 deg/s about gravity: the accelerometer does not change, the
+        // magnetometer turns; the gyroscope sends nothing.
+        let mut d = PoseDetector::new(PoseConfig::default());
+        let mut cb = CycleBuilder::new(5.0);
+        let mut poses = Vec::new();
+        for i in 0..2000 {
+            let t = i as f64 * 10.0;
+            let a = (5.0f64 * t / 1000.0).to_radians();
+            let s = Sample { t_ms: t, sensor: 0, acc: Some([0.0, 0.0, 9.8]), gyro: None, mag: Some([20.0 * a.cos(), 20.0 * a.sin(), -44.0]) };
+            if let Some(c) = cb.push(s) {
+                poses.extend(d.push(&c));
+            }
+        }
+        poses.extend(d.end_run());
+        assert!(poses.is_empty(), "{} poses from turning", poses.len());
     }
 }

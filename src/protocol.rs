@@ -16,6 +16,11 @@ use std::collections::BTreeMap;
 
 use crate::MAX_SENSORS;
 
+/// The byte (CAN, 0x18) that ends a line cut off by a break in the stream,
+/// as the page records it: such a line is counted as
+/// [`RejectReason::CutOff`], the same as [`Parser::break_line`] does live.
+pub const CUT_MARK: u8 = 0x18;
+
 /// The canonical header of the long form of protocol v1.
 pub const V1_HEADER: &str = "t_ms,sensor,ax,ay,az,gx,gy,gz,mx,my,mz";
 
@@ -527,6 +532,12 @@ impl State {
         };
         if line.len() > max_line_bytes {
             self.reject(RejectReason::LineTooLong);
+            return;
+        }
+        // CAN (0x18) at the end marks a line cut off by a break in the stream
+        // (the page writes it into its recordings where a port went away).
+        if line.last() == Some(&CUT_MARK) {
+            self.reject(RejectReason::CutOff);
             return;
         }
         if first {
@@ -1683,5 +1694,20 @@ mod proptests {
             prop_assert_eq!(st.rejected_lines, 0, "{}", line);
             prop_assert_eq!(recs, vec![Record::Sample(s)]);
         }
+    }
+
+    #[test]
+    fn a_recorded_cut_counts_as_cut_off_like_a_live_break() {
+        let mut live = Parser::default();
+        let mut out = Vec::new();
+        live.feed(b"0,0,0,0,9.8,0,0,0,20,0,-44\n1,0,0,0,9.", &mut out);
+        assert!(live.break_line());
+        live.feed(b"2,0,0,0,9.8,0,0,0,20,0,-44\n", &mut out);
+        let mut replay = Parser::default();
+        let mut out2 = Vec::new();
+        replay.feed(b"0,0,0,0,9.8,0,0,0,20,0,-44\n1,0,0,0,9.\x18\n2,0,0,0,9.8,0,0,0,20,0,-44\n", &mut out2);
+        assert_eq!(out, out2);
+        assert_eq!(live.stats().rejected_by_reason, replay.stats().rejected_by_reason);
+        assert_eq!(live.stats().rejected_by_reason.get(&RejectReason::CutOff), Some(&1));
     }
 }

@@ -196,6 +196,10 @@ mod one_imu_motioncal {
                 assert!((a.bias[ax] - truth.acc_bias[0][ax]).abs() < 0.05, "acc bias {:?} vs {:?}", a.bias, truth.acc_bias[0]);
             }
             assert!(i.gyroscope.is_none(), "a gyroscope that sends zeros has no bias to report");
+            // No false alarms on clean data from a board without gyroscope.
+            for code in ["sensor_dead", "outliers", "field_inhomogeneous"] {
+                assert!(!r.warnings.iter().any(|w| w.code == code), "seed {seed}: {code}: {:?}", r.warnings);
+            }
             // MotionCal-style numbers and a C header for the firmware.
             let txt = r.to_motioncal_text(0);
             assert!(txt.contains("Magnetic offset (uT)") && txt.contains("Magnetic mapping"));
