@@ -2,20 +2,22 @@
 // demo rod, imported file) and the wasm engine. JS moves bytes and draws
 // pixels; every number, threshold and decision comes from the engine.
 //
-// WASM INITIALISATION (the contract the single-file builder follows):
+// WASM INITIALISATION
 //
 //   import init, * as rodcal from './pkg/rodcal.js';
 //   await init(wasmSource());
 //
-// wasmSource() returns `{ module_or_path: globalThis.__RODCAL_WASM__ }` when
-// that global is set, else `undefined` (wasm-bindgen then fetches
-// pkg/rodcal_bg.wasm next to pkg/rodcal.js). __RODCAL_WASM__ may be a
-// Uint8Array, an ArrayBuffer, a WebAssembly.Module, or a base64 string (decoded
-// here); a builder may set it in a script that runs before app.js. Today's
-// scripts/build.mjs does not need it: its esbuild plugin replaces the glue's
-// default export by an init() that always instantiates the inlined bytes, and
-// this call works unchanged. The page has no top-level await, so app.js bundles as
-// ESM or IIFE alike. The service worker is registered only over http(s).
+// Served (dist/ or www/): wasmSource() returns undefined and wasm-bindgen's
+// init() fetches pkg/rodcal_bg.wasm next to pkg/rodcal.js. In the single file
+// (dist/rodcal.html) the builder (scripts/build.mjs, its esbuild plugin) wraps
+// ./pkg/rodcal.js: the default export it gives this module is an init() that
+// instantiates the wasm bytes inlined in the bundle and ignores its argument,
+// so wasmSource() still returns undefined there and this same call works from
+// file:// with no request. (wasmSource() also takes a global __RODCAL_WASM__ —
+// bytes, a WebAssembly.Module or base64 — set by a script that runs first, for
+// other embedders; no build of ours sets it.) The page has no top-level await,
+// so app.js bundles as ESM or IIFE alike. The service worker is registered
+// only over http(s).
 //
 // Accessible names and data-testids the end-to-end tests rely on are in
 // index.html (static controls), live.js (sensor cards), poses.js (pose list)
@@ -25,17 +27,15 @@ import init, * as rodcal from './pkg/rodcal.js';
 import { $, el, setText, fmt, fmtBytes, fmtInt, download, stamp } from './dom.js';
 import { SerialLink, serialUnavailableReason } from './serial.js';
 import { DemoRod } from './demo.js';
-import { Recording, DEFAULT_CAP } from './recording.js';
+import { Recording, DEFAULT_CAP, BLOCK } from './recording.js';
 import { importFile, MAX_IMPORT_BYTES } from './importer.js';
 import { LiveView } from './live.js';
 import { LivePlot } from './plot.js';
 import { CoverageSphere } from './sphere.js';
 import { renderPoses } from './poses.js';
-import { renderReport, renderPaper } from './render.js';
+import { renderReport, renderPaper, renderMotionCal } from './render.js';
 import { openStore } from './store.js';
 
-/** The paper's number of poses; shown only until the engine gives its own target. */
-const DEFAULT_POSE_TARGET = 13;
 /** Least time between two reports; longer when the report itself is slow (many poses). */
 const REPORT_EVERY_MS = 250;
 /** Least time between two redraws of the pose list and the sphere. */
@@ -45,7 +45,20 @@ const SAVE_EVERY_MS = 1000;
 const REPORT_WHILE_FLOWING_MS = 3000;
 const COVERAGE_WHILE_FLOWING_MS = 500;
 const SAVE_WHILE_FLOWING_MS = 5000;
-const NEWLINE = new Uint8Array([10]);
+/** Connected and no byte for this long: the page says so (rod off, wrong port). */
+const SILENT_MS = 3000;
+/** No bytes for this long: the stream has stopped (or paused), the views catch up. */
+const STOPPED_MS = 300;
+/**
+ * Written into the recording where the engine dropped a cut-off line
+ * (breakLine()): CAN ("cancel") and a newline. The partial line then ends in
+ * a byte that is not text, so `rodcal solve` on the saved recording rejects
+ * it too (as not_text) instead of reading a cut number as a number, and the
+ * next line starts clean: the CLI sees the same samples as the page.
+ */
+const BREAK_MARK = new Uint8Array([0x18, 0x0a]);
+const BLOCK_LAST = BLOCK - 1;
+const POSE_HELP = 'Hold the rod still in a new direction for a few seconds: a pose is taken when it is still. Or press Capture pose.';
 
 // ------------------------------------------------------------------ state
 
@@ -66,7 +79,6 @@ let storageFailed = false;
 const recording = new Recording(DEFAULT_CAP);
 let recordingCapNoted = false;
 let importAbort = null;
-let lastByte = 10;
 
 let liveView;
 let plot;
@@ -75,7 +87,10 @@ let sphere;
 let frameQueued = false;
 let bytesSinceFrame = 0;
 let lastDataAt = -Infinity;
-let shownPoseCount = -1;
+let shownRevision = null; // stats().pose_revision when the pose list was last read
+let viewsBehind = false; // bytes arrived since the views last caught up with the stream
+let reportExact = false; // the next report is the exact one
+let singleLayout = false;
 let lastCoverageAt = 0;
 let lastFlowReportAt = 0;
 let lastSaveAt = 0;
@@ -88,6 +103,8 @@ let resultsMode = 'report'; // or 'paper'
 const openDetails = new Set();
 const missing = new Set();
 let streamErrors = 0;
+let connectedAt = -Infinity;
+let silenceNoted = false;
 
 // ------------------------------------------------------------ small utils
 
@@ -152,21 +169,29 @@ function ingest(bytes) {
   }
   const r = call('feed', bytes);
   if (!r.ok && r.error) message(`The engine refused the data: ${errorText(r.error)}`, 'error');
-  lastByte = bytes[bytes.byteLength - 1];
   bytesSinceFrame += bytes.byteLength;
   requestFrame();
 }
 
 /**
- * The stream stopped. A cut-off line is ended, so it does not glue onto the
- * next connection's first line (in the recording too). When the user
- * disconnected (`final`), the engine also closes the cycle and still run in
- * progress, so a pose held at the end counts; after an unplug it does not,
- * so a hold interrupted by a loose cable continues as one pose on reconnect.
+ * A break in the stream (unplugged, a stream error, disconnected): the engine
+ * drops the cut-off line (counted as cut_off) so it never glues onto the next
+ * line, and the recording marks the same place (BREAK_MARK).
+ */
+function breakStream() {
+  if (value('breakLine') === true) recording.append(BREAK_MARK);
+}
+
+/**
+ * The stream stopped. When the user disconnected (`final`), the engine also
+ * closes the cycle and still run in progress, so a pose held at the end
+ * counts; after an unplug it does not, so a hold interrupted by a loose cable
+ * continues as one pose on reconnect.
  */
 function endOfStream(final) {
-  if (lastByte !== 10) ingest(NEWLINE);
+  breakStream();
   if (final) call('finish');
+  scheduleReport(true);
   requestFrame();
 }
 
@@ -194,24 +219,32 @@ function frame(now) {
   const flowing = bytesSinceFrame > 0;
   bytesSinceFrame = 0;
   if (flowing) lastDataAt = now;
+  checkSilence(now, flowing);
 
   const stats = value('stats');
   const live = value('live');
+  updateLayout(stats);
   liveView.update(stats, live, now);
   updateStill(live);
+  updateInputWarning(stats);
+  if (stats) updatePoseCount(stats);
   if (flowing) {
     const trace = value('trace');
     if (trace) plot.update(trace);
   }
 
   const poses = stats?.poses ?? 0;
-  if (poses !== shownPoseCount) {
+  const changed = poseRevision(stats) !== shownRevision;
+  if (changed) {
     // New poses: the list, the sphere, the results and the stored session follow,
     // each at its own pace (a fast import finds hundreds of poses a second).
-    if (now - lastPosesAt >= Math.max(POSES_EVERY_MS, 10 * lastPosesCost)) {
+    // (Timed here, not from the frame's timestamp, which may lie well before
+    // this callback when the tab is busy.)
+    const t0 = performance.now();
+    if (t0 - lastPosesAt >= Math.max(POSES_EVERY_MS, 10 * lastPosesCost)) {
       refreshPoses();
       refreshCoverage();
-      lastPosesCost = performance.now() - now;
+      lastPosesCost = performance.now() - t0;
     }
     scheduleReport();
     saveSoon();
@@ -223,9 +256,77 @@ function frame(now) {
     }
     if (now - lastSaveAt > SAVE_WHILE_FLOWING_MS) saveSoon();
   }
+  // The motion between poses changes the results too (intrinsic fits,
+  // gyroscope pairs): once the data stop, the views catch up with the last bytes.
+  if (flowing) viewsBehind = true;
+  else if (viewsBehind && now - lastDataAt > STOPPED_MS) {
+    viewsBehind = false;
+    refreshCoverage();
+    if (poses > 0) scheduleReport(true);
+  }
 
-  if (sourceActive() || now - lastDataAt < 1500 || poses !== shownPoseCount) requestFrame();
+  const active = sourceActive();
+  const stale = String(!active && (stats?.bytes ?? 0) > 0);
+  if ($('#live').dataset.stale !== stale) $('#live').dataset.stale = stale;
+  if (active || now - lastDataAt < 1500 || changed) requestFrame();
   else liveView.idle();
+}
+
+/** Connected but nothing arrives for SILENT_MS: say so once, and again when bytes come. */
+function checkSilence(now, flowing) {
+  if (!link?.connected) {
+    silenceNoted = false;
+  } else if (flowing) {
+    if (silenceNoted) message('Data is arriving from the rod again.');
+    silenceNoted = false;
+  } else if (!silenceNoted && now - Math.max(lastDataAt, connectedAt) > SILENT_MS) {
+    silenceNoted = true;
+    message(`No data from the rod for ${SILENT_MS / 1000} s: check that it is powered and sending, that this is its port, and the baud rate.`, 'warn');
+  }
+}
+
+/** What identifies the pose list's state: the engine's revision (its count if the engine has none). */
+function poseRevision(stats) {
+  return stats?.pose_revision ?? `n${stats?.poses ?? 0}`;
+}
+
+/**
+ * One IMU (only sensor 0 sends: a single-sensor rod, or MotionCal lines): the
+ * page shows that sensor alone, the field directions seen while turning and
+ * MotionCal's quality figures.
+ */
+function updateLayout(stats) {
+  const per = stats?.samples_per_sensor ?? [];
+  const single = (per[0] ?? 0) > 0 && per.slice(1).every((n) => !n);
+  if (single === singleLayout) return;
+  singleLayout = single;
+  document.body.dataset.layout = single ? 'single' : 'rod';
+  liveView.setSingle(single);
+  sphere.setSingle(single);
+  $('#motioncal').hidden = !single;
+  $('#ref-select').hidden = single;
+  setText($('#poses-h'), single ? 'Coverage and poses' : 'Poses');
+  setText(
+    $('#pose-help'),
+    single
+      ? 'Turn the sensor slowly through every direction: each field direction seen fills the sphere. Holding it still now and then adds poses for the accelerometer.'
+      : POSE_HELP,
+  );
+  refreshPoses();
+  if (single && settings.reference !== 0) {
+    settings.reference = 0;
+    $('#reference').value = '0';
+    refreshCoverage();
+    scheduleReport();
+  }
+}
+
+/** Most lines rejected: say so where it cannot be missed (the engine writes the sentence). */
+function updateInputWarning(stats) {
+  const box = $('#input-warning');
+  const text = stats?.input_warning ?? '';
+  setText(box, text);
+  box.hidden = !text;
 }
 
 function updateStill(live) {
@@ -248,16 +349,36 @@ function updateStill(live) {
 
 function refreshPoses() {
   lastPosesAt = performance.now();
-  const poses = value('poses') ?? [];
-  shownPoseCount = value('stats')?.poses ?? poses.length;
-  renderPoses($('#pose-list'), poses, removePose);
-  $('#no-poses').hidden = poses.length > 0;
-  setText($('#pose-count'), String(poses.length));
   const stats = value('stats');
-  const target = stats?.pose_target ?? DEFAULT_POSE_TARGET;
-  setText($('#pose-target'), String(target));
-  $('#pose-more').hidden = poses.length >= target * 2;
-  $('.pose-count').dataset.enough = poses.length >= target ? 'true' : 'false';
+  const poses = value('poses') ?? [];
+  shownRevision = poseRevision(stats);
+  // The pose of the still run in progress is the last one while the rod holds still.
+  const open = stats?.pose_open === true;
+  const list = $('#pose-list');
+  const grew = poses.length > list.childElementCount;
+  renderPoses(list, poses, removePose, { open });
+  // The newest pose (the one being held) in view at the end of the list.
+  if (grew) list.scrollTop = list.scrollHeight;
+  $('#no-poses').hidden = poses.length > 0;
+  updatePoseCount(stats, poses.length);
+}
+
+/**
+ * The count against the target and the pose being held: from stats(), on
+ * every frame (cheap), while the list itself is redrawn at its own pace.
+ */
+function updatePoseCount(stats, n = stats?.poses ?? 0) {
+  const open = stats?.pose_open === true;
+  setText($('#pose-holding'), open ? `holding pose ${n}\u2026` : '');
+  $('#pose-holding').hidden = !open;
+  setText($('#pose-count'), String(n));
+  const target = stats?.pose_target;
+  setText($('#pose-target'), Number.isFinite(target) ? String(target) : '\u2014');
+  $('#pose-more').hidden = singleLayout || !Number.isFinite(target) || n >= target * 2;
+  const box = $('.pose-count');
+  const enough = Number.isFinite(target) && n >= target ? 'true' : 'false';
+  if (box.dataset.enough !== enough) box.dataset.enough = enough;
+  if (box.dataset.open !== String(open)) box.dataset.open = String(open);
 }
 
 function removePose(id, index) {
@@ -269,7 +390,7 @@ function removePose(id, index) {
   message(`Pose ${index + 1} removed.`);
   refreshPoses();
   refreshCoverage();
-  scheduleReport();
+  scheduleReport(!sourceActive());
   saveSoon();
   // Keep the keyboard where it was: the next remove button, or the list's heading.
   const buttons = document.querySelectorAll('#pose-list button');
@@ -298,7 +419,13 @@ function refreshCoverage() {
 
 // ----------------------------------------------------------------- results
 
-function scheduleReport() {
+/**
+ * Compute and draw the results soon. `exact`: with every fit on all the data
+ * (reportJson, the exported document), for when the stream has stopped; the
+ * live report() reuses a magnetometer's motion fit until its data grew by 5 %.
+ */
+function scheduleReport(exact = false) {
+  if (exact) reportExact = true;
   if (reportTimer) return;
   const every = Math.max(REPORT_EVERY_MS, 10 * lastReportCost);
   const wait = Math.max(0, lastReportAt + every - performance.now());
@@ -306,20 +433,36 @@ function scheduleReport() {
     reportTimer = 0;
     const t0 = performance.now();
     lastReportAt = t0;
-    computeReport();
+    const exactNow = reportExact;
+    reportExact = false;
+    computeReport(exactNow);
     lastReportCost = performance.now() - t0;
   }, wait);
 }
 
-function computeReport() {
+/** The report object: the live one, or the exact one (the exported document, parsed). */
+function reportNow(exact) {
+  if (!exact) return call('report', settings.reference);
+  const r = call('reportJson', settings.reference);
+  if (!r.ok) return r;
+  try {
+    return { ok: true, value: JSON.parse(r.value) };
+  } catch (e) {
+    return { ok: false, error: e };
+  }
+}
+
+function computeReport(exact = false) {
+  const poses = value('stats')?.poses ?? 0;
+  const r = poses === 0 ? null : reportNow(exact);
+  renderMotionCal($('#motioncal-figures'), r?.ok ? r.value : null, 0);
+  liveView.setWarnings(r?.ok ? r.value?.warnings : null);
   if (resultsMode !== 'report') return;
   const body = $('#results-body');
-  const poses = value('stats')?.poses ?? 0;
-  if (poses === 0) {
+  if (!r) {
     body.replaceChildren(el('p', { class: 'muted', text: 'Results appear here as poses arrive. Try the Demo rod, or Paper example for the published matrices.' }));
     return;
   }
-  const r = call('report', settings.reference);
   if (!r.ok) {
     body.replaceChildren(el('p', { class: 'muted', text: r.missing ? 'engine not available: Engine.report' : `No results yet: ${errorText(r.error)}` }));
     return;
@@ -399,12 +542,11 @@ function newSession() {
   engine = new Engine();
   recording.clear();
   recordingCapNoted = false;
-  lastByte = 10;
   streamErrors = 0;
   settings.source = link?.connected ? 'serial' : null;
   liveView.reset();
   plot.update(null);
-  shownPoseCount = -1;
+  shownRevision = null;
   resultsMode = 'report';
   enqueueStore((s) => s.clear());
   refreshPoses();
@@ -436,7 +578,12 @@ function storageUnavailable(e) {
   store = null;
   const b = $('#storage-unavailable');
   b.hidden = false;
-  setText(b, 'Storage unavailable: this session lives only in this tab.');
+  setText(
+    b,
+    e?.name === 'QuotaExceededError'
+      ? 'Storage full: the browser refused to save more, so from now on this session lives only in this tab (Save recording keeps it).'
+      : 'Storage unavailable: this session lives only in this tab.',
+  );
   setText($('#storage-state'), '');
   if (e) console.warn('rodcal storage:', e);
 }
@@ -498,6 +645,13 @@ async function restore() {
       engine?.free?.();
       engine = restored;
       recording.load(saved.recordingBlocks ?? [], saved.tail ?? null, saved.dropped ?? 0);
+      // The tab went away mid-line: the stream breaks there (engine and recording alike).
+      const tail = recording.tailView();
+      const last = tail.length ? tail[tail.length - 1] : recording.blocks.at(-1)?.[BLOCK_LAST];
+      if (last !== undefined && last !== 0x0a && !recording.capped) {
+        call('breakLine');
+        recording.append(BREAK_MARK);
+      }
       const n = value('stats')?.poses ?? (value('poses') ?? []).length;
       message(`Session restored: ${poseWord(n)}.`);
       $('#message').dataset.restored = String(n);
@@ -519,6 +673,7 @@ function applySettings() {
       const input = $(id);
       if (!(key in d)) continue;
       if (input.type === 'checkbox') input.checked = !!d[key];
+      else if (input.tagName === 'SELECT') input.value = [...input.options].some((o) => o.value === String(d[key])) ? String(d[key]) : input.options[0].value;
       else input.value = String(d[key]);
     }
   }
@@ -527,6 +682,7 @@ function applySettings() {
 // ------------------------------------------------------------------- demo
 
 const DEMO_FIELDS = [
+  ['#sim-rod', 'rod'],
   ['#sim-misalignment', 'misalignment_deg'],
   ['#sim-noise', 'mag_noise_ut'],
   ['#sim-hard-iron', 'hard_iron_ut'],
@@ -543,7 +699,7 @@ function readDemoForm() {
   const d = {};
   for (const [id, key] of DEMO_FIELDS) {
     const input = $(id);
-    d[key] = input.type === 'checkbox' ? input.checked : Number(input.value);
+    d[key] = input.type === 'checkbox' ? input.checked : key === 'rod' ? input.value : Number(input.value);
   }
   settings.demo = d;
   return d;
@@ -563,10 +719,21 @@ function simOptions() {
     iron: d.iron,
     motion: d.yaw_only ? 'yaw_only' : 'random',
   };
+  const one = d.rod === 'one';
+  if (one) {
+    // One IMU at the pivot, turned slowly through all directions and sending
+    // MotionCal Raw: lines, as the PJRC/Adafruit calibration sketches do.
+    Object.assign(options, { sensors: 1, heights_m: [0.985], motion: 'sweep', format: 'motioncal_raw' });
+  }
   let speed = finite(d.speed, 1);
   if (d.auto) {
-    Object.assign(options, { poses: 13, hold_s: 3, move_s: 1 });
-    speed = 2;
+    if (one) {
+      options.poses = 13;
+      speed = 4;
+    } else {
+      Object.assign(options, { poses: 13, hold_s: 3, move_s: 1 });
+      speed = 2;
+    }
   }
   return { options, speed, auto: d.auto };
 }
@@ -621,7 +788,7 @@ function onDemoState(state, detail) {
     const n = value('stats')?.poses ?? 0;
     message(`The demo rod has held all its poses: ${poseWord(n)} found. The results below are from them.`);
     saveSoon();
-    scheduleReport();
+    scheduleReport(true);
     if (demoAuto) $('#results').scrollIntoView({ behavior: 'smooth', block: 'start' });
   } else if (state === 'error') {
     setConnection('error', 'demo rod stopped');
@@ -649,6 +816,8 @@ function onSerialState(state, detail) {
       break;
     case 'connected':
       settings.source = 'serial';
+      connectedAt = performance.now();
+      silenceNoted = false;
       setConnection('connected', `connected · ${baud} baud`);
       message(`${detail} Hold the rod still in a direction for a few seconds to take a pose.`);
       requestFrame();
@@ -679,6 +848,8 @@ function onSerialState(state, detail) {
 }
 
 function onStreamError(name, text) {
+  // The bytes lost with the old stream leave a partial line behind.
+  breakStream();
   streamErrors++;
   message(`Stream error on the port (${name}${text ? `: ${text}` : ''}); reading goes on. Stream errors so far: ${streamErrors}.`, 'warn');
 }
@@ -756,18 +927,18 @@ async function onImport(event) {
     if (importAbort?.signal === signal) importAbort = null;
     box.hidden = true;
     setConnection('idle', 'not connected');
-    shownPoseCount = -1;
+    shownRevision = null;
     requestFrame();
     saveSoon();
   }
 }
 
-function exportWith(name, method, type) {
+function exportWith(name, method, type, arg = settings.reference) {
   if ((value('stats')?.poses ?? 0) === 0) {
     message('Nothing to export yet: the session has no poses.', 'warn');
     return;
   }
-  const r = call(method, settings.reference);
+  const r = call(method, arg);
   if (!r.ok) {
     message(r.missing ? `engine not available: Engine.${method}` : `Export failed: ${errorText(r.error)}`, 'error');
     return;
@@ -799,7 +970,7 @@ function capturePose() {
   message(`Pose captured.`);
   refreshPoses();
   refreshCoverage();
-  scheduleReport();
+  scheduleReport(!sourceActive());
   saveSoon();
 }
 
@@ -829,12 +1000,17 @@ function wire() {
   $('#export-report').addEventListener('click', () => exportWith('rodcal-report.json', 'reportJson', 'application/json'));
   $('#export-csv').addEventListener('click', () => exportWith('rodcal-report.csv', 'exportCsv', 'text/csv'));
   $('#export-header').addEventListener('click', () => exportWith('rodcal_calibration.h', 'exportCHeader', 'text/x-c'));
+  // MotionCal's numbers for one sensor: the reference (sensor 0 of a one-IMU stream).
+  $('#export-motioncal').addEventListener('click', () => {
+    const k = singleLayout ? 0 : settings.reference;
+    exportWith(`rodcal-motioncal-sensor${k}.txt`, 'exportMotionCal', 'text/plain', k);
+  });
   $('#paper').addEventListener('click', showPaper);
   $('#reference').addEventListener('change', () => {
     settings.reference = Number($('#reference').value) || 0;
     refreshCoverage();
     lastReportAt = -Infinity;
-    scheduleReport();
+    scheduleReport(!sourceActive());
     saveSoon();
   });
   $('#results-body').addEventListener('toggle', (e) => {
@@ -911,7 +1087,7 @@ async function main() {
     link = new SerialLink({ onBytes: ingest, onState: onSerialState, onStreamError });
   }
   if (!engine) {
-    for (const id of ['#connect', '#demo', '#capture', '#export-report', '#export-csv', '#export-header', '#save-recording', '#new-session']) $(id).disabled = true;
+    for (const id of ['#connect', '#demo', '#capture', '#export-report', '#export-csv', '#export-header', '#export-motioncal', '#save-recording', '#new-session']) $(id).disabled = true;
     $('#import').disabled = true;
   }
 

@@ -6,6 +6,8 @@ import { el, setText, fmt, fmtInt, fmtBytes, humanize, DASH } from './dom.js';
 
 export const SENSORS = 6;
 
+const QUANTITY_SHORT = { magnetometer: 'mag', accelerometer: 'acc', gyroscope: 'gyro' };
+
 const STATUS_TEXT = {
   ok: 'ok',
   missing: 'missing',
@@ -22,6 +24,8 @@ export class LiveView {
     this.counters = counters;
     this.history = [];
     this.lastRateAt = 0;
+    /** sensor -> {dead: [quantity], saturated: [quantity]}, from the report's warnings. */
+    this.notes = new Map();
     this.cards = [];
     for (let k = 0; k < SENSORS; k++) {
       const status = el('span', { class: 'status status-missing', 'data-testid': `status-${k}`, text: 'missing' });
@@ -53,6 +57,27 @@ export class LiveView {
   reset() {
     this.history = [];
     this.lastRateAt = 0;
+    this.notes = new Map();
+  }
+
+  /** The report's sensor_dead / sensor_saturated warnings, to say which instrument the status is about. */
+  setWarnings(warnings) {
+    this.notes = new Map();
+    for (const w of warnings ?? []) {
+      const kind = w?.code === 'sensor_dead' ? 'dead' : w?.code === 'sensor_saturated' ? 'saturated' : null;
+      if (!kind || !Number.isInteger(w.sensor) || !w.quantity) continue;
+      const n = this.notes.get(w.sensor) ?? { dead: [], saturated: [] };
+      n[kind].push(w.quantity);
+      this.notes.set(w.sensor, n);
+    }
+  }
+
+  /** One IMU: only sensor 0's card is shown (the others would only say "missing"). */
+  setSingle(single) {
+    this.cards.forEach((c, k) => {
+      c.card.hidden = single && k > 0;
+    });
+    this.cards[0].card.closest('.sensor-grid')?.classList.toggle('single', single);
   }
 
   /** `stats` from engine.stats(), `live` from engine.live() (either may be null). */
@@ -60,6 +85,9 @@ export class LiveView {
     const q = (id) => this.counters.querySelector(`[data-testid="${id}"]`);
     if (stats) {
       setText(q('bytes'), fmtBytes(stats.bytes));
+      // The exact count, for a tooltip and for tests.
+      q('bytes').dataset.bytes = String(stats.bytes ?? 0);
+      q('bytes').title = `${fmtInt(stats.bytes)} bytes`;
       setText(q('lines'), fmtInt(stats.lines));
       setText(q('rejected'), fmtInt(stats.rejected_lines));
       setText(q('format'), stats.format ? humanize(stats.format) : DASH);
@@ -71,9 +99,22 @@ export class LiveView {
     const sensors = live?.sensors ?? [];
     this.cards.forEach((c, k) => {
       const s = sensors.find((x) => x?.sensor === k) ?? sensors[k] ?? null;
-      const status = s?.status ?? 'missing';
-      setText(c.status, STATUS_TEXT[status] ?? humanize(status));
-      const cls = `status status-${STATUS_TEXT[status] ? status : 'other'}`;
+      let status = s?.status ?? 'missing';
+      let text = STATUS_TEXT[status] ?? humanize(status);
+      // The report says which instrument is dead or saturated. A gyroscope
+      // sending only zeros (a MotionCal sketch without one) is not the
+      // magnetometer's problem: said as such, not as a dead sensor.
+      const which = this.notes.get(k)?.[status];
+      if (status === 'missing' && (stats?.samples_per_sensor?.[k] ?? 0) > 0) {
+        // A restored session: samples counted, but nothing live since the reload.
+        status = 'idle';
+        text = 'no live data';
+      } else if (status === 'dead' && which?.length === 1 && which[0] === 'gyroscope') {
+        status = 'no-gyro';
+        text = 'no gyro data';
+      } else if (which?.length) text = `${text}: ${which.map((q) => QUANTITY_SHORT[q] ?? q).join(', ')}`;
+      setText(c.status, text);
+      const cls = `status status-${STATUS_TEXT[status] || status === 'no-gyro' || status === 'idle' ? status : 'other'}`;
       if (c.status.className !== cls) c.status.className = cls;
       c.card.dataset.status = status;
       setText(c.field, fmt(s?.field_ut, 1));

@@ -108,8 +108,8 @@ export function leastSquares(ls, title, tol, opts = {}) {
     return box;
   }
   box.append(matrix(ls.matrix, `${title}, eq. 7 matrix`));
-  const raw = checks(ls, tol);
-  const cal = ls.calibrated ? checks(ls.calibrated, tol) : null;
+  const raw = checks(ls);
+  const cal = ls.calibrated ? checks(ls.calibrated) : null;
   box.append(
     facts([
       ['det R', num(ls.det, 4), mark(raw.det)],
@@ -138,17 +138,12 @@ export function leastSquares(ls, title, tol, opts = {}) {
 }
 
 /**
- * Pass marks for det and for R'R - I. The report's own flags when it has one
- * per check (pass_det / pass_orthogonality); otherwise its single `pass` flag
- * where it settles the question, and the report's tolerance for the rest.
+ * Pass marks for det (eq. 9) and for R'R - I (eq. 8): the report's own
+ * det_pass / orthogonality_pass (the engine decides; a check it did not make
+ * gets no mark).
  */
-function checks(ls, tol) {
-  const within = (x, t, centre) => (isNum(x) && isNum(t) ? Math.abs(x - centre) <= t : undefined);
-  let det = ls.pass_det ?? ls.det_pass;
-  let orth = ls.pass_orthogonality ?? ls.orthogonality_pass;
-  if (det === undefined) det = ls.pass === true ? true : within(ls.det, tol?.det, 1) ?? ls.pass;
-  if (orth === undefined) orth = ls.pass === true ? true : within(ls.orthogonality_error, tol?.orthogonality, 0) ?? ls.pass;
-  return { det, orth };
+function checks(ls) {
+  return { det: ls.det_pass, orth: ls.orthogonality_pass };
 }
 
 /** The symmetric stretch of the polar decomposition, as its diagonal. */
@@ -381,7 +376,7 @@ function summary(report) {
       el(
         'table',
         { class: 'data homogeneity-table', 'aria-label': 'Field homogeneity per sensor' },
-        el('thead', {}, el('tr', {}, ['sensor', 'field', 'spread', 'dip', 'dip spread', 'homogeneous'].map((t) => el('th', { scope: 'col', text: t })))),
+        el('thead', {}, el('tr', {}, ['sensor', 'field', 'spread', 'inclination', 'inclination spread', 'homogeneous'].map((t) => el('th', { scope: 'col', text: t })))),
         el(
           'tbody',
           {},
@@ -490,4 +485,51 @@ function value(v, key) {
     return generic(Object.entries(v));
   }
   return String(v);
+}
+
+// ------------------------------------------------------------- MotionCal
+
+/**
+ * One sensor's magnetometer fit as MotionCal shows it: its four quality
+ * figures (gaps, variance = spread of the calibrated field magnitude, wobble,
+ * fit error), each with the engine's pass mark, and the offsets, field and
+ * soft-iron matrix a firmware needs. `report` may be null (nothing yet).
+ */
+export function renderMotionCal(root, report, sensor = 0) {
+  const entry = (report?.intrinsic ?? []).find((e) => e?.sensor === sensor);
+  const m = entry?.magnetometer;
+  if (!m) {
+    root.replaceChildren(el('p', { class: 'muted', text: report ? 'Not enough directions yet for the magnetometer fit: keep turning.' : 'The figures appear with the first pose.' }));
+    return;
+  }
+  const pass = m.pass ?? {};
+  const figure = (id, label, value, ok) =>
+    el(
+      'div',
+      { class: `mc-figure${ok === false ? ' fail' : ok === true ? ' pass' : ''}`, 'data-testid': `mc-${id}` },
+      el('span', { class: 'mc-label', text: label }),
+      el('span', { class: 'mc-value num', text: value }),
+      mark(ok),
+    );
+  root.replaceChildren(
+    el(
+      'div',
+      { class: 'mc-figures', role: 'group', 'aria-label': 'MotionCal quality figures' },
+      figure('gaps', 'Gaps', isNum(m.gaps) ? `${fmtInt(m.gaps)} %` : DASH, pass.gaps),
+      figure('variance', 'Variance', isNum(m.field_spread_pct) ? `${fmt(m.field_spread_pct, 2)} %` : DASH, pass.field_spread),
+      figure('wobble', 'Wobble', isNum(m.wobble_pct) ? `${fmt(m.wobble_pct, 2)} %` : DASH, pass.wobble),
+      figure('fit-error', 'Fit error', isNum(m.fit_error_pct) ? `${fmt(m.fit_error_pct, 2)} %` : DASH, pass.fit_error),
+    ),
+    el(
+      'div',
+      { class: 'mc-numbers' },
+      facts([
+        ['offset', el('span', { class: 'num', 'data-testid': 'mc-offset', text: `${fmtVec(m.offset, 2)} µT` })],
+        isNum(m.field_ut) ? ['field', num(m.field_ut, 2, ' µT')] : null,
+        isNum(m.raw_field_spread_pct) ? ['raw spread', num(m.raw_field_spread_pct, 1, ' %')] : null,
+        isNum(m.points) ? ['points fitted', el('span', { class: 'num', text: `${fmtInt(m.points)}${isNum(m.outliers) && m.outliers > 0 ? ` (${fmtInt(m.outliers)} outliers left out)` : ''}` })] : null,
+      ]),
+      el('div', {}, el('p', { class: 'matrix-label', text: 'soft-iron matrix (mapping)' }), matrix(m.soft_iron, 'Soft-iron matrix')),
+    ),
+  );
 }

@@ -1,7 +1,9 @@
 // The coverage sphere: directions of gravity and of the field in the reference
 // sensor's frame (engine.coverage(reference)), as two orthographic discs,
 // the front hemisphere (+z toward the viewer) and the back one (seen from -z).
-// Gravity: filled dots; field: open diamonds (shape as well as colour).
+// Gravity: filled dots; field: open diamonds (shape as well as colour); the
+// field directions seen while turning: small squares (larger for one IMU,
+// where they are the whole picture, as in MotionCal).
 
 import { Surface, cssVars } from './canvas.js';
 
@@ -10,7 +12,13 @@ const COLOURS = ['gravity', 'field', 'motion', 'grid', 'axis', 'muted', 'surface
 export class CoverageSphere {
   constructor(canvas) {
     this.coverage = null;
+    this.single = false;
     this.surface = new Surface(canvas, (ctx, w, h) => this.#draw(ctx, w, h));
+  }
+
+  setSingle(single) {
+    this.single = single;
+    this.surface.request();
   }
 
   update(coverage) {
@@ -75,9 +83,10 @@ export class CoverageSphere {
 
     // Motion samples first (faint), then the poses on top.
     ctx.fillStyle = c.motion;
+    const s = this.single ? 3 : 2;
     for (const v of cov.motion_field ?? []) {
       const p = project(v);
-      if (p) ctx.fillRect(p[0] - 1, p[1] - 1, 2, 2);
+      if (p) ctx.fillRect(p[0] - s / 2, p[1] - s / 2, s, s);
     }
     ctx.fillStyle = c.gravity;
     for (const v of cov.gravity ?? []) {
