@@ -75,11 +75,11 @@ pub const MIN_MOTION_POINTS: usize = 50;
 /// Fits a magnetometer's ellipsoid on an even subsample of `pts` (the
 /// voxels already spread the directions evenly) and judges coverage and
 /// outliers on them all.
-pub fn fit_magnetometer(pts: &[Vector3<f64>], source: &'static str, cfg: &SolveConfig) -> Result<MagFit> {
+pub fn fit_magnetometer(pts: &[Vector3<f64>], counts: Option<&[u32]>, source: &'static str, cfg: &SolveConfig) -> Result<MagFit> {
     let step = pts.len().div_ceil(MAX_FIT_POINTS).max(1);
     let fit_pts: Vec<Vector3<f64>> = pts.iter().step_by(step).copied().collect();
     let fit = ellipsoid::fit(&fit_pts, None, Model::Ellipsoid, &cfg.ellipsoid)?;
-    let (quality, outliers) = ellipsoid::quality_on(&fit, pts, &cfg.ellipsoid);
+    let (quality, outliers) = ellipsoid::quality_on(&fit, pts, counts, &cfg.ellipsoid);
     Ok(MagFit { fit, quality, outliers, points: pts.len(), source })
 }
 
@@ -354,8 +354,11 @@ pub fn analyse(inp: &Inputs, reference: usize, cfg: &SolveConfig) -> Result<Repo
             let fitted = match inp.mag_fits.get(s).and_then(|f| f.as_ref()) {
                 Some(cached) => cached.clone(),
                 None => match inp.mag_thin.get(s).filter(|t| t.len() >= MIN_MOTION_POINTS) {
-                    Some(t) => fit_magnetometer(&t.points(), "motion", cfg),
-                    None => fit_magnetometer(&pose_mag, "poses", cfg),
+                    Some(t) => {
+                        let (pts, counts) = t.points_with_counts();
+                        fit_magnetometer(&pts, Some(&counts), "motion", cfg)
+                    }
+                    None => fit_magnetometer(&pose_mag, None, "poses", cfg),
                 },
             };
             match fitted {

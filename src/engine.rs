@@ -596,7 +596,8 @@ impl Engine {
                 }
                 let fresh = matches!(&cache[k], Some((n, _)) if t.samples >= *n && (t.samples - n) as f64 <= max_stale * *n as f64);
                 if !fresh {
-                    cache[k] = Some((t.samples, analysis::fit_magnetometer(&t.points(), "motion", &self.cfg.solve)));
+                    let (pts, counts) = t.points_with_counts();
+                    cache[k] = Some((t.samples, analysis::fit_magnetometer(&pts, Some(&counts), "motion", &self.cfg.solve)));
                 }
                 cache[k].as_ref().map(|(_, r)| r.clone())
             })

@@ -143,6 +143,13 @@ impl Thinned {
         }
     }
 
+    /// The voxel means and how many samples each averages, in a stable order.
+    pub fn points_with_counts(&self) -> (Vec<Vector3<f64>>, Vec<u32>) {
+        let mut v: Vec<_> = self.cells.iter().collect();
+        v.sort_by_key(|(k, _)| **k);
+        v.into_iter().map(|(_, (s, n))| (Vector3::new(s[0], s[1], s[2]) / *n as f64, *n)).unzip()
+    }
+
     /// The voxel means, in a stable order.
     pub fn points(&self) -> Vec<Vector3<f64>> {
         let mut v: Vec<_> = self.cells.iter().collect();

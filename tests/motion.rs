@@ -92,14 +92,38 @@ mod continuous_rotation {
 
     #[test]
     fn a_magnet_waved_past_is_rejected_not_fitted() {
-        // A strong dipole near the sensor's path acts like a magnet passing by.
-        let mut cfg = one_imu(5);
-        cfg.iron = Some(rodcal::sim::IronConfig { position_m: [0.15, 0.0, 1.0], moment_am2: [0.0, 0.0, 0.3] });
-        let (e, _) = run(cfg);
+        // A magnet passing the sensor for three seconds while it turns: +40 µT
+        // on top of the field in that stretch of the stream.
+        let mut sim = Simulator::new(one_imu(5)).expect("valid config");
+        let truth = sim.truth().clone();
+        let text = String::from_utf8(sim.generate_all()).expect("text");
+        let mut out = String::new();
+        for line in text.lines() {
+            let f: Vec<&str> = line.split(',').collect();
+            match f.first().and_then(|t| t.parse::<f64>().ok()) {
+                Some(t) if (100_000.0..103_000.0).contains(&t) && f.len() == 11 => {
+                    let push = 40.0 * (std::f64::consts::PI * (t - 100_000.0) / 3000.0).sin();
+                    let mx: f64 = f[8].parse().expect("mx");
+                    out += &format!("{},{:.3},{}\n", f[..8].join(","), mx + push, f[9..].join(","));
+                }
+                _ => {
+                    out += line;
+                    out.push('\n');
+                }
+            }
+        }
+        let mut e = Engine::new(EngineConfig::new());
+        e.feed(out.as_bytes());
+        e.finish();
         let r = e.report(0).expect("report");
         let m = r.intrinsic[0].magnetometer.as_ref().expect("still calibrated");
-        assert!(m.outliers > 0, "no outliers counted");
+        assert!(m.outliers >= 10, "only {} outliers counted", m.outliers);
         assert!(r.warnings.iter().any(|w| w.code == "outliers"));
+        // The fit is not dragged by them.
+        let o = truth.mag_offset_ut[0];
+        for a in 0..3 {
+            assert!((m.offset[a] - o[a]).abs() < 0.3, "offset {:?} vs {o:?}", m.offset);
+        }
     }
 }
 

@@ -479,9 +479,24 @@ pub fn region(u: &Vector3<f64>) -> usize {
 /// Quality figures of `fit` on any set of points (e.g. all the points when
 /// the fit used a subsample), with the outliers among them found by the
 /// fit's own rule; returns the figures and the outlier count.
-pub fn quality_on(fit: &EllipsoidFit, points: &[Vector3<f64>], cfg: &EllipsoidConfig) -> (Quality, usize) {
+///
+/// `counts`: how many samples each point averages (voxel means of many
+/// samples scatter less than single samples); residuals are judged against
+/// the scatter expected for their count. `None`: all alike.
+pub fn quality_on(fit: &EllipsoidFit, points: &[Vector3<f64>], counts: Option<&[u32]>, cfg: &EllipsoidConfig) -> (Quality, usize) {
     let r: Vec<f64> = points.iter().map(|x| fit.normalised_length(x) - 1.0).collect();
-    let mask = robust_mask(&r, &vec![true; points.len()], cfg);
+    let sqrt_n: Vec<f64> = match counts {
+        Some(c) if c.len() == points.len() => c.iter().map(|&n| (n.max(1) as f64).sqrt()).collect(),
+        _ => vec![1.0; points.len()],
+    };
+    let mut normalised: Vec<f64> = r.iter().zip(&sqrt_n).map(|(r, s)| (r * s).abs()).collect();
+    normalised.sort_by(|a, b| a.total_cmp(b));
+    let sigma = normalised.get(normalised.len() / 2).copied().unwrap_or(0.0) * 1.4826;
+    let mask: Vec<bool> = r
+        .iter()
+        .zip(&sqrt_n)
+        .map(|(r, s)| r.abs() <= (cfg.outlier_sigma * sigma / s).max(cfg.outlier_floor_rel))
+        .collect();
     let outliers = mask.iter().filter(|m| !**m).count();
     let all = EllipsoidFit { inliers: mask, ..fit.clone() };
     (quality(&all, points), outliers)
