@@ -437,24 +437,23 @@ def main(work, out_json, out_md):
 
     if missed("2", "solve all 5 sensors"):
         fixes.append(
-            "**Solve in wasm.** The kernel is the same Rust as natively, built as the page's wasm is (opt-level \"s\", "
-            "wasm-opt -Oz); at that opt-level LLVM keeps nalgebra's small generic matrix products as calls and loops "
-            "(the 3×3 outer products of every vector pair in `WahbaSums::add` and the eq. 7 sums). Run "
-            "`BENCH_WASM_O3=1 make bench` for the same kernel at opt-level 3. Fix without paying the size of opt-level 3 "
-            "for the whole module: write those per-vector accumulations as plain scalar code (9 multiply-adds each), "
-            "which is fast at any opt-level."
+            "**Solve in wasm.** The kernel is the same Rust as natively, built as the page's wasm is (the core at "
+            "opt-level 2, its dependencies at \"z\", LTO, wasm-opt -Oz), and runs several times slower than natively. "
+            "The per-vector 3×3 outer products of `WahbaSums::add` and the eq. 7 sums dominate the kernel; natively "
+            "LLVM vectorises them with SSE/AVX, while the shipped wasm has no SIMD (`simd128` is not enabled). This "
+            "is the likely cause, not yet profiled in wasm. Candidates: enable `simd128` (Chromium has it) or "
+            "accumulate the sums in plain scalar code. `BENCH_WASM_O3=1 make bench` adds the kernel at opt-level 3."
         )
     if missed("2", "one full report"):
         gap = rep["report_ms"] / (stream["report_seconds"] * 1e3)
         fixes.append(
             f"**report() under 1 ms.** Natively the same report takes {stream['report_seconds'] * 1e3:.2f} ms, in wasm "
-            f"{rep['report_ms']:.2f} ms ({gap:.1f}× slower): most of the gap is the wasm build's opt-level \"s\" (the solve "
-            "kernel shows the same, see above). The magnetometer fits are cached between reports "
+            f"{rep['report_ms']:.2f} ms ({gap:.1f}× slower): the solve kernel shows the same gap (see above). The magnetometer fits are cached between reports "
             "(`Engine::mag_fit_cache`); the profile above shows what is left: the ellipsoid fits that are not cached "
             "(the accelerometers', on the pose vectors, refitted on every report: `ellipsoid::normal_equations`, "
             "`ellipsoid::fit`), the symmetric eigen-decompositions and `analysis::analyse` itself. Fixes: cache the "
             "accelerometer fits like the magnetometer ones (refit when the poses change), accumulate JᵀWJ "
-            "(upper triangle) and the 3×3 sums with plain scalar code so that they are fast at opt-level \"s\" too, "
+            "(upper triangle) and the 3×3 sums with plain scalar code in plain scalar code, "
             "or build the hot modules at opt-level 3."
         )
     if any(r["id"] == "3" and "plain JS" in r["what"] and not r["pass"] for r in rows):
@@ -462,7 +461,7 @@ def main(work, out_json, out_md):
             f"**Stream against plain JS.** Engine.feed does more than the JS parser (pose detection, voxels, health, "
             f"gyroscope sums) and still runs at {st['engine_bytes_per_s'] / st['js_bytes_per_s']:.2f}× its speed in this run; "
             f"natively the same feed runs {stream['bytes_per_s'] / st['engine_bytes_per_s']:.1f}× faster than in wasm. "
-            "The wasm's opt-level \"s\" costs most of that (`BENCH_WASM_O3=1` shows Engine.feed at opt-level 3); "
+            "(`BENCH_WASM_O3=1` shows Engine.feed at opt-level 3); "
             "the native profile of the same path is the batch one above (parser, then the SipHash of the voxel keys)."
         )
     if missed("4", "page") and site["gzip9"] > 200 * KB:

@@ -43,7 +43,8 @@ make --no-print-directory dist >&2 || die "make dist failed"
 
 # The solve kernel as wasm: its own small crate, whose manifest is written
 # here (so nothing of it is in the main build), built like the shipped wasm:
-# the same profile settings (opt-level "s", LTO) and the same wasm-opt flags.
+# the same profile settings ([profile.wasm-release]: the core at opt-level 2,
+# the other crates at "z", LTO) and the same wasm-opt flags.
 bindgen_version="$(awk '
   /^\[\[package\]\]/ { name = "" }
   /^name = "wasm-bindgen"$/ { name = "wasm-bindgen" }
@@ -73,12 +74,20 @@ rodcal = { path = "../../.." }
 nalgebra = { version = "0.35", default-features = false, features = ["std"] }
 wasm-bindgen = "=$bindgen_version"
 
-# As the shipped wasm ([profile.wasm-release] of Cargo.toml).
+# As the shipped wasm ([profile.wasm-release] of Cargo.toml): there the core
+# is the root crate at opt-level 2 and every dependency at "z"; here the
+# kernel and the core are at 2.
 [profile.release]
-opt-level = "s"
+opt-level = 2
 lto = true
 codegen-units = 1
 panic = "abort"
+
+[profile.release.package."*"]
+opt-level = "z"
+
+[profile.release.package.rodcal]
+opt-level = 2
 
 [profile.o3]
 inherits = "release"
