@@ -32,12 +32,7 @@ export const CASES = {
     { id: 'stream-errors', title: 'a buffer overrun and a framing error on the stream' },
     { id: 'silent-device', title: 'a device that sends nothing' },
     { id: 'wrong-baud-rate', title: 'a wrong baud rate: bytes that decode to noise' },
-    {
-      id: 'wrong-baud-after-good-data',
-      title: 'reconnected at a wrong baud rate after good data',
-      // A known gap, kept as a todo test (it runs; its failure does not fail the layer).
-      todo: 'the engine judges input_warning on the whole session, so noise after good data is not flagged (src/engine.rs input_warning)',
-    },
+    { id: 'wrong-baud-after-good-data', title: 'reconnected at a wrong baud rate after good data' },
     { id: 'ten-minute-flood', title: '10 minutes of rod data sent as fast as the page takes it' },
   ],
   durability: [

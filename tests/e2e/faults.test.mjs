@@ -104,16 +104,20 @@ const RUNNERS = {
       await pushSimTo(page, 40_000);
       await waitPoses(page, 7);
       await page.locator('[data-testid=results] table.matrix').first().waitFor();
-      // The next report() the page calls unplugs the rod from inside the solve.
+      // The next solve the page asks for (the live report(), or the exact
+      // reportJson() it draws once data pause) unplugs the rod from inside it.
       await page.evaluate(() => {
         const proto = window.__rx.module.Engine.prototype;
-        const report = proto.report;
-        proto.report = function (...args) {
-          proto.report = report;
-          window.__rx.posesAtFault = this.poses().map((p) => String(p.id));
-          window.__fakeSerial.unplug();
-          return report.apply(this, args);
-        };
+        const original = { report: proto.report, reportJson: proto.reportJson };
+        for (const name of ['report', 'reportJson']) {
+          proto[name] = function (...args) {
+            proto.report = original.report;
+            proto.reportJson = original.reportJson;
+            window.__rx.posesAtFault = this.poses().map((p) => String(p.id));
+            window.__fakeSerial.unplug();
+            return original[name].apply(this, args);
+          };
+        }
       });
       await page.evaluate(() => window.__rx.pushSimTo(46_000));
       await page.waitForFunction(() => window.__rx.posesAtFault !== undefined, null, { timeout: 15_000 });
