@@ -301,17 +301,20 @@ impl Engine {
     fn close_run(&mut self, sensors: Vec<SensorPose>, t0: f64, t1: f64) {
         match self.open_pose.take() {
             Some(0) => {} // removed by the user while it was held
-            Some(id) => {
-                if let Some(p) = self.poses.iter_mut().find(|p| p.id == id) {
-                    p.sensors = sensors;
-                    p.t_start_ms = t0;
-                    p.t_end_ms = t1;
-                    self.revision += 1;
-                }
-            }
+            Some(id) => self.set_pose(id, sensors, t0, t1),
             None => {
                 self.add_pose(PoseSource::Auto, sensors, t0, t1);
             }
+        }
+    }
+
+    /// Replaces a pose's averages (the pose of the still run in progress).
+    fn set_pose(&mut self, id: u32, sensors: Vec<SensorPose>, t0: f64, t1: f64) {
+        if let Some(p) = self.poses.iter_mut().find(|p| p.id == id) {
+            p.sensors = sensors;
+            p.t_start_ms = t0;
+            p.t_end_ms = t1;
+            self.revision += 1;
         }
     }
 
@@ -323,12 +326,7 @@ impl Engine {
             Some(id) => {
                 if self.n_cycles % 32 == 0 {
                     if let Some((sensors, t0, t1)) = self.detector.provisional() {
-                        if let Some(p) = self.poses.iter_mut().find(|p| p.id == id) {
-                            p.sensors = sensors;
-                            p.t_start_ms = t0;
-                            p.t_end_ms = t1;
-                            self.revision += 1;
-                        }
+                        self.set_pose(id, sensors, t0, t1);
                     }
                 }
             }
