@@ -94,16 +94,7 @@ export class SerialLink {
     const port = this.port;
     if (!port || this.closing) return;
     this.closing = true;
-    try {
-      await this.reader?.cancel();
-    } catch {
-      /* the stream may already be errored */
-    }
-    try {
-      await this.loop;
-    } catch {
-      /* reported by the loop */
-    }
+    await this.#stopReading();
     await this.#close(port);
     this.onState('closed', 'Disconnected. The session and its poses are kept.');
   }
@@ -139,20 +130,23 @@ export class SerialLink {
     const port = this.port;
     if (!port || this.closing) return;
     this.closing = true;
-    if (!fromLoop) {
-      try {
-        await this.reader?.cancel();
-      } catch {
-        /* already errored */
-      }
-      try {
-        await this.loop;
-      } catch {
-        /* reported by the loop */
-      }
-    }
+    if (!fromLoop) await this.#stopReading();
     await this.#close(port);
     this.onState('disconnected', `${why} Everything captured is kept; press Connect to go on with this session.`);
+  }
+
+  /** Cancel the reader (close() fails on a locked stream) and wait for the loop to end. */
+  async #stopReading() {
+    try {
+      await this.reader?.cancel();
+    } catch {
+      /* the stream may already be errored */
+    }
+    try {
+      await this.loop;
+    } catch {
+      /* reported by the loop */
+    }
   }
 
   async #close(port) {
