@@ -375,7 +375,7 @@ fn profile_report(seconds: f64) -> Value {
     let t = Instant::now();
     let mut n = 0;
     loop {
-        e.report(0).expect("report");
+        e.report_live(0, 0.05).expect("report");
         n += 1;
         if t.elapsed().as_secs_f64() >= seconds {
             break;

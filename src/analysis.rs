@@ -229,9 +229,7 @@ fn gyro_rotation(
     let info_unit = Matrix3::identity() * rr.trace() - rr;
     let sums = WahbaSums { b: rk * w, norms: (rr.trace() + kk.trace()) * w, information: info_unit * w, n: n as usize };
     let ex = {
-        let mut v = (rr / rr.trace().max(1e-300)).symmetric_eigenvalues();
-        v.as_mut_slice().sort_by(|a, b| b.total_cmp(a));
-        v
+        crate::solve::desc3((rr / rr.trace().max(1e-300)).symmetric_eigenvalues())
     };
     Some(QRot {
         q: Quantity::Gyroscope,

@@ -81,9 +81,7 @@ pub fn excitation(v: &[Vector3<f64>]) -> Vector3<f64> {
     if n == 0.0 {
         return Vector3::zeros();
     }
-    let mut e = (s / n).symmetric_eigenvalues();
-    e.as_mut_slice().sort_by(|a, b| b.total_cmp(a));
-    e
+    crate::solve::desc3((s / n).symmetric_eigenvalues())
 }
 
 /// The dip-angle test of one sensor: angle between calibrated field and

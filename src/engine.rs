@@ -424,7 +424,12 @@ impl Engine {
             Some(p) => {
                 p.sensors.retain(|s| s.sensor != row.sensor);
                 p.sensors.push(sp);
-                p.sensors.sort_by_key(|s| s.sensor);
+                // At most six: an insertion step keeps them in sensor order.
+                let mut j = p.sensors.len() - 1;
+                while j > 0 && p.sensors[j - 1].sensor > p.sensors[j].sensor {
+                    p.sensors.swap(j - 1, j);
+                    j -= 1;
+                }
             }
             None => {
                 let t = row.pose as f64;

@@ -67,6 +67,13 @@ impl Hasher for VoxelHasher {
 
 type Cells = HashMap<(i32, i32, i32), ([f64; 3], u32), BuildHasherDefault<VoxelHasher>>;
 
+/// The voxels in key order (keys are unique, so the order is stable).
+fn sorted(c: &Cells) -> Vec<(&(i32, i32, i32), &([f64; 3], u32))> {
+    let mut v: Vec<_> = c.iter().collect();
+    v.sort_unstable_by_key(|(k, _)| **k);
+    v
+}
+
 /// Voxel-thinned raw vectors of one sensor and quantity.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Thinned {
@@ -84,9 +91,7 @@ mod voxel_list {
     use super::*;
     use serde::{Deserializer, Serializer};
     pub fn serialize<S: Serializer>(c: &Cells, s: S) -> Result<S::Ok, S::Error> {
-        let mut v: Vec<(&(i32, i32, i32), &([f64; 3], u32))> = c.iter().collect();
-        v.sort_by_key(|(k, _)| **k);
-        s.collect_seq(v.into_iter().map(|(k, (sum, n))| (k.0, k.1, k.2, sum, n)))
+        s.collect_seq(sorted(c).into_iter().map(|(k, (sum, n))| (k.0, k.1, k.2, sum, n)))
     }
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Cells, D::Error> {
         let v: Vec<(i32, i32, i32, [f64; 3], u32)> = Vec::deserialize(d)?;
@@ -145,16 +150,13 @@ impl Thinned {
 
     /// The voxel means and how many samples each averages, in a stable order.
     pub fn points_with_counts(&self) -> (Vec<Vector3<f64>>, Vec<u32>) {
-        let mut v: Vec<_> = self.cells.iter().collect();
-        v.sort_by_key(|(k, _)| **k);
-        v.into_iter().map(|(_, (s, n))| (Vector3::new(s[0], s[1], s[2]) / *n as f64, *n)).unzip()
+        sorted(&self.cells).into_iter().map(|(_, (s, n))| (Vector3::new(s[0], s[1], s[2]) / *n as f64, *n)).unzip()
     }
 
     /// The voxel means, in a stable order.
     pub fn points(&self) -> Vec<Vector3<f64>> {
-        let mut v: Vec<_> = self.cells.iter().collect();
-        v.sort_by_key(|(k, _)| **k);
-        v.into_iter()
+        sorted(&self.cells)
+            .into_iter()
             .map(|(_, (s, n))| Vector3::new(s[0], s[1], s[2]) / *n as f64)
             .collect()
     }

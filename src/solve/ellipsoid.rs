@@ -190,8 +190,8 @@ fn robust_mask(r: &[f64], mask: &[bool], cfg: &EllipsoidConfig) -> Vec<bool> {
     if abs.is_empty() {
         return mask.to_vec();
     }
-    abs.sort_by(|a, b| a.total_cmp(b));
-    let mad = abs[abs.len() / 2] * 1.4826;
+    let k = abs.len() / 2;
+    let mad = super::nth_smallest(&mut abs, k).unwrap_or(0.0) * 1.4826;
     let thr = (cfg.outlier_sigma * mad).max(cfg.outlier_floor_rel);
     r.iter().map(|v| v.abs() <= thr).collect()
 }
@@ -490,8 +490,8 @@ pub fn quality_on(fit: &EllipsoidFit, points: &[Vector3<f64>], counts: Option<&[
         _ => vec![1.0; points.len()],
     };
     let mut normalised: Vec<f64> = r.iter().zip(&sqrt_n).map(|(r, s)| (r * s).abs()).collect();
-    normalised.sort_by(|a, b| a.total_cmp(b));
-    let sigma = normalised.get(normalised.len() / 2).copied().unwrap_or(0.0) * 1.4826;
+    let k = normalised.len() / 2;
+    let sigma = super::nth_smallest(&mut normalised, k).unwrap_or(0.0) * 1.4826;
     let mask: Vec<bool> = r
         .iter()
         .zip(&sqrt_n)

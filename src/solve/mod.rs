@@ -12,6 +12,31 @@ pub mod wahba;
 
 use nalgebra::{Matrix3, Vector3};
 
+// One sort and one selection for every f64 list in the crate: each distinct
+// `sort_by` closure is its own copy of the sort in the wasm (35 KiB for the
+// eleven call sites before these helpers).
+
+/// The three values from largest to smallest, by `total_cmp` (as `sort_by(|a, b| b.total_cmp(a))`).
+pub fn desc3(v: Vector3<f64>) -> Vector3<f64> {
+    let mut a = [v.x, v.y, v.z];
+    for i in 1..3 {
+        let mut j = i;
+        while j > 0 && a[j - 1].total_cmp(&a[j]).is_lt() {
+            a.swap(j - 1, j);
+            j -= 1;
+        }
+    }
+    Vector3::new(a[0], a[1], a[2])
+}
+
+/// The `k`-th smallest value of `v` (by `total_cmp`), reordering `v`; `None` when `k` is out of range.
+pub fn nth_smallest(v: &mut [f64], k: usize) -> Option<f64> {
+    if k >= v.len() {
+        return None;
+    }
+    Some(*v.select_nth_unstable_by(k, f64::total_cmp).1)
+}
+
 /// Rotation angle of a rotation matrix, in degrees, `0..=180`.
 ///
 /// Uses `atan2(|vee(R - R')|/2, (tr R - 1)/2)`, accurate near 0° and 180° alike.

@@ -104,10 +104,8 @@ pub fn wahba<'a>(pairs: impl IntoIterator<Item = (&'a Vector3<f64>, &'a Vector3<
 fn singular_values_desc(b: &Matrix3<f64>) -> Vector3<f64> {
     // Scaled as in `rotation_from_b`: the SVD of entries near 1e200 overflows.
     let scale = b.amax();
-    let mut s = if scale > 0.0 && scale.is_finite() { (b / scale).singular_values() * scale } else { b.singular_values() };
-    let v = s.as_mut_slice();
-    v.sort_by(|a, b| b.total_cmp(a));
-    s
+    let s = if scale > 0.0 && scale.is_finite() { (b / scale).singular_values() * scale } else { b.singular_values() };
+    super::desc3(s)
 }
 
 /// The rotation maximising `tr(R' B)` (det +1). Fails when `B` is zero or
@@ -129,8 +127,7 @@ pub fn rotation_from_b(b: &Matrix3<f64>) -> Result<Matrix3<f64>> {
         (Some(u), Some(vt)) => (u, vt),
         _ => return Err(Error::new(ErrorKind::Singular, "SVD failed")),
     };
-    let mut s: Vec<f64> = svd.singular_values.iter().copied().collect();
-    s.sort_by(|a, b| b.total_cmp(a));
+    let s = super::desc3(svd.singular_values);
     if !(s[1] > MIN_SPAN * s[0]) {
         return Err(Error::new(
             ErrorKind::Degenerate,
