@@ -51,7 +51,7 @@ bindgen_version="$(awk '
   name == "wasm-bindgen" && /^version = / { gsub(/"/, "", $3); print $3; exit }
 ' Cargo.lock)"
 [ -n "$bindgen_version" ] || die "Cargo.lock pins no wasm-bindgen"
-wasm_opt_flags=(-Oz --enable-bulk-memory --enable-bulk-memory-opt --enable-multivalue --enable-mutable-globals
+wasm_opt_flags=(-Oz --converge --enable-bulk-memory --enable-bulk-memory-opt --enable-multivalue --enable-mutable-globals
   --enable-nontrapping-float-to-int --enable-reference-types --enable-sign-ext)
 KDIR="$WORK/wasm-solve"
 mkdir -p "$KDIR"

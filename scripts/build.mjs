@@ -203,46 +203,108 @@ async function buildDist() {
     fs.copyFileSync(f, to);
   }
 
-  // Minify the site's scripts and styles (www/ stays readable source): the
-  // page's transfer size counts.
+  // The page's modules become one minified module (one request instead of a
+  // waterfall of imports, and one gzip stream), the wasm-bindgen glue staying
+  // its own file (pkg/rodcal.js is the documented JS API, docs/js-api.md).
+  // Styles are minified; www/ stays readable source.
   const esbuild = await import('esbuild').catch(() => fail('npm package esbuild is missing (run `make setup`)'));
-  let before = 0;
-  let after = 0;
+  const indexPath = path.join(DIST, 'index.html');
+  let index = fs.readFileSync(indexPath, 'utf8');
+  const sourceIndex = index;
+  const before = walk(DIST).filter((f) => /\.(js|css)$/.test(f)).reduce((a, f) => a + fs.statSync(f).size, 0);
+  const bundled = new Set();
+  for (const m of index.matchAll(/<script\b[^>]*>/gi)) {
+    const src = attr(m[0], 'src');
+    if (src === null || !isLocal(src) || (attr(m[0], 'type') ?? '').toLowerCase() !== 'module') continue;
+    const entry = path.join(WWW, stripQuery(src));
+    const result = await esbuild.build({
+      entryPoints: [entry],
+      bundle: true,
+      format: 'esm',
+      minify: true,
+      target: 'es2022',
+      legalComments: 'none',
+      write: false,
+      metafile: true,
+      plugins: [
+        {
+          name: 'glue-external',
+          setup(build) {
+            build.onResolve({ filter: /.*/ }, (args) => {
+              if (args.kind === 'entry-point') return undefined;
+              const resolved = path.resolve(args.resolveDir, args.path);
+              // Same relative path from dist/ as from www/: the bundle sits where the entry was.
+              if (resolved.startsWith(cfg.outDir + path.sep)) return { path: args.path, external: true };
+              return undefined;
+            });
+          },
+        },
+      ],
+    });
+    fs.writeFileSync(path.join(DIST, path.relative(WWW, entry)), result.outputFiles[0].text);
+    for (const input of Object.keys(result.metafile.inputs)) {
+      const abs = path.resolve(ROOT, input);
+      if (abs !== entry) bundled.add(abs);
+    }
+  }
+  for (const f of bundled) {
+    if (!f.startsWith(WWW + path.sep)) continue;
+    const copy = path.join(DIST, path.relative(WWW, f));
+    fs.rmSync(copy, { force: true });
+  }
   for (const f of walk(DIST)) {
     const ext = path.extname(f);
-    if (ext !== '.js' && ext !== '.css') continue;
+    if (ext !== '.css' && !(ext === '.js' && f.startsWith(path.join(DIST, 'pkg') + path.sep))) continue;
     const code = fs.readFileSync(f, 'utf8');
-    const out = esbuild.transformSync(code, { loader: ext.slice(1), minify: true, target: 'es2022', legalComments: 'none' }).code;
-    before += code.length;
-    after += out.length;
-    fs.writeFileSync(f, out);
+    fs.writeFileSync(f, esbuild.transformSync(code, { loader: ext.slice(1), minify: true, target: 'es2022', legalComments: 'none' }).code);
   }
-  log(`dist/: scripts and styles minified, ${kib(before)} -> ${kib(after)}`);
+  const after = walk(DIST).filter((f) => /\.(js|css)$/.test(f)).reduce((a, f) => a + fs.statSync(f).size, 0);
+  log(`dist/: ${bundled.size} page modules bundled into their entry; scripts and styles minified, ${kib(before)} -> ${kib(after)}`);
+
+  // Start the glue and the wasm downloading with the HTML, not after the
+  // page module has been fetched and parsed: init() then finds them in
+  // the preload cache (same URL, same credentials mode as its fetch()).
+  const glueUrl = path.relative(DIST, path.join(DIST, path.relative(WWW, cfg.outDir), `${cfg.outName}.js`)).split(path.sep).join('/');
+  const wasmUrl = glueUrl.replace(/\.js$/, '_bg.wasm');
+  index = index.replace(
+    /(<script\b[^>]*type\s*=\s*["']?module[^>]*>)/i,
+    `<link rel="modulepreload" href="${glueUrl}">\n<link rel="preload" href="${wasmUrl}" as="fetch" type="application/wasm" crossorigin>\n$1`,
+  );
 
   // The site's CSP goes into dist/index.html. www/index.html may state it too
   // (for a development server on www/), but then it must be the same policy
   // that scripts/serve.mjs sends, or the two would silently differ.
-  const indexPath = path.join(DIST, 'index.html');
-  let index = fs.readFileSync(indexPath, 'utf8');
   const stated = metaCsp(index);
   if (stated === null) {
     index = insertInHead(index, `<meta http-equiv="Content-Security-Policy" content="${SITE_CSP}">`);
-    fs.writeFileSync(indexPath, index);
   } else if (stated !== SITE_CSP) {
     fail(`www/index.html states a CSP that differs from SITE_CSP in scripts/csp.mjs; make them the same.\n  index.html: ${stated}\n  csp.mjs:    ${SITE_CSP}`);
   }
+  fs.writeFileSync(indexPath, index);
 
-  // Cache name of the service worker: a hash of every file it may serve.
+  // The service worker precaches exactly the files of dist/ (www/sw.js
+  // lists www/'s for a development server), and its cache is named after a
+  // hash of them all.
   const swPath = path.join(DIST, 'sw.js');
-  const sw = fs.readFileSync(swPath, 'utf8');
+  let sw = fs.readFileSync(swPath, 'utf8');
   if (!sw.includes(VERSION_PLACEHOLDER)) fail(`www/sw.js has no ${VERSION_PLACEHOLDER} placeholder to stamp the cache version into`);
+  const list = sw.match(/PRECACHE\s*=\s*\[[^\]]*\]/) ?? fail('www/sw.js has no PRECACHE = [...] list to fill in');
+  const served = walk(DIST)
+    .map((f) => path.relative(DIST, f).split(path.sep).join('/'))
+    .filter((f) => f !== 'sw.js' && f !== 'rodcal.html');
+  sw = sw.replace(list[0], `PRECACHE = ${JSON.stringify(['./', ...served])}`);
+  sw = esbuild.transformSync(sw, { loader: 'js', minify: true, target: 'es2022', legalComments: 'none' }).code;
   const siteHash = createHash('sha256');
-  for (const f of walk(DIST)) siteHash.update(path.relative(DIST, f)).update('\0').update(fs.readFileSync(f)).update('\0');
+  for (const f of walk(DIST)) {
+    if (f === swPath) continue;
+    siteHash.update(path.relative(DIST, f)).update('\0').update(fs.readFileSync(f)).update('\0');
+  }
+  siteHash.update(sw);
   const version = siteHash.digest('hex').slice(0, 16);
   fs.writeFileSync(swPath, sw.split(VERSION_PLACEHOLDER).join(version));
-  log(`dist/sw.js cache version ${version}`);
+  log(`dist/sw.js cache version ${version}, ${served.length + 1} URLs precached`);
 
-  await buildSingleFile(cfg, index);
+  await buildSingleFile(cfg, sourceIndex);
 
   let total = 0;
   for (const f of walk(DIST)) total += fs.statSync(f).size;

@@ -622,20 +622,33 @@ function saveNow() {
   });
 }
 
-async function restore() {
+/**
+ * Opens the store and reads the saved state, never rejecting: started by
+ * main() before the wasm loads, so the two waits overlap (opening IndexedDB
+ * in a fresh profile takes tens of milliseconds).
+ */
+async function readSaved() {
+  let s;
   try {
-    store = await openStore();
+    s = await openStore();
   } catch (e) {
-    storageUnavailable(e);
+    return { error: e };
+  }
+  try {
+    return { store: s, saved: await s.load() };
+  } catch (e) {
+    return { store: s, error: e };
+  }
+}
+
+async function restore(reading) {
+  const r = await reading;
+  if (r.store) store = r.store;
+  if (r.error) {
+    storageUnavailable(r.error);
     return;
   }
-  let saved;
-  try {
-    saved = await store.load();
-  } catch (e) {
-    storageUnavailable(e);
-    return;
-  }
+  const saved = r.saved;
   if (!saved) return;
   Object.assign(settings, saved.settings ?? {});
   applySettings();
@@ -1048,6 +1061,7 @@ function fatal(text) {
 }
 
 async function main() {
+  const reading = readSaved();
   try {
     await init(wasmSource());
   } catch (e) {
@@ -1093,7 +1107,7 @@ async function main() {
 
   wire();
   updateControls();
-  if (engine) await restore();
+  if (engine) await restore(reading);
   readDemoFormDefaults();
   refreshPoses();
   refreshCoverage();
