@@ -149,7 +149,17 @@ function buildWasm(dev) {
   const profileDir = { dev: 'debug', test: 'debug', bench: 'release' }[cfg.cargoProfile] ?? cfg.cargoProfile;
   const input = path.join(meta.target_directory, 'wasm32-unknown-unknown', profileDir, `${lib.name.replace(/-/g, '_')}.wasm`);
 
-  run('cargo', ['build', '--lib', '--target', 'wasm32-unknown-unknown', '--profile', cfg.cargoProfile]);
+  // Panic locations name source files. Without remapping they would carry
+  // this machine's paths (the checkout, cargo's registry directory) into the
+  // shipped module; remapped they read `rodcal/src/...` and `deps/<crate>/...`.
+  const cargoHome = process.env.CARGO_HOME || path.join(process.env.HOME || '', '.cargo');
+  const remap = [`--remap-path-prefix=${ROOT}=rodcal`];
+  const registry = path.join(cargoHome, 'registry', 'src');
+  if (fs.existsSync(registry)) for (const d of fs.readdirSync(registry)) remap.push(`--remap-path-prefix=${path.join(registry, d)}=deps`);
+  // CARGO_ENCODED_RUSTFLAGS overrides RUSTFLAGS, so a caller's RUSTFLAGS go in too.
+  const callerFlags = process.env.CARGO_ENCODED_RUSTFLAGS ?? (process.env.RUSTFLAGS || '').split(/\s+/).filter(Boolean).join('\x1f');
+  const flags = [callerFlags, ...remap].filter(Boolean).join('\x1f');
+  run('cargo', ['build', '--lib', '--target', 'wasm32-unknown-unknown', '--profile', cfg.cargoProfile], { env: { ...process.env, CARGO_ENCODED_RUSTFLAGS: flags } });
 
   // wasm-bindgen and wasm-opt (about 15 s for a release build) run again only
   // when cargo's output or the settings changed since the last build.
