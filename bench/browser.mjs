@@ -130,12 +130,16 @@ async function coldLoads(browser, url, n) {
       const nav = performance.getEntriesByType('navigation')[0];
       const mark = performance.getEntriesByName('rodcal-ready')[0];
       const wasm = performance.getEntriesByType('resource').find((r) => r.name.endsWith('.wasm'));
+      // The page's own marks (www/app.js): wasm instantiated, saved session read.
+      const at = (name) => performance.getEntriesByName(name)[0]?.startTime ?? null;
       return {
         ready: document.documentElement.dataset.ready,
         ready_ms: mark ? mark.startTime : null,
         response_end_ms: nav?.responseEnd ?? null,
         dom_content_loaded_ms: nav?.domContentLoadedEventEnd ?? null,
         wasm_response_end_ms: wasm?.responseEnd ?? null,
+        wasm_ready_ms: at('rodcal-wasm'),
+        restored_ms: at('rodcal-restored'),
       };
     });
     t.requests = requests.length;

@@ -346,12 +346,11 @@ def main(work, out_json, out_md):
         f"everything else {fmt_b(js_gz)}. Brotli (quality 11) would make the whole site {fmt_b(site['brotli'])}, if the host serves it. "
         "Code by origin (named build of the same wasm, raw bytes): "
         + ", ".join(f"{g['group']} {g['bytes'] / 1024:.0f} KiB ({100 * g['share']:.0f} %)" for g in groups)
-        + ". The export shims carry the inlined serde-wasm-bindgen conversion of each returned object (report, session, stats, live, …)."
-        + (
-            f" serde_json: {sj['bytes'] / 1024:.0f} KiB, most of it the deserializer that `Engine.restore` (session JSON text) needs."
-            if (sj := next((g for g in size["groups"] if g["group"] == "serde_json"), None)) and sj["bytes"] > 10 * 1024
-            else ""
-        )
+        + ". The export shims hold what each export inlines: the serde_json serialisation of the type it returns "
+        "(report, stats, live, poses, coverage, session) and, for `Engine.restore` and `new Simulator(options)`, the "
+        "serde-wasm-bindgen deserialisation of a session and of the demo options. Largest functions: "
+        + ", ".join(f"`{f['name']}` {f['bytes'] / 1024:.0f} KiB" for f in size["top_functions"][:5])
+        + "."
     )
     # Load.
     loads = [l for l in ld["loads"] if l["ready_ms"] is not None]
@@ -362,8 +361,12 @@ def main(work, out_json, out_md):
             f"**Cold load.** Median over the 10 loads: HTML response end {med('response_end_ms'):.0f} ms, "
             f"wasm response end {med('wasm_response_end_ms'):.0f} ms, DOMContentLoaded {med('dom_content_loaded_ms'):.0f} ms, "
             f"ready {med('ready_ms'):.0f} ms (each: {each} ms). "
-            f"{loads[0]['requests']} requests per load. Ready waits for the module graph (every page script is its own request), "
-            "the wasm download and compile, then main(): restore from IndexedDB and a first report."
+            f"{loads[0]['requests']} requests per load. The page is one module beside the wasm-bindgen glue, and the HTML "
+            "preloads both and the wasm. The page's marks split the rest: wasm instantiated at "
+            + (f"{med('wasm_ready_ms'):.0f} ms" if all(l.get('wasm_ready_ms') is not None for l in loads) else "?")
+            + ", saved session read from IndexedDB (started before the wasm, so the two overlap) at "
+            + (f"{med('restored_ms'):.0f} ms" if all(l.get('restored_ms') is not None for l in loads) else "?")
+            + ", then the first report and drawing."
         )
     # Report.
     findings.append(
@@ -453,7 +456,7 @@ def main(work, out_json, out_md):
             "(the accelerometers', on the pose vectors, refitted on every report: `ellipsoid::normal_equations`, "
             "`ellipsoid::fit`), the symmetric eigen-decompositions and `analysis::analyse` itself. Fixes: cache the "
             "accelerometer fits like the magnetometer ones (refit when the poses change), accumulate JᵀWJ "
-            "(upper triangle) and the 3×3 sums with plain scalar code in plain scalar code, "
+            "(upper triangle) and the 3×3 sums in plain scalar code, "
             "or build the hot modules at opt-level 3."
         )
     if any(r["id"] == "3" and "plain JS" in r["what"] and not r["pass"] for r in rows):
@@ -466,23 +469,22 @@ def main(work, out_json, out_md):
         )
     if missed("4", "page") and site["gzip9"] > 200 * KB:
         fixes.append(
-            "**Site size.** Candidates, from the breakdown above: "
-            + (
-                "drop serde_json from the wasm (its deserializer is there for `Engine.restore` of session JSON text: "
-                "restore from a JS object with serde-wasm-bindgen and let IndexedDB store the object); "
-                if any(g["group"] == "serde_json" and g["bytes"] > 10 * 1024 for g in size["groups"])
-                else ""
-            )
-            + "fewer distinct types converted by serde-wasm-bindgen in the export shims (each returned type is its own inlined code); one "
-            "f64 sort helper or `sort_unstable_by` instead of many monomorphized stable sorts; shorter or fewer message "
-            "strings in the data section; serve precompressed brotli where the host can."
+            "**Site size.** Not reached without giving up function or the report budget. Done: the page's modules are one "
+            "minified bundle, one f64 sort and selection instead of eleven sort instances, `wasm-opt --converge`. "
+            "Tried in separate builds of this code (gzip -9 of the wasm; not part of this run): the core at opt-level "
+            "\"s\" instead of 2 saves 8.5 kB, but report() then takes 1.17 ms against the 1 ms budget; reading the session "
+            "and the demo options with a small hand-written JSON reader instead of serde-wasm-bindgen saves 4.5 kB (the "
+            "types' derived Deserialize code, not the deserializer, is the bulk: 27–36 KiB each for the session and the "
+            "options, whichever deserializer drives it); without both deserialisations (no restore after a reload, no demo "
+            "options) the module is 37 kB smaller, the most that hand-written decoders could save. All of these together "
+            "come to about 200 kB with report() over budget. Serving precompressed brotli, where the host can, gives "
+            f"{fmt_b(site['brotli'])}."
         )
     if any(r["id"] == "4" and "cold load" in r["what"] and not r["pass"] for r in rows):
         fixes.append(
-            "**Cold load.** Ready waits for the whole module graph (one request per page script), then the wasm fetch "
-            "and compile, then restore and a first report. Candidates: bundle the page scripts into one module "
-            "(esbuild is already used for rodcal.html), preload the wasm (`<link rel=preload>`), and mark ready before "
-            "the first report is computed."
+            "**Cold load.** The modules are bundled and preloaded with the wasm; what is left is the wasm compile and "
+            "opening IndexedDB in a fresh profile (see the marks above). Candidates: a smaller wasm (compile time "
+            "scales with it), or not waiting for IndexedDB when a synchronous hint (localStorage) says nothing was saved."
         )
     if missed("5", "batch"):
         fixes.append(

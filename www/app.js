@@ -1064,6 +1064,7 @@ async function main() {
   const reading = readSaved();
   try {
     await init(wasmSource());
+    performance.mark('rodcal-wasm');
   } catch (e) {
     fatal(`The calibration engine (wasm) could not be loaded: ${errorText(e)}`);
     return;
@@ -1108,6 +1109,7 @@ async function main() {
   wire();
   updateControls();
   if (engine) await restore(reading);
+  performance.mark('rodcal-restored');
   readDemoFormDefaults();
   refreshPoses();
   refreshCoverage();
