@@ -27,24 +27,15 @@ import path from 'node:path';
 import zlib from 'node:zlib';
 import { fileURLToPath } from 'node:url';
 import { chromium } from 'playwright-core';
+import { CHROMIUM, CHROMIUM_ARGS } from '../tests/e2e/harness.mjs';
 
 const ROOT = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '..');
 const DIST = path.join(ROOT, 'dist');
 const WORK = path.resolve(process.argv[2] ?? path.join(ROOT, 'bench', 'work'));
 const OUT = path.resolve(process.argv[3] ?? path.join(WORK, 'browser.json'));
 const SOLVE_JSON = process.argv[4] ? path.resolve(process.argv[4]) : path.join(WORK, 'solve.json');
-const CHROMIUM = process.env.CHROMIUM || '/usr/bin/chromium';
-const ARGS = [
-  '--headless=new',
-  '--no-sandbox',
-  '--disable-gpu',
-  '--disable-dev-shm-usage',
-  '--disable-background-networking',
-  '--disable-component-update',
-  '--disable-sync',
-  '--no-first-run',
-  '--disable-quic',
-];
+// The same browser and flags as the page tests.
+const ARGS = CHROMIUM_ARGS;
 const ONLY = (process.env.BENCH_ONLY ?? '').split(',').filter(Boolean);
 const want = (name) => ONLY.length === 0 || ONLY.includes(name);
 const log = (...a) => console.error('bench/browser:', ...a);

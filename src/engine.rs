@@ -611,6 +611,11 @@ impl Engine {
         if reference >= MAX_SENSORS {
             return Err(Error::new(ErrorKind::NoSuchSensor, format!("reference sensor {reference} is not in 0..{MAX_SENSORS}")));
         }
+        let input = self.input_summary();
+        // The report judges the whole input (it must not depend on how the
+        // bytes were chunked); the live stats judge the recent lines.
+        let not_text = input.rejected_by_reason.get(&crate::protocol::RejectReason::NotText).copied().unwrap_or(0);
+        let input_warning = input_warning((input.lines, input.rejected_lines, not_text));
         let inputs = Inputs {
             poses: &self.poses,
             mag_thin: &self.mag_thin,
@@ -618,7 +623,7 @@ impl Engine {
             gyro: &self.gyro,
             gyro_segments: self.gyro_segments,
             health: &self.health,
-            input: self.input_summary(),
+            input,
             mag_fits: &self.mag_fits(max_stale),
         };
         let mut r = analysis::analyse(&inputs, reference, &self.cfg.solve)?;
@@ -648,11 +653,7 @@ impl Engine {
                 });
             }
         }
-        // The report judges the whole input (it must not depend on how the
-        // bytes were chunked); the live stats judge the recent lines.
-        let p = self.parse_stats();
-        let not_text = p.rejected_by_reason.get(&crate::protocol::RejectReason::NotText).copied().unwrap_or(0);
-        if let Some(msg) = input_warning((p.lines, p.rejected_lines, not_text)) {
+        if let Some(msg) = input_warning {
             r.warnings.insert(
                 0,
                 crate::report::Warning { code: "input_rejected".into(), sensor: None, quantity: None, message: msg.into() },
