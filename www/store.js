@@ -39,14 +39,16 @@ export function openStore(timeoutMs = 4000) {
       reject(e);
       return;
     }
-    req.onupgradeneeded = () => {
+    let created = false;
+    req.onupgradeneeded = (e) => {
+      created = e.oldVersion === 0;
       const db = req.result;
       if (!db.objectStoreNames.contains('kv')) db.createObjectStore('kv');
       if (!db.objectStoreNames.contains('blocks')) db.createObjectStore('blocks');
     };
     req.onsuccess = () => {
       clearTimeout(timer);
-      resolve(new Store(req.result));
+      resolve(new Store(req.result, created));
     };
     req.onerror = () => {
       clearTimeout(timer);
@@ -60,8 +62,10 @@ export function openStore(timeoutMs = 4000) {
 }
 
 export class Store {
-  constructor(db) {
+  /** `created`: the database was made by this open, so nothing is saved in it yet. */
+  constructor(db, created = false) {
     this.db = db;
+    this.created = created;
     /** Recording blocks already written. */
     this.savedBlocks = 0;
     // Another tab upgrading the database: let it, we go on in memory.
@@ -70,6 +74,8 @@ export class Store {
 
   /** The saved state with the recording blocks, or null. */
   async load() {
+    // A first visit: no transaction to wait for (it costs a round trip).
+    if (this.created) return null;
     const tx = this.db.transaction(['kv', 'blocks'], 'readonly');
     const state = await request(tx.objectStore('kv').get('state'));
     if (!state) return null;
@@ -107,6 +113,7 @@ export class Store {
       'state',
     );
     await done(tx);
+    this.created = false;
     this.savedBlocks = recording.blocks.length;
   }
 
