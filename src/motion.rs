@@ -65,10 +65,78 @@ impl Hasher for VoxelHasher {
     }
 }
 
-type Cells = HashMap<(i32, i32, i32), ([f64; 3], u32), BuildHasherDefault<VoxelHasher>>;
+/// A voxel: its integer coordinates, `floor(x / voxel)` per axis.
+type Key = (i32, i32, i32);
+
+/// Voxel → (sum, count), stored as a map from the key to an index into a
+/// list of sums, so that the voxel of the previous sample (the next sample
+/// usually falls in it again) is updated without a lookup.
+///
+/// The map is the same as a map from the key to the sums would be: the same
+/// hasher, capacity and sequence of insertions (never a removal), hence the
+/// same iteration order, which [`Thinned::coarsen`] merges in. Every read
+/// goes through the map: an entry of `vals` that no key points at (only a
+/// restored list with a repeated key leaves one) is never seen.
+#[derive(Debug, Clone)]
+struct Cells {
+    index: HashMap<Key, u32, BuildHasherDefault<VoxelHasher>>,
+    vals: Vec<([f64; 3], u32)>,
+    /// The voxel last added to and its index in `vals`.
+    last: Option<(Key, u32)>,
+}
+
+impl Cells {
+    fn with_capacity(n: usize) -> Cells {
+        Cells {
+            index: HashMap::with_capacity_and_hasher(n, Default::default()),
+            vals: Vec::with_capacity(n),
+            last: None,
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.index.len()
+    }
+
+    /// The sums of voxel `k`, a new (zero) voxel when it has none.
+    #[inline(always)]
+    fn entry(&mut self, k: Key) -> &mut ([f64; 3], u32) {
+        let i = match self.last {
+            Some((last, i)) if last == k => i,
+            _ => self.find(k),
+        };
+        &mut self.vals[i as usize]
+    }
+
+    /// The index of voxel `k` in `vals`, a new one when it has none; `k`
+    /// becomes the last voxel.
+    #[inline(never)]
+    fn find(&mut self, k: Key) -> u32 {
+        let next = self.vals.len() as u32; // at most max_voxels + 1 voxels per map
+        let i = *self.index.entry(k).or_insert(next);
+        if i == next {
+            self.vals.push(([0.0; 3], 0));
+        }
+        self.last = Some((k, i));
+        i
+    }
+
+    /// The voxels in the map's iteration order.
+    fn iter(&self) -> impl Iterator<Item = (&Key, &([f64; 3], u32))> {
+        self.index.iter().map(|(k, &i)| (k, &self.vals[i as usize]))
+    }
+}
+
+impl PartialEq for Cells {
+    /// The same voxels with the same sums (as maps compare: in any order).
+    fn eq(&self, other: &Cells) -> bool {
+        self.len() == other.len()
+            && self.iter().all(|(k, v)| other.index.get(k).is_some_and(|&i| other.vals[i as usize] == *v))
+    }
+}
 
 /// The voxels in key order (keys are unique, so the order is stable).
-fn sorted(c: &Cells) -> Vec<(&(i32, i32, i32), &([f64; 3], u32))> {
+fn sorted(c: &Cells) -> Vec<(&Key, &([f64; 3], u32))> {
     let mut v: Vec<_> = c.iter().collect();
     v.sort_unstable_by_key(|(k, _)| **k);
     v
@@ -95,24 +163,40 @@ mod voxel_list {
     }
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Cells, D::Error> {
         let v: Vec<(i32, i32, i32, [f64; 3], u32)> = Vec::deserialize(d)?;
-        Ok(v.into_iter().map(|(a, b, c, sum, n)| ((a, b, c), (sum, n))).collect())
+        // Collected as a map of the sums would be (same reservation, same
+        // insertions in the same order; a repeated key keeps its first place
+        // and takes the last sums).
+        let index = v.iter().enumerate().map(|(i, &(a, b, c, _, _))| ((a, b, c), i as u32)).collect();
+        let vals = v.into_iter().map(|(_, _, _, sum, n)| (sum, n)).collect();
+        Ok(Cells { index, vals, last: None })
     }
+}
+
+/// `floor(x / voxel)` as an integer when its magnitude is below 1e9, as
+/// `(x / voxel).floor()` checked and converted, without a call to `floor`.
+#[inline]
+fn voxel_coord(x: f64, voxel: f64) -> Option<i32> {
+    let y = x / voxel;
+    // Also false for NaN. Beyond 2e9 the floor is beyond 1e9 too.
+    if !(y.abs() < 2e9) {
+        return None;
+    }
+    let t = y as i64; // towards zero, exact here
+    let f = if (t as f64) > y { t - 1 } else { t };
+    (f.abs() < 1_000_000_000).then_some(f as i32)
 }
 
 impl Thinned {
     pub fn new(voxel: f64, max_voxels: usize) -> Self {
         let max_voxels = max_voxels.max(16);
         // Reserved up front so memory stays flat as the voxels fill.
-        let cells = Cells::with_capacity_and_hasher(max_voxels + 1, Default::default());
+        let cells = Cells::with_capacity(max_voxels + 1);
         Thinned { voxel: voxel.max(1e-9), max_voxels, cells, samples: 0 }
     }
 
-    fn key(&self, v: &[f64; 3]) -> Option<(i32, i32, i32)> {
-        let f = |x: f64| {
-            let q = (x / self.voxel).floor();
-            (q.abs() < 1e9).then_some(q as i32)
-        };
-        Some((f(v[0])?, f(v[1])?, f(v[2])?))
+    #[inline]
+    fn key(&self, v: &[f64; 3]) -> Option<Key> {
+        Some((voxel_coord(v[0], self.voxel)?, voxel_coord(v[1], self.voxel)?, voxel_coord(v[2], self.voxel)?))
     }
 
     pub fn add(&mut self, v: &[f64; 3]) {
@@ -121,7 +205,7 @@ impl Thinned {
         }
         let Some(k) = self.key(v) else { return };
         self.samples += 1;
-        let e = self.cells.entry(k).or_insert(([0.0; 3], 0));
+        let e = self.cells.entry(k);
         for i in 0..3 {
             e.0[i] += v[i];
         }
@@ -132,14 +216,14 @@ impl Thinned {
         }
     }
 
+    #[cold]
     fn coarsen(&mut self) {
         self.voxel *= 2.0;
-        let mut old = Cells::with_capacity_and_hasher(self.max_voxels + 1, Default::default());
-        std::mem::swap(&mut old, &mut self.cells);
-        for (_, (sum, n)) in old {
+        let old = std::mem::replace(&mut self.cells, Cells::with_capacity(self.max_voxels + 1));
+        for (_, &(sum, n)) in old.iter() {
             let mean = [sum[0] / n as f64, sum[1] / n as f64, sum[2] / n as f64];
             if let Some(k) = self.key(&mean) {
-                let e = self.cells.entry(k).or_insert(([0.0; 3], 0));
+                let e = self.cells.entry(k);
                 for i in 0..3 {
                     e.0[i] += sum[i];
                 }
@@ -166,7 +250,7 @@ impl Thinned {
     }
 
     pub fn is_empty(&self) -> bool {
-        self.cells.is_empty()
+        self.cells.len() == 0
     }
 }
 
@@ -238,18 +322,13 @@ impl GyroPairs {
         if self.pairs.len() != MAX_SENSORS * (MAX_SENSORS - 1) / 2 {
             *self = GyroPairs::new();
         }
-        let rates: Vec<Option<[f64; 3]>> = c
-            .samples
-            .iter()
-            .map(|s| {
-                s.as_ref().and_then(|s| s.gyro).filter(|g| {
-                    // Beyond 1e100 deg/s a rate is a corrupt reading whose
-                    // products would overflow the sums to infinity.
-                    g.iter().all(|x| x.abs() < 1e100)
-                        && (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt() >= min_rate_dps
-                })
+        let rates: [Option<[f64; 3]>; MAX_SENSORS] = std::array::from_fn(|k| {
+            c.samples[k].as_ref().and_then(|s| s.gyro).filter(|g| {
+                // Beyond 1e100 deg/s a rate is a corrupt reading whose
+                // products would overflow the sums to infinity.
+                g.iter().all(|x| x.abs() < 1e100) && (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt() >= min_rate_dps
             })
-            .collect();
+        });
         for a in 0..MAX_SENSORS {
             let Some(wa) = rates[a] else { continue };
             for b in a + 1..MAX_SENSORS {
@@ -312,6 +391,130 @@ mod tests {
         t.add(&[f64::NAN, 0.0, 0.0]);
         t.add(&[1e300, 0.0, 0.0]);
         assert!(t.len() <= 100);
+    }
+
+    /// Thinning as it was done before [`Cells`] (a map of the sums, the key
+    /// by `floor`): the reference the faster one must match bit for bit.
+    struct Reference {
+        voxel: f64,
+        max_voxels: usize,
+        cells: HashMap<Key, ([f64; 3], u32), BuildHasherDefault<VoxelHasher>>,
+    }
+
+    impl Reference {
+        fn new(voxel: f64, max_voxels: usize) -> Self {
+            let max_voxels = max_voxels.max(16);
+            let cells = HashMap::with_capacity_and_hasher(max_voxels + 1, Default::default());
+            Reference { voxel: voxel.max(1e-9), max_voxels, cells }
+        }
+        fn key(&self, v: &[f64; 3]) -> Option<Key> {
+            let f = |x: f64| {
+                let q = (x / self.voxel).floor();
+                (q.abs() < 1e9).then_some(q as i32)
+            };
+            Some((f(v[0])?, f(v[1])?, f(v[2])?))
+        }
+        fn add(&mut self, v: &[f64; 3]) {
+            if !v.iter().all(|x| x.is_finite()) {
+                return;
+            }
+            let Some(k) = self.key(v) else { return };
+            let e = self.cells.entry(k).or_insert(([0.0; 3], 0));
+            for i in 0..3 {
+                e.0[i] += v[i];
+            }
+            e.1 += 1;
+            while self.cells.len() > self.max_voxels {
+                self.voxel *= 2.0;
+                let old = std::mem::replace(
+                    &mut self.cells,
+                    HashMap::with_capacity_and_hasher(self.max_voxels + 1, Default::default()),
+                );
+                for (_, (sum, n)) in old {
+                    let mean = [sum[0] / n as f64, sum[1] / n as f64, sum[2] / n as f64];
+                    if let Some(k) = self.key(&mean) {
+                        let e = self.cells.entry(k).or_insert(([0.0; 3], 0));
+                        for i in 0..3 {
+                            e.0[i] += sum[i];
+                        }
+                        e.1 += n;
+                    }
+                }
+            }
+        }
+        fn sums(&self) -> Vec<(Key, [u64; 3], u32)> {
+            let mut v: Vec<_> = self.cells.iter().map(|(k, (s, n))| (*k, s.map(f64::to_bits), *n)).collect();
+            v.sort_unstable_by_key(|e| e.0);
+            v
+        }
+    }
+
+    fn sums(t: &Thinned) -> Vec<(Key, [u64; 3], u32)> {
+        sorted(&t.cells).into_iter().map(|(k, (s, n))| (*k, s.map(f64::to_bits), *n)).collect()
+    }
+
+    #[test]
+    fn voxel_coord_is_the_checked_floor() {
+        let mut xs = vec![0.0, -0.0, 0.5, -0.5, 1.0, -1.0, 1.5, -1.5, 2.999_999_999, -3.000_000_001, 1e-300, -1e-300];
+        xs.extend([999_999_999.0, 999_999_999.5, -999_999_999.0, -999_999_999.5, -1e9, 1e9, 2e9, -2e9, 3e9, 1e300]);
+        xs.extend([f64::NAN, f64::INFINITY, f64::NEG_INFINITY, f64::MAX, f64::MIN_POSITIVE]);
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        for _ in 0..100_000 {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            let x = f64::from_bits(state);
+            xs.push(x);
+            xs.push((state >> 11) as f64 / (1u64 << 53) as f64 * 4e9 - 2e9);
+            xs.push(((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 200.0);
+        }
+        for voxel in [1.5, 0.15, 3.0, 0.01, 1e-9, 7.3] {
+            for &x in &xs {
+                let q = (x / voxel).floor();
+                let want = (q.abs() < 1e9).then_some(q as i32);
+                assert_eq!(voxel_coord(x, voxel), want, "{x} / {voxel}");
+            }
+        }
+    }
+
+    #[test]
+    fn thinning_matches_the_reference_bit_for_bit() {
+        for (voxel, max) in [(1.5, 2000), (0.3, 100), (0.01, 16), (5.0, 50)] {
+            let mut t = Thinned::new(voxel, max);
+            let mut r = Reference::new(voxel, max);
+            // Slow sweeps (many samples in a row in one voxel), jumps, noise, bad values.
+            let mut state = 0x9e37_79b9_7f4a_7c15u64;
+            for i in 0..60_000 {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                let noise = ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.2;
+                let a = i as f64 * 0.001;
+                let v = match i % 997 {
+                    0 => [f64::NAN, 0.0, 0.0],
+                    1 => [1e300, 0.0, 0.0],
+                    2 => [-0.0, 0.0, -0.0],
+                    _ if i % 7 == 0 => [noise * 300.0, -noise * 200.0, 50.0],
+                    _ => [50.0 * a.cos() + noise, 50.0 * a.sin() - noise, 20.0 * (0.3 * a).sin() + noise],
+                };
+                t.add(&v);
+                r.add(&v);
+            }
+            assert_eq!(t.voxel.to_bits(), r.voxel.to_bits());
+            assert!(t.voxel > voxel, "coarsened");
+            assert_eq!(sums(&t), r.sums(), "voxel {voxel}, max {max}");
+            // A restored copy goes on as the original.
+            let mut back: Thinned = serde_json::from_str(&serde_json::to_string(&t).expect("json")).expect("back");
+            assert_eq!(back, t);
+            for i in 0..5_000 {
+                let a = i as f64 * 0.01;
+                let v = [60.0 * a.sin(), 60.0 * a.cos(), 10.0 * a.sin()];
+                back.add(&v);
+                t.add(&v);
+            }
+            assert_eq!(back, t);
+            assert_eq!(sums(&back), sums(&t));
+        }
     }
 
     #[test]

@@ -259,6 +259,7 @@ enum LineClass<'a> {
 }
 
 /// The values of one data line, before they become records.
+#[derive(Debug, Clone)]
 struct Fields {
     t_ms: f64,
     sensor: u8,
@@ -284,6 +285,9 @@ struct State {
     /// MotionCal lines of the taken kind seen so far (accepted or not): the
     /// index that synthesizes `t_ms`.
     mc_index: u64,
+    /// Scratch values of [`State::fast_line`], reused from line to line
+    /// (only the components a line writes are ever read back).
+    scratch: Fields,
 }
 
 /// The incremental parser. Feed it bytes in chunks of any size; complete
@@ -324,6 +328,7 @@ impl Parser {
                 wide_default: Layout::wide_default(),
                 mc_kind: None,
                 mc_index: 0,
+                scratch: Fields::new(),
             },
         }
     }
@@ -366,8 +371,14 @@ impl Parser {
             }
         }
 
-        // Whole lines straight from the chunk, without copying.
-        while let Some(nl) = find_newline(rest) {
+        // Whole lines straight from the chunk, without copying: the common
+        // well-formed data line in one pass, anything else line by line.
+        loop {
+            if let Some(n) = self.st.fast_line(rest, self.max_line_bytes, out) {
+                rest = &rest[n..];
+                continue;
+            }
+            let Some(nl) = find_newline(rest) else { break };
             self.st.line(&rest[..nl], self.max_line_bytes, out);
             rest = &rest[nl + 1..];
         }
@@ -820,13 +831,7 @@ fn parse_fields(layout: &Layout, line: &[u8], sep: u8, nf: usize) -> Result<Fiel
     if nf > layout.cols.len() {
         return Err(RejectReason::TooManyFields);
     }
-    let mut f = Fields {
-        t_ms: 0.0,
-        sensor: 0,
-        pose: 0,
-        vals: [[0.0; 9]; MAX_SENSORS],
-        empty: [0; MAX_SENSORS],
-    };
+    let mut f = Fields::new();
     for (col, field) in layout.cols.iter().zip(line.split(|&b| b == sep)) {
         match *col {
             Col::Ignore => {}
@@ -867,6 +872,184 @@ fn parse_fields(layout: &Layout, line: &[u8], sep: u8, nf: usize) -> Result<Fiel
         }
     }
     Ok(f)
+}
+
+impl Fields {
+    fn new() -> Fields {
+        Fields { t_ms: 0.0, sensor: 0, pose: 0, vals: [[0.0; 9]; MAX_SENSORS], empty: [0; MAX_SENSORS] }
+    }
+}
+
+/// The largest digit string of the exact fast path, 2^53.
+const FAST_MANTISSA_MAX: u64 = 1 << 53;
+
+/// One number field of [`State::fast_line`], from `bytes[i]` to its end (the
+/// first byte that cannot be part of a number): the index of that end and
+/// the value, `Some` when the field is a plain decimal the exact fast path
+/// of [`parse_f64_fast`] takes, with the very same result. `None` for an
+/// empty field or any other form (exponent, sign other than one leading
+/// `-`, no integer digit, too many digits, ...), which the caller reads with
+/// [`parse_f64`].
+#[inline(always)]
+fn scan_number(bytes: &[u8], mut i: usize) -> (usize, Option<f64>) {
+    let neg = bytes.get(i) == Some(&b'-');
+    if neg {
+        i += 1;
+    }
+    let mut mantissa: u64 = 0;
+    // Integer digits, then fraction digits.
+    let int_start = i;
+    while let Some(&b) = bytes.get(i) {
+        let d = b.wrapping_sub(b'0');
+        if d >= 10 {
+            break;
+        }
+        mantissa = mantissa.wrapping_mul(10).wrapping_add(u64::from(d));
+        i += 1;
+    }
+    let int_digits = i - int_start;
+    let mut decimals = 0;
+    if bytes.get(i) == Some(&b'.') {
+        i += 1;
+        let frac_start = i;
+        while let Some(&b) = bytes.get(i) {
+            let d = b.wrapping_sub(b'0');
+            if d >= 10 {
+                break;
+            }
+            mantissa = mantissa.wrapping_mul(10).wrapping_add(u64::from(d));
+            i += 1;
+        }
+        decimals = i - frac_start;
+    }
+    // At most 19 digits: the digit string did not wrap around.
+    let exact = int_digits > 0 && int_digits + decimals <= 19 && mantissa <= FAST_MANTISSA_MAX;
+    match POW10.get(decimals) {
+        Some(pow) if exact => {
+            let x = mantissa as f64 / pow;
+            (i, Some(if neg { -x } else { x }))
+        }
+        _ => (i, None),
+    }
+}
+
+/// Whether a byte may be part of a number field of [`State::fast_line`]
+/// beyond what [`scan_number`] reads: the rest of an exponent or sign form,
+/// handed to [`parse_f64`]. Letters other than `e`/`E` (`nan`, `inf`) and
+/// blanks are not: such lines take the general path.
+#[inline]
+fn is_number_byte(b: u8) -> bool {
+    b.is_ascii_digit() || matches!(b, b'.' | b'-' | b'+' | b'e' | b'E')
+}
+
+impl State {
+    /// The common case in one pass: a complete data line at the start of
+    /// `bytes` (up to its `\n`) in the format and columns in force, made only
+    /// of number fields separated by `,`, that the general path
+    /// ([`State::line`]) would accept. Its records are emitted and the bytes
+    /// it took (with its `\n`) returned. `None`, having changed nothing, for
+    /// any other line (a comment, a header, blanks, a tab, a bad or missing
+    /// field, an unfinished line, ...): the general path then reads it, so
+    /// the results are the same whichever path takes a line.
+    ///
+    /// Why it agrees with [`State::line`] on the lines it takes: such a line
+    /// is not blank, not a comment, printable ASCII, has no tab (so `,` is the
+    /// separator), starts with a digit, `-`, `+` or `.` (so it is data), has
+    /// exactly the layout's number of fields, and every field is read by
+    /// [`parse_f64`] (or its exact fast path, the same value) and checked as
+    /// [`parse_fields`] checks it.
+    #[inline]
+    fn fast_line(&mut self, bytes: &[u8], max_line_bytes: usize, out: &mut Vec<Record>) -> Option<usize> {
+        let layout = match (self.format, &self.layout) {
+            (Some(Format::MotionCal), _) | (None, _) | (_, None) => return None,
+            (Some(_), Some(layout)) => layout,
+        };
+        // The first line may start with a byte order mark: general path.
+        if self.stats.lines == 0 {
+            return None;
+        }
+        let first = *bytes.first()?;
+        if !(first.is_ascii_digit() || matches!(first, b'-' | b'+' | b'.')) {
+            return None;
+        }
+        let f = &mut self.scratch;
+        f.t_ms = 0.0;
+        f.sensor = 0;
+        f.pose = 0;
+        f.empty = [0; MAX_SENSORS];
+        let last = layout.cols.len().checked_sub(1)?;
+        let mut i = 0;
+        for (c, col) in layout.cols.iter().enumerate() {
+            let start = i;
+            let (end, fast) = scan_number(bytes, i);
+            i = end;
+            let mut x = fast;
+            if x.is_none() || bytes.get(i).is_some_and(|&b| is_number_byte(b)) {
+                // Some other form of number (or not a number): the whole
+                // field, read as the general path reads it.
+                while bytes.get(i).is_some_and(|&b| is_number_byte(b)) {
+                    i += 1;
+                }
+                let field = &bytes[start..i];
+                x = if field.is_empty() { None } else { Some(parse_f64(field)?) };
+            }
+            // The field's end: `,` before the last field, the end of the line after it.
+            match bytes.get(i) {
+                Some(b',') if c < last => i += 1,
+                Some(b'\n' | b'\r') if c == last => {}
+                _ => return None,
+            }
+            match *col {
+                Col::Ignore => {}
+                Col::Time => f.t_ms = x.filter(|x| x.is_finite())?,
+                Col::Sensor => {
+                    // In 0..6 and integral (no call to `trunc` for `fract`).
+                    let x = x?;
+                    if !(0.0..MAX_SENSORS as f64).contains(&x) || f64::from(x as u8) != x {
+                        return None;
+                    }
+                    f.sensor = x as u8;
+                }
+                Col::Pose => {
+                    let x = x.filter(|x| x.is_finite())?;
+                    if x.fract() != 0.0 || !(0.0..=f64::from(u32::MAX)).contains(&x) {
+                        return None;
+                    }
+                    f.pose = x as u32; // integral, in range
+                }
+                Col::Comp { slot, comp } => {
+                    let slot = usize::from(slot);
+                    match x {
+                        None => f.empty[slot] |= 1 << comp,
+                        Some(x) if x.is_finite() => f.vals[slot][usize::from(comp)] = x,
+                        Some(_) => return None,
+                    }
+                }
+            }
+        }
+        // The line's end: `\n` or `\r\n`, within the length limit.
+        let len = i;
+        match bytes.get(i) {
+            Some(b'\n') => i += 1,
+            Some(b'\r') if bytes.get(i + 1) == Some(&b'\n') => i += 2,
+            _ => return None,
+        }
+        if len > max_line_bytes {
+            return None;
+        }
+        // A vector is all there or all empty (None).
+        for (mask, empty) in layout.slot_mask.iter().zip(&f.empty) {
+            for kind in [KIND_ACC, KIND_GYRO, KIND_MAG] {
+                let e = (empty >> (3 * kind)) & 7;
+                if (mask >> (3 * kind)) & 7 == 7 && e != 0 && e != 7 {
+                    return None;
+                }
+            }
+        }
+        self.stats.lines += 1;
+        emit(layout, f, out, &mut self.stats);
+        Some(i)
+    }
 }
 
 /// The records of a line read by [`parse_fields`].
@@ -1545,6 +1728,68 @@ mod tests {
             assert_eq!(parse_f64(s.as_bytes()), None, "{s}");
         }
     }
+    /// `scan_number` from the start of `s`: its value when it read the
+    /// whole string on the fast path.
+    fn scanned(s: &str) -> Option<f64> {
+        match scan_number(s.as_bytes(), 0) {
+            (end, Some(x)) if end == s.len() => Some(x),
+            _ => None,
+        }
+    }
+
+    #[test]
+    fn scan_number_matches_str_parse_bit_for_bit() {
+        let cases = [
+            "0", "-0", "0.0", "-0.000", "1", "5.", "-5.", "0.1", "0.3", "-9.80665", "44.010", "3.14159265358979",
+            "9007199254740992", "-9007199254740992", "900719925474099.2", "0.9007199254740992",
+            "0.000000000000000001", "-0.000000000000000001", "1.00000000000000",
+            "123.4567890123456", "2.225073858507201", "1.797693134862315", "0.3000000000000000",
+            "4503599627370497", "0.000000000000000007", "100", "1230", "65535.999",
+        ];
+        for s in cases {
+            let want = s.parse::<f64>().map(f64::to_bits).ok();
+            let got = scanned(s).map(f64::to_bits);
+            assert_eq!(got, want, "{s}");
+            // The general reader agrees as well.
+            assert_eq!(parse_f64(s.as_bytes()).map(f64::to_bits), want, "{s}");
+        }
+        // Forms the fast path leaves to `parse_f64` (it must not take them).
+        for s in [
+            "", "-", "+", ".", "-.", ".5", "-.5", "+1", "9007199254740993", "12345678901234567890",
+            "0.00000000000000000000001", "1.2345678901234567890", "99999999999999999999",
+            "1234567890123456789", "123.456789012345678", "2.2250738585072014", "4503599627370497.5",
+            "0.0000000000000000000001", "1.000000000000000000000", "0.000000000000000000001",
+        ] {
+            assert_eq!(scanned(s), None, "{s}");
+        }
+        // Where it stops: at the first byte that is not part of the plain form.
+        assert_eq!(scan_number(b"1e5", 0).0, 1);
+        assert_eq!(scan_number(b"1.5e-3", 0).0, 3);
+        assert_eq!(scan_number(b"1.2.3", 0).0, 3);
+        assert_eq!(scan_number(b"--1", 0), (1, None));
+        assert_eq!(scan_number(b"12,3", 0), (2, Some(12.0)));
+        assert_eq!(scan_number(b"7,-3.25\n", 2), (7, Some(-3.25)));
+    }
+
+    #[test]
+    fn fast_line_takes_the_common_line() {
+        let mut p = Parser::default();
+        let mut out = Vec::new();
+        p.feed(LINE.as_bytes(), &mut out); // the first line fixes the format
+        assert_eq!(out.len(), 1);
+        let mut fast = Vec::new();
+        let n = p.st.fast_line(LINE.as_bytes(), 4096, &mut fast);
+        assert_eq!(n, Some(LINE.len()));
+        assert_eq!(fast, out);
+        let crlf = LINE.trim_end().to_string() + "\r\n";
+        assert_eq!(p.st.fast_line(crlf.as_bytes(), 4096, &mut fast), Some(crlf.len()));
+        // An unfinished line, a comment, blanks: left to the general path, untouched.
+        let before = p.stats().clone();
+        for other in [LINE.trim_end(), "# c\n", " 1,2,3,4,5,6,7,8,9,10,11\n", "1,2,3,4,5,6,7,8,9,10,11\r"] {
+            assert_eq!(p.st.fast_line(other.as_bytes(), 4096, &mut fast), None, "{other:?}");
+        }
+        assert_eq!(p.stats(), &before);
+    }
 }
 
 /// Property tests (proptest is a native-only dev-dependency of the crate).
@@ -1623,6 +1868,81 @@ mod proptests {
         })
     }
 
+    /// The general path alone: every line handed to `State::line`, as the
+    /// parser did before it had a fast path.
+    fn run_general(cfg: ParserConfig, bytes: &[u8]) -> (Vec<Record>, ParseStats, Option<Format>) {
+        let mut p = Parser::new(cfg);
+        let mut out = Vec::new();
+        let mut rest = bytes;
+        while let Some(nl) = find_newline(rest) {
+            p.st.line(&rest[..nl], cfg.max_line_bytes, &mut out);
+            rest = &rest[nl + 1..];
+        }
+        if !rest.is_empty() {
+            p.st.line(rest, cfg.max_line_bytes, &mut out);
+        }
+        p.st.stats.bytes = bytes.len() as u64;
+        (out, p.stats().clone(), p.format())
+    }
+
+    /// A field of a data line: mostly numbers of every form, some not.
+    fn field() -> impl Strategy<Value = String> {
+        prop_oneof![
+            6 => "-?[0-9]{1,4}(\\.[0-9]{0,4})?",
+            2 => "[-+]?[0-9]{0,22}(\\.[0-9]{0,24})?",
+            1 => "[-+]?[0-9]{1,3}(\\.[0-9]{0,3})?[eE][-+]?[0-9]{1,3}",
+            1 => any::<f64>().prop_map(|x| format!("{x}")),
+            1 => (any::<f64>(), 0usize..25).prop_map(|(x, d)| format!("{x:.d$}")),
+            1 => prop_oneof![
+                Just(String::new()), Just("-".to_string()), Just(".".to_string()), Just("nan".to_string()),
+                Just("-inf".to_string()), Just("1e999".to_string()), Just(" 1".to_string()), Just("2 ".to_string()),
+                Just("1.2.3".to_string()), Just("--1".to_string()), Just("x".to_string()), Just("\t".to_string()),
+                Just("\u{18}".to_string()), Just("#".to_string()), Just("\r".to_string()), Just("0x1".to_string()),
+            ],
+        ]
+    }
+
+    /// A sensor field: mostly a valid id.
+    fn sensor_field() -> impl Strategy<Value = String> {
+        prop_oneof![
+            4 => (0u8..6).prop_map(|k| k.to_string()),
+            1 => prop_oneof![Just("6".to_string()), Just("-1".to_string()), Just("2.0".to_string()),
+                Just("2.5".to_string()), Just("-0".to_string()), Just("1e0".to_string()), Just(String::new())],
+        ]
+    }
+
+    /// A data line of about `n` fields (the second one a sensor id).
+    fn data_line(n: usize) -> impl Strategy<Value = String> {
+        (proptest::collection::vec(field(), n - 2..n + 2), sensor_field(), any::<bool>()).prop_map(
+            |(mut fields, sensor, with_sensor)| {
+                if with_sensor && fields.len() > 1 {
+                    fields[1] = sensor;
+                }
+                fields.join(",")
+            },
+        )
+    }
+
+    fn data_stream() -> impl Strategy<Value = Vec<u8>> {
+        let header = prop_oneof![
+            Just(String::new()),
+            Just(V1_HEADER.to_string() + "\n"),
+            Just("t_ms,sensor,mx,my,mz,extra\n".to_string()),
+            Just("t_ms,mx0,my0,mz0,ax3,ay3,az3,mx3,my3,mz3\n".to_string()),
+            Just("pose,sensor,mx,my,mz,ax,ay,az\n".to_string()),
+        ];
+        let line = prop_oneof![8 => data_line(11), 2 => data_line(6), 2 => data_line(10), 1 => data_line(55)];
+        let end = prop_oneof![6 => Just("\n"), 2 => Just("\r\n"), 1 => Just("\r"), 1 => Just("")];
+        (header, proptest::collection::vec((line, end), 0..30)).prop_map(|(h, lines)| {
+            let mut v = h.into_bytes();
+            for (l, e) in lines {
+                v.extend_from_slice(l.as_bytes());
+                v.extend_from_slice(e.as_bytes());
+            }
+            v
+        })
+    }
+
     fn cfg_strategy() -> impl Strategy<Value = ParserConfig> {
         prop_oneof![Just(4096usize), Just(64), Just(20), Just(0)]
             .prop_map(|max| ParserConfig { max_line_bytes: max, synth_period_ms: 10.0 })
@@ -1676,6 +1996,51 @@ mod proptests {
             let s = format!("{x:.decimals$}");
             let want = s.parse::<f64>().ok().map(f64::to_bits);
             prop_assert_eq!(parse_f64(s.as_bytes()).map(f64::to_bits), want);
+        }
+
+        #[test]
+        fn fast_path_agrees_with_the_general_path(
+            bytes in data_stream(),
+            points in proptest::collection::vec(any::<usize>(), 0..6),
+            cfg in prop_oneof![Just(4096usize), Just(64), Just(30)]
+                .prop_map(|max| ParserConfig { max_line_bytes: max, synth_period_ms: 10.0 }),
+        ) {
+            let general = run_general(cfg, &bytes);
+            let whole = run(cfg, &[&bytes]);
+            prop_assert_eq!(&whole, &general);
+            prop_assert_eq!(&run(cfg, &split_at_points(&bytes, &points)), &general);
+            // Bit for bit, -0 included (PartialEq on f64 says 0 == -0).
+            let bits = |r: &Vec<Record>| -> Vec<u64> {
+                r.iter().flat_map(|r| match r {
+                    Record::Sample(s) => {
+                        let mut v = vec![s.t_ms.to_bits()];
+                        for x in [s.acc, s.gyro, s.mag].iter().flatten() {
+                            v.extend(x.map(f64::to_bits));
+                        }
+                        v
+                    }
+                    Record::PoseRow(p) => [p.mag, p.acc].iter().flatten().flat_map(|x| x.map(f64::to_bits)).collect(),
+                }).collect()
+            };
+            prop_assert_eq!(bits(&whole.0), bits(&general.0));
+        }
+
+        #[test]
+        fn scan_number_equals_str_parse(s in "-?[0-9]{0,25}(\\.[0-9]{0,25})?") {
+            if let (end, Some(x)) = scan_number(s.as_bytes(), 0) {
+                prop_assert_eq!(end, s.len());
+                prop_assert_eq!(Some(x.to_bits()), s.parse::<f64>().ok().map(f64::to_bits), "{}", s);
+            }
+        }
+
+        #[test]
+        fn scan_number_equals_str_parse_on_random_values(x in any::<f64>(), decimals in 0usize..25) {
+            for s in [format!("{x:.decimals$}"), format!("{x}")] {
+                let (end, got) = scan_number(s.as_bytes(), 0);
+                if let Some(got) = got.filter(|_| end == s.len()) {
+                    prop_assert_eq!(Some(got.to_bits()), s.parse::<f64>().ok().map(f64::to_bits), "{}", s);
+                }
+            }
         }
 
         #[test]
