@@ -465,7 +465,8 @@ def main(work, out_json, out_md):
             f"gyroscope sums) and still runs at {st['engine_bytes_per_s'] / st['js_bytes_per_s']:.2f}× its speed in this run; "
             f"natively the same feed runs {stream['bytes_per_s'] / st['engine_bytes_per_s']:.1f}× faster than in wasm. "
             "(`BENCH_WASM_O3=1` shows Engine.feed at opt-level 3); "
-            "the native profile of the same path is the batch one above (parser, then the SipHash of the voxel keys)."
+            "the native profile of the same path is the batch one above (the parser inlined into Engine::feed, then the "
+            "pose cycle and the voxel thinning)."
         )
     if missed("4", "page") and site["gzip9"] > 200 * KB:
         fixes.append(
@@ -488,9 +489,9 @@ def main(work, out_json, out_md):
         )
     if missed("5", "batch"):
         fixes.append(
-            "**Batch.** Half of rodcal solve is the line parser (`protocol::parse_fields`, `State::line`); about a tenth "
-            "is hashing the voxel keys of the thinned motion sets with the default SipHash (`Thinned::add`, "
-            "`hash_one`, `rustc_entry`): a cheap integer hash (FxHash-style, or the three i32 packed into a u64) there."
+            "**Batch.** The profile above says where the time goes: the line parser (inlined into `Engine::feed`), "
+            "the per-cycle bookkeeping (`Engine::on_cycle`: pose detection, health), then the voxel thinning of the "
+            "motion sets (`Thinned::add`, `Cells::find`)."
         )
     if any(r["id"] == "6" and "wasm linear memory" in r["what"] and not r["pass"] for r in rows):
         fixes.append(
