@@ -361,10 +361,12 @@ def main(work, out_json, out_md):
             f"**Cold load.** Median over the 10 loads: HTML response end {med('response_end_ms'):.0f} ms, "
             f"wasm response end {med('wasm_response_end_ms'):.0f} ms, DOMContentLoaded {med('dom_content_loaded_ms'):.0f} ms, "
             f"ready {med('ready_ms'):.0f} ms (each: {each} ms). "
-            f"{loads[0]['requests']} requests per load. The page is one module beside the wasm-bindgen glue, and the HTML "
-            "preloads both and the wasm. The page's marks split the rest: wasm instantiated at "
+            f"{loads[0]['requests']} requests per load. The page is one module beside the wasm-bindgen glue, the HTML "
+            "preloads both and the wasm, and a small classic script in the head (boot.js) starts the wasm compile and "
+            "the IndexedDB open before the module runs (a fresh renderer spends the time in between on the first style "
+            "and layout). The page's marks split the rest: wasm instantiated at "
             + (f"{med('wasm_ready_ms'):.0f} ms" if all(l.get('wasm_ready_ms') is not None for l in loads) else "?")
-            + ", saved session read from IndexedDB (started before the wasm, so the two overlap) at "
+            + ", saved session read from IndexedDB at "
             + (f"{med('restored_ms'):.0f} ms" if all(l.get('restored_ms') is not None for l in loads) else "?")
             + ", then the first report and drawing."
         )
@@ -483,9 +485,10 @@ def main(work, out_json, out_md):
         )
     if any(r["id"] == "4" and "cold load" in r["what"] and not r["pass"] for r in rows):
         fixes.append(
-            "**Cold load.** The modules are bundled and preloaded with the wasm; what is left is the wasm compile and "
-            "opening IndexedDB in a fresh profile (see the marks above). Candidates: a smaller wasm (compile time "
-            "scales with it), or not waiting for IndexedDB when a synchronous hint (localStorage) says nothing was saved."
+            "**Cold load.** The modules are bundled, the wasm preloaded, and its compile and the IndexedDB open start "
+            "from boot.js ahead of the first layout; what is left is the fresh renderer's main thread: the first style "
+            "and layout of the page, then the module's own start (see the marks above). Candidates: a lighter first "
+            "layout (fewer elements before the fold), a smaller wasm."
         )
     if missed("5", "batch"):
         fixes.append(

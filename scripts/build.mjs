@@ -223,10 +223,19 @@ async function buildDist() {
   const sourceIndex = index;
   const before = walk(DIST).filter((f) => /\.(js|css)$/.test(f)).reduce((a, f) => a + fs.statSync(f).size, 0);
   const bundled = new Set();
+  const entries = new Set();
   for (const m of index.matchAll(/<script\b[^>]*>/gi)) {
     const src = attr(m[0], 'src');
-    if (src === null || !isLocal(src) || (attr(m[0], 'type') ?? '').toLowerCase() !== 'module') continue;
+    if (src === null || !isLocal(src)) continue;
+    if ((attr(m[0], 'type') ?? '').toLowerCase() !== 'module') {
+      // A classic script (boot.js) imports nothing: minified in place.
+      const file = path.join(DIST, stripQuery(src));
+      const code = fs.readFileSync(file, 'utf8');
+      fs.writeFileSync(file, esbuild.transformSync(code, { loader: 'js', minify: true, target: 'es2022', legalComments: 'none' }).code);
+      continue;
+    }
     const entry = path.join(WWW, stripQuery(src));
+    entries.add(entry);
     const result = await esbuild.build({
       entryPoints: [entry],
       bundle: true,
@@ -257,8 +266,10 @@ async function buildDist() {
       if (abs !== entry) bundled.add(abs);
     }
   }
+  // A module bundled into another entry (boot.js into app.js) that is an
+  // entry itself keeps its own bundle.
   for (const f of bundled) {
-    if (!f.startsWith(WWW + path.sep)) continue;
+    if (!f.startsWith(WWW + path.sep) || entries.has(f)) continue;
     const copy = path.join(DIST, path.relative(WWW, f));
     fs.rmSync(copy, { force: true });
   }
@@ -276,8 +287,11 @@ async function buildDist() {
   // the preload cache (same URL, same credentials mode as its fetch()).
   const glueUrl = path.relative(DIST, path.join(DIST, path.relative(WWW, cfg.outDir), `${cfg.outName}.js`)).split(path.sep).join('/');
   const wasmUrl = glueUrl.replace(/\.js$/, '_bg.wasm');
+  // Ahead of the first script: boot.js's fetch of the wasm then takes the
+  // preloaded response (a fetch made before the parser has reached the link
+  // would not, and the wasm would be downloaded twice).
   index = index.replace(
-    /(<script\b[^>]*type\s*=\s*["']?module[^>]*>)/i,
+    /(<script\b[^>]*>)/i,
     `<link rel="modulepreload" href="${glueUrl}">\n<link rel="preload" href="${wasmUrl}" as="fetch" type="application/wasm" crossorigin>\n$1`,
   );
 
@@ -383,16 +397,26 @@ async function buildSingleFile(cfg, index) {
   const scriptHashes = [];
   const styleHashes = [];
 
-  // Module scripts, in document order, become one bundle at the first one's place.
+  // Module scripts, in document order, become one bundle at the first one's
+  // place; a classic script (boot.js) is inlined, minified, at its own.
   const scripts = [...html.matchAll(/<script\b[^>]*>[\s\S]*?<\/script\s*>/gi)];
   const entries = [];
+  const classic = new Map();
   for (const m of scripts) {
     const open = m[0].match(/^<script\b[^>]*>/i)[0];
     const src = attr(open, 'src');
-    if (src === null) fail(`index.html: inline <script> is not supported, move it into a module (${open})`);
+    if (src === null) fail(`index.html: inline <script> is not supported, move it into a file (${open})`);
     if (!isLocal(src)) fail(`index.html: external script ${src} cannot go into a self-contained file`);
-    if ((attr(open, 'type') ?? '').toLowerCase() !== 'module') fail(`index.html: ${src} must be a type="module" script`);
-    entries.push(path.join(WWW, stripQuery(src)));
+    const type = (attr(open, 'type') ?? '').toLowerCase();
+    if (type === 'module') {
+      entries.push(path.join(WWW, stripQuery(src)));
+    } else if (type === '' || type === 'text/javascript') {
+      const code = fs.readFileSync(path.join(WWW, stripQuery(src)), 'utf8');
+      const min = esbuild.transformSync(code, { loader: 'js', minify: true, target: 'es2022', legalComments: 'none', charset: 'ascii' }).code.trim();
+      classic.set(m[0], min.replace(/<\/(script)/gi, '<\\/$1').replace(/<!--/g, '<\\!--'));
+    } else {
+      fail(`index.html: ${src} has a script type (${type}) the single file cannot take`);
+    }
   }
   if (entries.length === 0) fail('index.html: no <script type="module" src=...>');
   const entry = entries.map((e) => `import ${JSON.stringify(e)};`).join('\n');
@@ -416,6 +440,12 @@ async function buildSingleFile(cfg, index) {
   scriptHashes.push(sha256(js, 'base64'));
   let first = true;
   for (const m of scripts) {
+    const inline = classic.get(m[0]);
+    if (inline !== undefined) {
+      scriptHashes.push(sha256(inline, 'base64'));
+      html = html.replace(m[0], () => `<script>${inline}</script>`);
+      continue;
+    }
     html = html.replace(m[0], first ? () => `<script type="module">${js}</script>` : '');
     first = false;
   }

@@ -21,8 +21,8 @@ export const SITE_CSP = [
 ].join('; ');
 
 /**
- * The policy of dist/rodcal.html: nothing from outside the file. The one
- * inline module script and the inline styles are allowed by their hashes
+ * The policy of dist/rodcal.html: nothing from outside the file. The inline
+ * scripts (the start script, the module) and styles are allowed by their hashes
  * ('sha256-...' sources, base64), images only as data: or blob: URLs.
  */
 export function singleFileCsp(scriptHashes, styleHashes) {

@@ -7,8 +7,11 @@
 //   import init, * as rodcal from './pkg/rodcal.js';
 //   await init(wasmSource());
 //
-// Served (dist/ or www/): wasmSource() returns undefined and wasm-bindgen's
-// init() fetches pkg/rodcal_bg.wasm next to pkg/rodcal.js. In the single file
+// Served (dist/ or www/): boot.js has begun compiling pkg/rodcal_bg.wasm
+// while the page was still being laid out, and init() instantiates that
+// module; if it could not (an old browser, a server sending the wasm with
+// another MIME type), wasmSource() returns undefined and wasm-bindgen's
+// init() fetches pkg/rodcal_bg.wasm next to pkg/rodcal.js itself. In the single file
 // (dist/rodcal.html) the builder (scripts/build.mjs, its esbuild plugin) wraps
 // ./pkg/rodcal.js: the default export it gives this module is an init() that
 // instantiates the wasm bytes inlined in the bundle and ignores its argument,
@@ -16,7 +19,9 @@
 // file:// with no request. (wasmSource() also takes a global __RODCAL_WASM__ —
 // bytes, a WebAssembly.Module or base64 — set by a script that runs first, for
 // other embedders; no build of ours sets it.) The page has no top-level await,
-// so app.js bundles as ESM or IIFE alike. The service worker is registered
+// so app.js bundles as ESM or IIFE alike. index.html loads it `async`: it
+// may run before the body is parsed, so nothing touches the DOM before
+// main() has awaited documentParsed(). The service worker is registered
 // only over http(s).
 //
 // Accessible names and data-testids the end-to-end tests rely on are in
@@ -623,9 +628,8 @@ function saveNow() {
 }
 
 /**
- * Opens the store and reads the saved state, never rejecting: started by
- * main() before the wasm loads, so the two waits overlap (opening IndexedDB
- * in a fresh profile takes tens of milliseconds).
+ * Opens the store and reads the saved state, never rejecting: the open was
+ * started by boot.js, the read starts here, before the wasm is instantiated.
  */
 async function readSaved() {
   let s;
@@ -1060,15 +1064,31 @@ function fatal(text) {
   document.documentElement.dataset.ready = 'error';
 }
 
+/**
+ * Resolves once the HTML is parsed. index.html loads this module `async`, so
+ * main() starts the wasm compile and the IndexedDB read while the parser
+ * and the first layout are still busy, and waits for the DOM only when it
+ * touches it.
+ */
+function documentParsed() {
+  if (document.readyState !== 'loading') return Promise.resolve();
+  return new Promise((resolve) => document.addEventListener('DOMContentLoaded', resolve, { once: true }));
+}
+
 async function main() {
   const reading = readSaved();
+  const parsed = documentParsed();
   try {
-    await init(wasmSource());
+    // Compiling since boot.js ran (null: init() loads it).
+    const compiled = await globalThis.__rodcalBoot?.wasm;
+    await init(compiled ? { module_or_path: compiled } : wasmSource());
     performance.mark('rodcal-wasm');
   } catch (e) {
+    await parsed;
     fatal(`The calibration engine (wasm) could not be loaded: ${errorText(e)}`);
     return;
   }
+  await parsed;
   setText($('#version'), typeof rodcal.version === 'function' ? rodcal.version() : '?');
 
   liveView = new LiveView($('#sensor-grid'), $('#counters'));
@@ -1127,7 +1147,7 @@ function readDemoFormDefaults() {
 }
 
 window.addEventListener('unhandledrejection', (e) => {
-  message(`Unexpected error: ${errorText(e.reason)}`, 'error');
+  documentParsed().then(() => message(`Unexpected error: ${errorText(e.reason)}`, 'error'));
 });
 
 main();

@@ -3,10 +3,8 @@
 // Store "kv": key "state" -> {session (engine JSON text), settings, savedAt,
 // blocks (how many recording blocks are stored), tail (Uint8Array), dropped}.
 // Store "blocks": key i -> the i-th full recording block (Uint8Array). Blocks
-// never change once full, so each save writes only the new ones.
-
-const DB_NAME = 'rodcal';
-const DB_VERSION = 1;
+// never change once full, so each save writes only the new ones. The
+// database is opened, and these two stores made, by boot.js.
 
 function request(req) {
   return new Promise((resolve, reject) => {
@@ -23,42 +21,16 @@ function done(tx) {
   });
 }
 
-/** Open the database; rejects when IndexedDB is missing, denied or stuck. */
-export function openStore(timeoutMs = 4000) {
-  return new Promise((resolve, reject) => {
-    if (typeof indexedDB === 'undefined' || !indexedDB) {
-      reject(new Error('IndexedDB is not available'));
-      return;
-    }
-    const timer = setTimeout(() => reject(new Error('IndexedDB did not answer')), timeoutMs);
-    let req;
-    try {
-      req = indexedDB.open(DB_NAME, DB_VERSION);
-    } catch (e) {
-      clearTimeout(timer);
-      reject(e);
-      return;
-    }
-    let created = false;
-    req.onupgradeneeded = (e) => {
-      created = e.oldVersion === 0;
-      const db = req.result;
-      if (!db.objectStoreNames.contains('kv')) db.createObjectStore('kv');
-      if (!db.objectStoreNames.contains('blocks')) db.createObjectStore('blocks');
-    };
-    req.onsuccess = () => {
-      clearTimeout(timer);
-      resolve(new Store(req.result, created));
-    };
-    req.onerror = () => {
-      clearTimeout(timer);
-      reject(req.error ?? new Error('IndexedDB refused'));
-    };
-    req.onblocked = () => {
-      clearTimeout(timer);
-      reject(new Error('IndexedDB is blocked by another tab'));
-    };
-  });
+/**
+ * The database, opened by boot.js (which the page loads ahead of its
+ * modules, so the open overlaps the page's first layout); rejects when
+ * IndexedDB is missing, denied, blocked or silent, or boot.js did not run.
+ */
+export async function openStore() {
+  const boot = globalThis.__rodcalBoot;
+  if (!boot?.db) throw new Error('the page start script (boot.js) did not run');
+  const { db, created } = await boot.db;
+  return new Store(db, created);
 }
 
 export class Store {

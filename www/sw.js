@@ -16,6 +16,7 @@ const DEV = /^_+VERSION_+$/.test(VERSION);
 const PRECACHE = [
   './',
   'index.html',
+  'boot.js',
   'app.js',
   'dom.js',
   'serial.js',

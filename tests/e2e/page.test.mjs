@@ -24,6 +24,47 @@ test('dist/ over HTTP: the page starts with no console errors and shows the wasm
   });
 });
 
+test('dist/ over HTTP: boot.js compiles the wasm and opens the store before the modules run; the wasm is fetched once', { timeout: 60_000 }, async (t) => {
+  await openPage(t, 'http boot', async ({ page, errors }) => {
+    await page.goto(server.url);
+    await waitForText(page.getByTestId('version'), crateVersion());
+    const r = await page.evaluate(async () => {
+      const boot = globalThis.__rodcalBoot;
+      const wasm = await boot.wasm;
+      const { db } = await boot.db;
+      return {
+        isModule: wasm instanceof WebAssembly.Module,
+        exports: wasm ? WebAssembly.Module.exports(wasm).length : 0,
+        db: db.name,
+        stores: [...db.objectStoreNames].sort(),
+        // The page's own fetches (the service worker's precache is not among them).
+        wasmFetches: performance.getEntriesByType('resource').filter((e) => e.name.endsWith('/rodcal_bg.wasm')).length,
+      };
+    });
+    assert.equal(r.isModule, true, 'boot.js did not compile the wasm');
+    assert.ok(r.exports > 10, `the compiled module exports ${r.exports} names`);
+    assert.deepEqual([r.db, r.stores], ['rodcal', ['blocks', 'kv']]);
+    // The preload link and boot.js's fetch are one request (same URL and credentials mode).
+    assert.equal(r.wasmFetches, 1, 'the wasm was fetched more than once');
+    assertNoErrors(assert, errors);
+  });
+});
+
+test('dist/ over HTTP: a server sending the wasm as application/octet-stream still gets a working page', { timeout: 60_000 }, async (t) => {
+  await openPage(t, 'http wasm mime', async ({ context, page, errors }) => {
+    // compileStreaming() refuses that type: boot.js gives up and init() loads the wasm itself.
+    await context.route('**/rodcal_bg.wasm', async (route) => {
+      const response = await route.fetch();
+      await route.fulfill({ response, headers: { ...response.headers(), 'content-type': 'application/octet-stream' } });
+    });
+    await page.goto(server.url);
+    await waitForText(page.getByTestId('version'), crateVersion());
+    await page.waitForFunction(() => document.documentElement.dataset.ready === '1');
+    assert.equal(await page.evaluate(async () => await globalThis.__rodcalBoot.wasm), null);
+    assertNoErrors(assert, errors);
+  });
+});
+
 test('dist/ over HTTP: the service worker caches the site under its stamped version and serves it offline', { timeout: 60_000 }, async (t) => {
   const sw = fs.readFileSync(path.join(DIST, 'sw.js'), 'utf8');
   assert.ok(!sw.includes('__VERSION__'), 'dist/sw.js still has the __VERSION__ placeholder');

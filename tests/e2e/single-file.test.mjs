@@ -17,7 +17,8 @@ test('dist/rodcal.html over file:// loads the wasm with no console errors and no
   const html = fs.readFileSync(file, 'utf8');
   const csp = html.match(/http-equiv="Content-Security-Policy" content="([^"]*)"/)?.[1];
   assert.ok(csp, 'rodcal.html has no CSP meta tag');
-  assert.match(csp, /script-src 'sha256-[A-Za-z0-9+/=]+' 'wasm-unsafe-eval'/);
+  // Only the hashes of its inline scripts (the start script, the module).
+  assert.match(csp, /script-src (?:'sha256-[A-Za-z0-9+/=]+' )+'wasm-unsafe-eval';/);
   assert.doesNotMatch(csp, /'unsafe-eval'|'unsafe-inline'|\*|https?:/);
 
   try {
