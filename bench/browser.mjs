@@ -506,22 +506,32 @@ try {
     results.load = await coldLoads(browser, server.url, 10);
     log(`cold load: ready median ${results.load.ready_ms_median?.toFixed(1)} ms`);
   }
-  const { context, page } = await benchPage(browser, server.url);
+  // Each measurement in a page of its own, as the live page would run it:
+  // the 100 000-pose solves leave a heap (and a grown wasm memory) behind
+  // behind that made a report() timed after them in the same page 50-75 %
+  // slower.
+  const inPage = async (f) => {
+    const { context, page } = await benchPage(browser, server.url);
+    try {
+      return await f(page);
+    } finally {
+      await context.close();
+    }
+  };
   if (want('solve')) {
-    results.solve = await solveWasm(page);
+    results.solve = await inPage(solveWasm);
     log('solve (wasm):', results.solve.map((c) => `N=${c.n_poses} ${(c.seconds * 1e3).toFixed(3)} ms`).join(', '));
-    results.engine_table = await engineTable(page);
+    results.engine_table = await inPage(engineTable);
     log('engine pose table (wasm):', results.engine_table.map((c) => `N=${c.n_poses} ${(c.seconds * 1e3).toFixed(3)} ms`).join(', '));
   }
   if (want('report')) {
-    results.report = await reportTime(page);
+    results.report = await inPage(reportTime);
     log(`report (wasm): ${results.report.report_ms.toFixed(3)} ms for ${results.report.stream_poses} poses`);
   }
   if (want('stream')) {
-    results.stream = await streamThroughput(page);
+    results.stream = await inPage(streamThroughput);
     log(`stream (wasm): ${(results.stream.engine_bytes_per_s / 1e6).toFixed(1)} MB/s; plain JS ${(results.stream.js_bytes_per_s / 1e6).toFixed(1)} MB/s`);
   }
-  await context.close();
   if (want('soak')) {
     results.soak = [];
     // The rod in use all day: a new pose every 6 s (3 s hold, 3 s move), 8 h.

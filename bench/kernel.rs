@@ -6,7 +6,7 @@
 // = inverse noise variance) from both sets together.
 
 use nalgebra::Vector3;
-use rodcal::solve::{eq7::eq7, wahba::wahba};
+use rodcal::solve::{eq7::Eq7Sums, wahba::WahbaSums};
 
 /// Vectors of one pose set: `mag[s][i]`, `acc[s][i]` for sensor s, pose i.
 pub struct PoseSet {
@@ -35,23 +35,34 @@ impl PoseSet {
 }
 
 /// Solves sensors 1.. against 0; returns a checksum so nothing is optimised away.
+///
+/// One pass over each sensor's vectors fills the eq. 7 sums and the Wahba
+/// sums together (the same accumulators `eq7()` and `wahba()` use), so that
+/// at N = 100 000 the vectors are read from memory once, not twice.
 pub fn solve_all(p: &PoseSet) -> f64 {
     let mut sum = 0.0;
     let (mr, ar) = (&p.mag[0], &p.acc[0]);
     for k in 1..p.mag.len() {
         let (mk, ak) = (&p.mag[k], &p.acc[k]);
-        if let Ok(ls) = eq7(mr, mk) {
+        let mut wahba = WahbaSums::default();
+        let mut mag = Eq7Sums::default();
+        for (r, v) in mr.iter().zip(mk) {
+            mag.add(r, v);
+            wahba.add(r, v, p.w_mag);
+        }
+        let mut acc = Eq7Sums::default();
+        for (r, v) in ar.iter().zip(ak) {
+            acc.add(r, v);
+            wahba.add(r, v, p.w_acc);
+        }
+        if let Ok(ls) = mag.solve() {
             sum += ls.det;
         }
-        if let Ok(ls) = eq7(ar, ak) {
+        if let Ok(ls) = acc.solve() {
             sum += ls.det;
         }
-        let pairs = mr
-            .iter()
-            .zip(mk)
-            .map(|(r, k)| (r, k, p.w_mag))
-            .chain(ar.iter().zip(ak).map(|(r, k)| (r, k, p.w_acc)));
-        if let Ok(fit) = wahba(pairs) {
+        // solve() refuses sums that are not finite (a NaN or infinite vector).
+        if let Ok(fit) = wahba.solve() {
             sum += fit.rotation.trace();
         }
     }

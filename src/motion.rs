@@ -209,7 +209,8 @@ impl Thinned {
         for i in 0..3 {
             e.0[i] += v[i];
         }
-        e.1 += 1;
+        // Saturating: a damaged session may hold a count of u32::MAX.
+        e.1 = e.1.saturating_add(1);
         // At least 16, as `new` makes it: a restored session may say 0.
         while self.cells.len() > self.max_voxels.max(16) {
             self.coarsen();
@@ -227,7 +228,7 @@ impl Thinned {
                 for i in 0..3 {
                     e.0[i] += sum[i];
                 }
-                e.1 += n;
+                e.1 = e.1.saturating_add(n);
             }
         }
     }
@@ -451,6 +452,19 @@ mod tests {
 
     fn sums(t: &Thinned) -> Vec<(Key, [u64; 3], u32)> {
         sorted(&t.cells).into_iter().map(|(k, (s, n))| (*k, s.map(f64::to_bits), *n)).collect()
+    }
+
+    #[test]
+    fn a_damaged_count_saturates() {
+        let mut t = Thinned::new(1.5, 100);
+        t.add(&[10.0, 20.0, 30.0]);
+        // A hand-edited or damaged session: the voxel's count at u32::MAX.
+        let mut json: serde_json::Value = serde_json::to_value(&t).expect("json");
+        json["cells"][0][4] = serde_json::json!(u32::MAX);
+        let mut back: Thinned = serde_json::from_value(json).expect("restores");
+        back.add(&[10.1, 20.1, 30.1]); // the same voxel
+        let (_, counts) = back.points_with_counts();
+        assert_eq!(counts, vec![u32::MAX]);
     }
 
     #[test]

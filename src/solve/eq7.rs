@@ -31,9 +31,10 @@ pub const MAX_CONDITION: f64 = 1e6;
 
 /// Solves eq. 7 for vectors paired by index (`xr[i]` and `xk[i]` from pose i).
 ///
-/// Fails with [`ErrorKind::TooFewVectors`] for fewer than 3 pairs and
-/// [`ErrorKind::Singular`] when `Xk Xk'` cannot be inverted (the poses span
-/// fewer than three directions).
+/// Fails with [`ErrorKind::TooFewVectors`] for fewer than 3 pairs,
+/// [`ErrorKind::NotFinite`] for a NaN or infinite component (or vectors so
+/// large that their products overflow) and [`ErrorKind::Singular`] when
+/// `Xk Xk'` cannot be inverted (the poses span fewer than three directions).
 pub fn eq7(xr: &[Vector3<f64>], xk: &[Vector3<f64>]) -> Result<LeastSquares> {
     if xr.len() != xk.len() {
         return Err(Error::new(ErrorKind::TooFewVectors, "reference and sensor vector counts differ"));
@@ -44,42 +45,82 @@ pub fn eq7(xr: &[Vector3<f64>], xk: &[Vector3<f64>]) -> Result<LeastSquares> {
             format!("eq. 7 needs at least 3 poses, got {}", xr.len()),
         ));
     }
-    let mut rk = Matrix3::zeros();
-    let mut kk = Matrix3::zeros();
+    let mut s = Eq7Sums::default();
     for (r, k) in xr.iter().zip(xk) {
-        if !(r.iter().chain(k.iter()).all(|v| v.is_finite())) {
-            return Err(Error::new(ErrorKind::NotFinite, "a vector holds NaN or infinity"));
+        s.add(r, k);
+    }
+    // A NaN or an infinity in any vector leaves a sum that is not finite:
+    // the vectors are looked at one by one only then, for the message.
+    if !s.is_finite() && xr.iter().chain(xk).any(|v| !v.iter().all(|x| x.is_finite())) {
+        return Err(Error::new(ErrorKind::NotFinite, "a vector holds NaN or infinity"));
+    }
+    s.solve()
+}
+
+/// The two sums of eq. 7, `Xr Xk' = Σ r k'` and `Xk Xk' = Σ k k'`, added
+/// one pose at a time (so that a caller may fill them in the same pass as
+/// other sums of the same vectors).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Eq7Sums {
+    /// `Σ rᵢ kᵢ'`.
+    pub rk: Matrix3<f64>,
+    /// `Σ kᵢ kᵢ'`.
+    pub kk: Matrix3<f64>,
+    pub n: usize,
+}
+
+impl Eq7Sums {
+    #[inline]
+    pub fn add(&mut self, r: &Vector3<f64>, k: &Vector3<f64>) {
+        self.rk += r * k.transpose();
+        self.kk += k * k.transpose();
+        self.n += 1;
+    }
+
+    fn is_finite(&self) -> bool {
+        self.rk.iter().chain(self.kk.iter()).all(|v| v.is_finite())
+    }
+
+    /// `R = (Σ r k') (Σ k k')⁻¹` and its checks; the errors of [`eq7`].
+    pub fn solve(&self) -> Result<LeastSquares> {
+        if self.n < 3 {
+            return Err(Error::new(ErrorKind::TooFewVectors, format!("eq. 7 needs at least 3 poses, got {}", self.n)));
         }
-        rk += r * k.transpose();
-        kk += k * k.transpose();
+        if !self.is_finite() {
+            return Err(Error::new(
+                ErrorKind::NotFinite,
+                "the eq. 7 sums are not finite (a vector holds NaN or infinity, or their products overflow)",
+            ));
+        }
+        let (rk, kk) = (self.rk, self.kk);
+        let eig = kk.symmetric_eigenvalues();
+        let max = eig.max();
+        let min = eig.min();
+        let condition = if min > 0.0 { max / min } else { f64::INFINITY };
+        if !(max > 0.0) || !(condition < MAX_CONDITION) || !condition.is_finite() {
+            return Err(Error::new(
+                ErrorKind::Singular,
+                format!(
+                    "Xk Xk' is singular (condition number {}): the poses span fewer than three directions",
+                    if condition.is_finite() { format!("{condition:.1e}") } else { "infinite".into() }
+                ),
+            ));
+        }
+        let inv = kk
+            .try_inverse()
+            .ok_or_else(|| Error::new(ErrorKind::Singular, "Xk Xk' is singular"))?;
+        let matrix = rk * inv;
+        if !matrix.iter().all(|v| v.is_finite()) {
+            return Err(Error::new(ErrorKind::Singular, "Xk Xk' is singular (overflow)"));
+        }
+        let det = matrix.determinant();
+        let orthogonality_error = orthogonality_error(&matrix);
+        // A finite matrix of huge entries can still overflow its checks.
+        if !det.is_finite() || !orthogonality_error.is_finite() {
+            return Err(Error::new(ErrorKind::NotFinite, "the eq. 7 matrix is too large for its det and R'R checks"));
+        }
+        Ok(LeastSquares { matrix, det, orthogonality_error, condition })
     }
-    let eig = kk.symmetric_eigenvalues();
-    let max = eig.max();
-    let min = eig.min();
-    let condition = if min > 0.0 { max / min } else { f64::INFINITY };
-    if !(max > 0.0) || !(condition < MAX_CONDITION) || !condition.is_finite() {
-        return Err(Error::new(
-            ErrorKind::Singular,
-            format!(
-                "Xk Xk' is singular (condition number {}): the poses span fewer than three directions",
-                if condition.is_finite() { format!("{condition:.1e}") } else { "infinite".into() }
-            ),
-        ));
-    }
-    let inv = kk
-        .try_inverse()
-        .ok_or_else(|| Error::new(ErrorKind::Singular, "Xk Xk' is singular"))?;
-    let matrix = rk * inv;
-    if !matrix.iter().all(|v| v.is_finite()) {
-        return Err(Error::new(ErrorKind::Singular, "Xk Xk' is singular (overflow)"));
-    }
-    let det = matrix.determinant();
-    let orthogonality_error = orthogonality_error(&matrix);
-    // A finite matrix of huge entries can still overflow its checks.
-    if !det.is_finite() || !orthogonality_error.is_finite() {
-        return Err(Error::new(ErrorKind::NotFinite, "the eq. 7 matrix is too large for its det and R'R checks"));
-    }
-    Ok(LeastSquares { matrix, det, orthogonality_error, condition })
 }
 
 #[cfg(test)]
@@ -94,6 +135,28 @@ mod tests {
                 Vector3::new((1.3 * t).sin(), (0.7 * t).cos(), (0.4 * t + 0.3).sin()) * 40.0
             })
             .collect()
+    }
+
+    #[test]
+    fn not_finite_vectors_and_overflowing_products_are_errors() {
+        let xk = dirs();
+        let mut xr = xk.clone();
+        xr[4].y = f64::NAN;
+        let e = eq7(&xr, &xk).expect_err("NaN");
+        assert_eq!(e.kind, ErrorKind::NotFinite);
+        assert!(e.to_string().contains("NaN or infinity"), "{e}");
+        // Finite vectors whose products overflow: not a matrix, not "singular".
+        let huge: Vec<_> = xk.iter().map(|v| v * 1e160).collect();
+        let e = eq7(&huge, &huge).expect_err("overflow");
+        assert_eq!(e.kind, ErrorKind::NotFinite);
+        assert!(e.to_string().contains("overflow"), "{e}");
+        // The sums filled by hand give what eq7 gives.
+        let mut s = Eq7Sums::default();
+        for (r, k) in xk.iter().zip(&xk) {
+            s.add(r, k);
+        }
+        assert_eq!(s.solve().expect("solvable"), eq7(&xk, &xk).expect("solvable"));
+        assert_eq!(Eq7Sums::default().solve().expect_err("empty").kind, ErrorKind::TooFewVectors);
     }
 
     #[test]

@@ -48,11 +48,25 @@ pub struct WahbaSums {
 }
 
 impl WahbaSums {
+    #[inline]
     pub fn add(&mut self, r: &Vector3<f64>, k: &Vector3<f64>, w: f64) {
-        self.b += w * r * k.transpose();
-        let rr = r.norm_squared();
-        self.norms += w * (rr + k.norm_squared());
-        self.information += w * (Matrix3::identity() * rr - r * r.transpose());
+        let wr = r * w;
+        self.b += wr * k.transpose();
+        // w (‖r‖² I − r r') from the 6 distinct products w rᵢ rⱼ: exactly
+        // symmetric, and its diagonal w (rⱼ² + rₖ²) without a cancellation.
+        let (xx, xy, xz) = (wr.x * r.x, wr.x * r.y, wr.x * r.z);
+        let (yy, yz, zz) = (wr.y * r.y, wr.y * r.z, wr.z * r.z);
+        self.norms += (xx + yy + zz) + w * k.norm_squared();
+        let m = &mut self.information;
+        m[(0, 0)] += yy + zz;
+        m[(1, 1)] += xx + zz;
+        m[(2, 2)] += xx + yy;
+        m[(0, 1)] -= xy;
+        m[(1, 0)] -= xy;
+        m[(0, 2)] -= xz;
+        m[(2, 0)] -= xz;
+        m[(1, 2)] -= yz;
+        m[(2, 1)] -= yz;
         self.n += 1;
     }
 
@@ -93,7 +107,10 @@ impl WahbaSums {
 pub fn wahba<'a>(pairs: impl IntoIterator<Item = (&'a Vector3<f64>, &'a Vector3<f64>, f64)>) -> Result<WahbaFit> {
     let mut s = WahbaSums::default();
     for (r, k, w) in pairs {
-        if !(r.iter().chain(k.iter()).all(|v| v.is_finite()) && w.is_finite() && w >= 0.0) {
+        // Branch-free per component (`&`, not `&&`): the common all-finite
+        // case in one test.
+        let finite = |v: &Vector3<f64>| v.x.is_finite() & v.y.is_finite() & v.z.is_finite();
+        if !(finite(r) & finite(k) & w.is_finite() & (w >= 0.0)) {
             return Err(Error::new(ErrorKind::NotFinite, "a vector or weight is NaN or infinite"));
         }
         s.add(r, k, w);
@@ -153,6 +170,26 @@ pub fn rotation_from_b(b: &Matrix3<f64>) -> Result<Matrix3<f64>> {
 mod tests {
     use super::*;
     use crate::solve::{axis_angle, orthogonality_error, rotation_angle_deg};
+
+    #[test]
+    fn sums_match_their_definitions() {
+        let ks = k_vectors();
+        let rs: Vec<_> = ks.iter().map(|k| axis_angle(&Vector3::new(1.0, 0.3, -0.2), 0.7) * k * 3.0).collect();
+        let ws: Vec<f64> = (0..ks.len()).map(|i| 0.5 + i as f64 * 0.25).collect();
+        let mut s = WahbaSums::default();
+        let (mut b, mut norms, mut info) = (Matrix3::zeros(), 0.0, Matrix3::zeros());
+        for ((r, k), &w) in rs.iter().zip(&ks).zip(&ws) {
+            s.add(r, k, w);
+            b += w * r * k.transpose();
+            norms += w * (r.norm_squared() + k.norm_squared());
+            info += w * (Matrix3::identity() * r.norm_squared() - r * r.transpose());
+        }
+        assert_eq!(s.n, ks.len());
+        assert!((s.b - b).norm() <= 1e-13 * b.norm());
+        assert!((s.norms - norms).abs() <= 1e-13 * norms);
+        assert!((s.information - info).norm() <= 1e-13 * info.norm());
+        assert_eq!(s.information, s.information.transpose(), "symmetric");
+    }
 
     fn k_vectors() -> Vec<Vector3<f64>> {
         (0..20)
