@@ -332,7 +332,7 @@ def main(work, out_json, out_md):
         )
     md.append("")
 
-    md.append("## Why the misses, from the profiles\n")
+    md.append("## What the measurements and profiles show\n")
     findings = []
     # Size.
     groups = size["groups"][:8]
@@ -475,12 +475,15 @@ def main(work, out_json, out_md):
             "**Site size.** Not reached without giving up function or the report budget. Done: the page's modules are one "
             "minified bundle, one f64 sort and selection instead of eleven sort instances, `wasm-opt --converge`. "
             "Tried in separate builds of this code (gzip -9 of the wasm; not part of this run): the core at opt-level "
-            "\"s\" instead of 2 saves 8.5 kB, but report() then takes 1.17 ms against the 1 ms budget; reading the session "
+            "\"s\" instead of 2 saves 12.6 kB, but report() then takes 1.6 ms against the 1 ms budget (and the stream "
+            "through Engine.feed drops from about 245 to 195 MB/s); reading the session "
             "and the demo options with a small hand-written JSON reader instead of serde-wasm-bindgen saves 4.5 kB (the "
             "types' derived Deserialize code, not the deserializer, is the bulk: 27–36 KiB each for the session and the "
             "options, whichever deserializer drives it); without both deserialisations (no restore after a reload, no demo "
-            "options) the module is 37 kB smaller, the most that hand-written decoders could save. All of these together "
-            "come to about 200 kB with report() over budget. Serving precompressed brotli, where the host can, gives "
+            "options) the module is 37 kB smaller, the most that hand-written decoders could save. So keeping every "
+            "function, the reader and \"s\" together would leave the site near 225 kB with report() over its budget; "
+            "only dropping the restore and the demo options as well gets under 200 kB. Serving precompressed brotli, "
+            "where the host can, gives "
             f"{fmt_b(site['brotli'])}."
         )
     if any(r["id"] == "4" and "cold load" in r["what"] and not r["pass"] for r in rows):
