@@ -899,27 +899,12 @@ fn scan_number(bytes: &[u8], mut i: usize) -> (usize, Option<f64>) {
     let mut mantissa: u64 = 0;
     // Integer digits, then fraction digits.
     let int_start = i;
-    while let Some(&b) = bytes.get(i) {
-        let d = b.wrapping_sub(b'0');
-        if d >= 10 {
-            break;
-        }
-        mantissa = mantissa.wrapping_mul(10).wrapping_add(u64::from(d));
-        i += 1;
-    }
+    i = scan_digits(bytes, i, &mut mantissa);
     let int_digits = i - int_start;
     let mut decimals = 0;
     if bytes.get(i) == Some(&b'.') {
-        i += 1;
-        let frac_start = i;
-        while let Some(&b) = bytes.get(i) {
-            let d = b.wrapping_sub(b'0');
-            if d >= 10 {
-                break;
-            }
-            mantissa = mantissa.wrapping_mul(10).wrapping_add(u64::from(d));
-            i += 1;
-        }
+        let frac_start = i + 1;
+        i = scan_digits(bytes, frac_start, &mut mantissa);
         decimals = i - frac_start;
     }
     // At most 19 digits: the digit string did not wrap around.
@@ -931,6 +916,21 @@ fn scan_number(bytes: &[u8], mut i: usize) -> (usize, Option<f64>) {
         }
         _ => (i, None),
     }
+}
+
+/// The decimal digits from `bytes[i]` on, appended to `mantissa` (wrapping:
+/// the caller counts the digits); the index of the first byte that is not one.
+#[inline(always)]
+fn scan_digits(bytes: &[u8], mut i: usize, mantissa: &mut u64) -> usize {
+    while let Some(&b) = bytes.get(i) {
+        let d = b.wrapping_sub(b'0');
+        if d >= 10 {
+            break;
+        }
+        *mantissa = mantissa.wrapping_mul(10).wrapping_add(u64::from(d));
+        i += 1;
+    }
+    i
 }
 
 /// Whether a byte may be part of a number field of [`State::fast_line`]
