@@ -508,8 +508,7 @@ try {
   }
   // Each measurement in a page of its own, as the live page would run it:
   // the 100 000-pose solves leave a heap (and a grown wasm memory) behind
-  // behind that made a report() timed after them in the same page 50-75 %
-  // slower.
+  // that made a report() timed after them in the same page 50-75 % slower.
   const inPage = async (f) => {
     const { context, page } = await benchPage(browser, server.url);
     try {

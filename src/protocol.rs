@@ -836,20 +836,8 @@ fn parse_fields(layout: &Layout, line: &[u8], sep: u8, nf: usize) -> Result<Fiel
         match *col {
             Col::Ignore => {}
             Col::Time => f.t_ms = number(field)?,
-            Col::Sensor => {
-                let x = number(field)?;
-                if x.fract() != 0.0 || !(0.0..MAX_SENSORS as f64).contains(&x) {
-                    return Err(RejectReason::SensorOutOfRange);
-                }
-                f.sensor = x as u8; // integral, in 0..6
-            }
-            Col::Pose => {
-                let x = number(field)?;
-                if x.fract() != 0.0 || !(0.0..=f64::from(u32::MAX)).contains(&x) {
-                    return Err(RejectReason::NotANumber);
-                }
-                f.pose = x as u32; // integral, in range
-            }
+            Col::Sensor => f.sensor = sensor_id(number(field)?).ok_or(RejectReason::SensorOutOfRange)?,
+            Col::Pose => f.pose = pose_number(number(field)?).ok_or(RejectReason::NotANumber)?,
             Col::Comp { slot, comp } => {
                 let slot = usize::from(slot);
                 let comp = usize::from(comp);
@@ -862,14 +850,8 @@ fn parse_fields(layout: &Layout, line: &[u8], sep: u8, nf: usize) -> Result<Fiel
             }
         }
     }
-    // A vector is all there or all empty (None).
-    for (mask, empty) in layout.slot_mask.iter().zip(&f.empty) {
-        for kind in [KIND_ACC, KIND_GYRO, KIND_MAG] {
-            let e = (empty >> (3 * kind)) & 7;
-            if (mask >> (3 * kind)) & 7 == 7 && e != 0 && e != 7 {
-                return Err(RejectReason::NotANumber);
-            }
-        }
+    if !vectors_whole(layout, &f.empty) {
+        return Err(RejectReason::NotANumber);
     }
     Ok(f)
 }
@@ -1002,21 +984,8 @@ impl State {
             match *col {
                 Col::Ignore => {}
                 Col::Time => f.t_ms = x.filter(|x| x.is_finite())?,
-                Col::Sensor => {
-                    // In 0..6 and integral (no call to `trunc` for `fract`).
-                    let x = x?;
-                    if !(0.0..MAX_SENSORS as f64).contains(&x) || f64::from(x as u8) != x {
-                        return None;
-                    }
-                    f.sensor = x as u8;
-                }
-                Col::Pose => {
-                    let x = x.filter(|x| x.is_finite())?;
-                    if x.fract() != 0.0 || !(0.0..=f64::from(u32::MAX)).contains(&x) {
-                        return None;
-                    }
-                    f.pose = x as u32; // integral, in range
-                }
+                Col::Sensor => f.sensor = sensor_id(x?)?,
+                Col::Pose => f.pose = pose_number(x?)?,
                 Col::Comp { slot, comp } => {
                     let slot = usize::from(slot);
                     match x {
@@ -1037,19 +1006,38 @@ impl State {
         if len > max_line_bytes {
             return None;
         }
-        // A vector is all there or all empty (None).
-        for (mask, empty) in layout.slot_mask.iter().zip(&f.empty) {
-            for kind in [KIND_ACC, KIND_GYRO, KIND_MAG] {
-                let e = (empty >> (3 * kind)) & 7;
-                if (mask >> (3 * kind)) & 7 == 7 && e != 0 && e != 7 {
-                    return None;
-                }
-            }
+        if !vectors_whole(layout, &f.empty) {
+            return None;
         }
         self.stats.lines += 1;
         emit(layout, f, out, &mut self.stats);
         Some(i)
     }
+}
+
+/// A sensor id field's value as the id: integral and in `0..MAX_SENSORS`
+/// (integral tested without a call to `trunc`).
+#[inline]
+fn sensor_id(x: f64) -> Option<u8> {
+    ((0.0..MAX_SENSORS as f64).contains(&x) && f64::from(x as u8) == x).then_some(x as u8)
+}
+
+/// A pose field's value as the pose number: integral and in `0..=u32::MAX`.
+#[inline]
+fn pose_number(x: f64) -> Option<u32> {
+    (x.fract() == 0.0 && (0.0..=f64::from(u32::MAX)).contains(&x)).then_some(x as u32)
+}
+
+/// Whether each vector of the layout is all there or all empty (`empty`:
+/// the empty components of each slot, as [`Fields::empty`]).
+#[inline]
+fn vectors_whole(layout: &Layout, empty: &[u16; MAX_SENSORS]) -> bool {
+    layout.slot_mask.iter().zip(empty).all(|(mask, empty)| {
+        [KIND_ACC, KIND_GYRO, KIND_MAG].into_iter().all(|kind| {
+            let e = (empty >> (3 * kind)) & 7;
+            (mask >> (3 * kind)) & 7 != 7 || e == 0 || e == 7
+        })
+    })
 }
 
 /// The records of a line read by [`parse_fields`].

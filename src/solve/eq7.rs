@@ -39,12 +39,7 @@ pub fn eq7(xr: &[Vector3<f64>], xk: &[Vector3<f64>]) -> Result<LeastSquares> {
     if xr.len() != xk.len() {
         return Err(Error::new(ErrorKind::TooFewVectors, "reference and sensor vector counts differ"));
     }
-    if xr.len() < 3 {
-        return Err(Error::new(
-            ErrorKind::TooFewVectors,
-            format!("eq. 7 needs at least 3 poses, got {}", xr.len()),
-        ));
-    }
+    at_least_three(xr.len())?;
     let mut s = Eq7Sums::default();
     for (r, k) in xr.iter().zip(xk) {
         s.add(r, k);
@@ -55,6 +50,13 @@ pub fn eq7(xr: &[Vector3<f64>], xk: &[Vector3<f64>]) -> Result<LeastSquares> {
         return Err(Error::new(ErrorKind::NotFinite, "a vector holds NaN or infinity"));
     }
     s.solve()
+}
+
+fn at_least_three(n: usize) -> Result<()> {
+    if n < 3 {
+        return Err(Error::new(ErrorKind::TooFewVectors, format!("eq. 7 needs at least 3 poses, got {n}")));
+    }
+    Ok(())
 }
 
 /// The two sums of eq. 7, `Xr Xk' = Σ r k'` and `Xk Xk' = Σ k k'`, added
@@ -83,9 +85,7 @@ impl Eq7Sums {
 
     /// `R = (Σ r k') (Σ k k')⁻¹` and its checks; the errors of [`eq7`].
     pub fn solve(&self) -> Result<LeastSquares> {
-        if self.n < 3 {
-            return Err(Error::new(ErrorKind::TooFewVectors, format!("eq. 7 needs at least 3 poses, got {}", self.n)));
-        }
+        at_least_three(self.n)?;
         if !self.is_finite() {
             return Err(Error::new(
                 ErrorKind::NotFinite,
