@@ -223,7 +223,6 @@ async function buildDist() {
   const sourceIndex = index;
   const before = walk(DIST).filter((f) => /\.(js|css)$/.test(f)).reduce((a, f) => a + fs.statSync(f).size, 0);
   const bundled = new Set();
-  const entries = new Set();
   for (const m of index.matchAll(/<script\b[^>]*>/gi)) {
     const src = attr(m[0], 'src');
     if (src === null || !isLocal(src)) continue;
@@ -231,11 +230,10 @@ async function buildDist() {
       // A classic script (boot.js) imports nothing: minified in place.
       const file = path.join(DIST, stripQuery(src));
       const code = fs.readFileSync(file, 'utf8');
-      fs.writeFileSync(file, esbuild.transformSync(code, { loader: 'js', minify: true, target: 'es2022', legalComments: 'none' }).code);
+      fs.writeFileSync(file, minify(esbuild, code, 'js'));
       continue;
     }
     const entry = path.join(WWW, stripQuery(src));
-    entries.add(entry);
     const result = await esbuild.build({
       entryPoints: [entry],
       bundle: true,
@@ -266,10 +264,8 @@ async function buildDist() {
       if (abs !== entry) bundled.add(abs);
     }
   }
-  // A module bundled into another entry (boot.js into app.js) that is an
-  // entry itself keeps its own bundle.
   for (const f of bundled) {
-    if (!f.startsWith(WWW + path.sep) || entries.has(f)) continue;
+    if (!f.startsWith(WWW + path.sep)) continue;
     const copy = path.join(DIST, path.relative(WWW, f));
     fs.rmSync(copy, { force: true });
   }
@@ -277,7 +273,7 @@ async function buildDist() {
     const ext = path.extname(f);
     if (ext !== '.css' && !(ext === '.js' && f.startsWith(path.join(DIST, 'pkg') + path.sep))) continue;
     const code = fs.readFileSync(f, 'utf8');
-    fs.writeFileSync(f, esbuild.transformSync(code, { loader: ext.slice(1), minify: true, target: 'es2022', legalComments: 'none' }).code);
+    fs.writeFileSync(f, minify(esbuild, code, ext.slice(1)));
   }
   const after = walk(DIST).filter((f) => /\.(js|css)$/.test(f)).reduce((a, f) => a + fs.statSync(f).size, 0);
   log(`dist/: ${bundled.size} page modules bundled into their entry; scripts and styles minified, ${kib(before)} -> ${kib(after)}`);
@@ -317,7 +313,7 @@ async function buildDist() {
     .map((f) => path.relative(DIST, f).split(path.sep).join('/'))
     .filter((f) => f !== 'sw.js' && f !== 'rodcal.html');
   sw = sw.replace(list[0], `PRECACHE = ${JSON.stringify(['./', ...served])}`);
-  sw = esbuild.transformSync(sw, { loader: 'js', minify: true, target: 'es2022', legalComments: 'none' }).code;
+  sw = minify(esbuild, sw, 'js');
   const siteHash = createHash('sha256');
   for (const f of walk(DIST)) {
     if (f === swPath) continue;
@@ -365,6 +361,16 @@ const dataUrl = (file) => {
  * is dropped (a manifest cannot be inline). The CSP allows exactly that inline
  * script and those styles by hash.
  */
+/** `code` minified by esbuild (the settings of every minified file of dist/). */
+function minify(esbuild, code, loader, extra = {}) {
+  return esbuild.transformSync(code, { loader, minify: true, target: 'es2022', legalComments: 'none', ...extra }).code;
+}
+
+/** Script text safe inside <script>...</script>: the HTML parser would end the script early at these sequences. */
+function inlineScriptText(js) {
+  return js.replace(/<\/(script)/gi, '<\\/$1').replace(/<!--/g, '<\\!--');
+}
+
 async function buildSingleFile(cfg, index) {
   const esbuild = await import('esbuild').catch(() => fail('npm package esbuild is missing (run `make setup`)'));
   const wasmPath = path.join(cfg.outDir, `${cfg.outName}_bg.wasm`);
@@ -412,8 +418,7 @@ async function buildSingleFile(cfg, index) {
       entries.push(path.join(WWW, stripQuery(src)));
     } else if (type === '' || type === 'text/javascript') {
       const code = fs.readFileSync(path.join(WWW, stripQuery(src)), 'utf8');
-      const min = esbuild.transformSync(code, { loader: 'js', minify: true, target: 'es2022', legalComments: 'none', charset: 'ascii' }).code.trim();
-      classic.set(m[0], min.replace(/<\/(script)/gi, '<\\/$1').replace(/<!--/g, '<\\!--'));
+      classic.set(m[0], inlineScriptText(minify(esbuild, code, 'js', { charset: 'ascii' }).trim()));
     } else {
       fail(`index.html: ${src} has a script type (${type}) the single file cannot take`);
     }
@@ -435,8 +440,7 @@ async function buildSingleFile(cfg, index) {
     plugins: [inlineWasm],
   });
   let js = result.outputFiles[0].text.trim();
-  // The HTML parser would end the script early at these sequences.
-  js = js.replace(/<\/(script)/gi, '<\\/$1').replace(/<!--/g, '<\\!--');
+  js = inlineScriptText(js);
   scriptHashes.push(sha256(js, 'base64'));
   let first = true;
   for (const m of scripts) {
