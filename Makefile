@@ -54,10 +54,10 @@ test-native: $(SETUP)
 	scripts/layer.sh native cargo test --all-targets
 
 # wasm-bindgen-test-runner drives Chromium through ChromeDriver; it reads the
-# browser flags from webdriver.json in the crate root.
+# browser flags from wasm/webdriver.json (cargo runs it in the package directory).
 test-wasm: $(SETUP)
 	CARGO_TARGET_WASM32_UNKNOWN_UNKNOWN_RUNNER=wasm-bindgen-test-runner WASM_BINDGEN_TEST_TIMEOUT=120 \
-	  scripts/layer.sh wasm cargo test --target wasm32-unknown-unknown --test web
+	  scripts/layer.sh wasm cargo test --package rodcal-wasm --target wasm32-unknown-unknown --test web
 
 test-e2e: dist
 	scripts/layer.sh e2e node --test tests/e2e/

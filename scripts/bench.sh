@@ -75,8 +75,8 @@ nalgebra = { version = "0.35", default-features = false, features = ["std"] }
 wasm-bindgen = "=$bindgen_version"
 
 # As the shipped wasm ([profile.wasm-release] of Cargo.toml): there the core
-# is the root crate at opt-level 2 and every dependency at "z"; here the
-# kernel and the core are at 2.
+# is at opt-level 2 and every other crate (rodcal-wasm, the dependencies) at
+# "z"; here the kernel and the core are at 2.
 [profile.release]
 opt-level = 2
 lto = true
@@ -110,7 +110,7 @@ fi
 # A build of the shipped wasm with its name section kept, for the size breakdown.
 step "wasm size breakdown"
 rm -rf "$WORK/size" && mkdir -p "$WORK/size"
-wasm-bindgen --target web --out-dir "$WORK/size" --out-name rodcal target/wasm32-unknown-unknown/wasm-release/rodcal.wasm || die "wasm-bindgen (named build) failed"
+wasm-bindgen --target web --out-dir "$WORK/size" --out-name rodcal target/wasm32-unknown-unknown/wasm-release/rodcal_wasm.wasm || die "wasm-bindgen (named build) failed"
 node_modules/.bin/wasm-opt "${wasm_opt_flags[@]}" -g "$WORK/size/rodcal_bg.wasm" -o "$WORK/size/named.wasm" || die "wasm-opt (named build) failed"
 node bench/wasm-size.mjs dist/pkg/rodcal_bg.wasm "$WORK/size/named.wasm" "$WORK/size.json" || die "wasm size breakdown failed"
 

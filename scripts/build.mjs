@@ -144,8 +144,9 @@ function walk(dir) {
 function buildWasm(dev) {
   const cfg = readConfig(dev ? 'dev' : 'release');
   const meta = JSON.parse(capture('cargo', ['metadata', '--format-version', '1', '--no-deps']));
-  const pkg = meta.packages.find((p) => path.dirname(p.manifest_path) === ROOT) ?? meta.packages[0];
-  const lib = pkg.targets.find((t) => t.kind.includes('cdylib')) ?? fail('Cargo.toml: no cdylib target');
+  // The module is the workspace member with a cdylib target (wasm/, rodcal-wasm).
+  const pkg = meta.packages.find((p) => p.targets.some((t) => t.kind.includes('cdylib'))) ?? fail('Cargo.toml: no workspace member has a cdylib target');
+  const lib = pkg.targets.find((t) => t.kind.includes('cdylib'));
   const profileDir = { dev: 'debug', test: 'debug', bench: 'release' }[cfg.cargoProfile] ?? cfg.cargoProfile;
   const input = path.join(meta.target_directory, 'wasm32-unknown-unknown', profileDir, `${lib.name.replace(/-/g, '_')}.wasm`);
 
@@ -159,7 +160,10 @@ function buildWasm(dev) {
   // CARGO_ENCODED_RUSTFLAGS overrides RUSTFLAGS, so a caller's RUSTFLAGS go in too.
   const callerFlags = process.env.CARGO_ENCODED_RUSTFLAGS ?? (process.env.RUSTFLAGS || '').split(/\s+/).filter(Boolean).join('\x1f');
   const flags = [callerFlags, ...remap].filter(Boolean).join('\x1f');
-  run('cargo', ['build', '--lib', '--target', 'wasm32-unknown-unknown', '--profile', cfg.cargoProfile], { env: { ...process.env, CARGO_ENCODED_RUSTFLAGS: flags } });
+  // `cargo rustc --crate-type cdylib`: the module alone. The crate is also an
+  // rlib (for its wasm-bindgen tests); built as both at once, the module came
+  // out 20 kB of gzip larger (208 against 187 kB, same code and profile).
+  run('cargo', ['rustc', '--package', pkg.name, '--lib', '--crate-type', 'cdylib', '--target', 'wasm32-unknown-unknown', '--profile', cfg.cargoProfile], { env: { ...process.env, CARGO_ENCODED_RUSTFLAGS: flags } });
 
   // wasm-bindgen and wasm-opt (about 15 s for a release build) run again only
   // when cargo's output or the settings changed since the last build.

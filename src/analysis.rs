@@ -2,7 +2,7 @@
 //! calibration, the paper's checks, the proper rotations, the homogeneity
 //! test and the warnings that explain them.
 
-use std::collections::BTreeMap;
+use crate::map::SortedMap;
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -674,7 +674,7 @@ pub fn analyse(inp: &Inputs, reference: usize, cfg: &SolveConfig) -> Result<Repo
         }
 
         // Which go into the recommended rotation.
-        let mut dropped: BTreeMap<&'static str, String> = BTreeMap::new();
+        let mut dropped: SortedMap<&'static str, String> = SortedMap::new();
         for qr in &qrots {
             if qr.excitation[1] < cfg.min_excitation {
                 warnings.push(warn(
@@ -755,7 +755,7 @@ pub fn analyse(inp: &Inputs, reference: usize, cfg: &SolveConfig) -> Result<Repo
         }
 
         // Disagreement between the per-quantity rotations.
-        let mut disagreement = BTreeMap::new();
+        let mut disagreement = SortedMap::new();
         for i in 0..qrots.len() {
             for j in i + 1..qrots.len() {
                 let (a, b) = (&qrots[i], &qrots[j]);

@@ -6,11 +6,13 @@
 //! calibration (hard/soft iron, accelerometer bias and scale, gyroscope bias)
 //! and a test of whether the field was homogeneous at all.
 //!
-//! The core is plain Rust. Only [`wasm`] (compiled for `wasm32` alone) knows
-//! about the browser; the `rodcal` binary owns files and exit codes.
+//! The core is plain Rust and knows nothing of the browser: the crate in
+//! `wasm/` (`rodcal-wasm`) is the JavaScript surface built on it, and the
+//! `rodcal` binary owns files and exit codes.
 //!
 //! Modules, in the order data flows through them:
-//! - [`protocol`]: incremental parser of the rod line protocol and the other accepted formats.
+//! - [`protocol`]: incremental parser of the rod line protocol and the other accepted formats
+//!   (with [`decimal`], its correctly rounded number parser for what the fast path does not take).
 //! - [`pose`]: stillness detection and pose averaging.
 //! - [`motion`]: what the motion between poses contributes (thinned samples, gyroscope pairs).
 //! - [`solve`]: one algorithm per file (eq. 7, Wahba/Kabsch, polar decomposition, ellipsoid fits).
@@ -21,8 +23,10 @@
 //! - [`sim`]: the virtual rod.
 
 pub mod analysis;
+pub mod decimal;
 pub mod diagnose;
 pub mod engine;
+pub mod map;
 pub mod error;
 pub mod motion;
 pub mod pose;
@@ -30,9 +34,6 @@ pub mod protocol;
 pub mod report;
 pub mod sim;
 pub mod solve;
-
-#[cfg(target_arch = "wasm32")]
-pub mod wasm;
 
 pub use engine::{Engine, EngineConfig};
 pub use error::{Error, ErrorKind};

@@ -12,7 +12,7 @@
 //! that a valid header line switches to the format and columns it names.
 
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
+use crate::map::SortedMap;
 
 use crate::MAX_SENSORS;
 
@@ -162,7 +162,7 @@ pub struct ParseStats {
     /// Lines rejected, all reasons.
     pub rejected_lines: u64,
     /// Lines rejected, by reason.
-    pub rejected_by_reason: BTreeMap<RejectReason, u64>,
+    pub rejected_by_reason: SortedMap<RejectReason, u64>,
     /// True when timestamps were synthesized (MotionCal lines carry none).
     pub timestamps_synthesized: bool,
 }
@@ -525,7 +525,7 @@ fn count_fields(line: &[u8], sep: u8) -> usize {
 impl State {
     fn reject(&mut self, reason: RejectReason) {
         self.stats.rejected_lines += 1;
-        *self.stats.rejected_by_reason.entry(reason).or_insert(0) += 1;
+        *self.stats.rejected_by_reason.or_insert(reason, 0) += 1;
     }
 
     fn too_long_line(&mut self) {
@@ -1116,13 +1116,14 @@ const POW10: [f64; 23] = [
 /// digit string is below 2^53 and with at most 22 decimals take a fast path:
 /// both the digit string and the power of ten are exact in an f64, so one
 /// IEEE division gives the correctly rounded value, as `str::parse` does.
-/// Everything else goes to `str::parse`.
+/// Everything else goes to [`crate::decimal::parse`], which agrees with
+/// `str::parse` bit for bit.
 #[inline]
 fn parse_f64(s: &[u8]) -> Option<f64> {
     if let Some(x) = parse_f64_fast(s) {
         return Some(x);
     }
-    std::str::from_utf8(s).ok()?.parse::<f64>().ok()
+    crate::decimal::parse(s)
 }
 
 #[inline]
@@ -1238,7 +1239,8 @@ mod tests {
         let (_, st, _) = parse(text);
         check_invariants(&st);
         assert!(st.rejected_lines <= 1);
-        st.rejected_by_reason.keys().next().copied()
+        let first = st.rejected_by_reason.keys().next().copied();
+        first
     }
 
     const LINE: &str = "1230,2,0.1234,-9.8012,0.0312,0.012,-0.034,0.001,20.123,-3.456,44.010\n";

@@ -2,7 +2,7 @@
 //! header exports. Matrices are row-major and map sensor k's vectors into
 //! the reference frame, `x_ref = R x_k` (eq. 1). Units: µT, m/s², deg/s.
 
-use std::collections::BTreeMap;
+use crate::map::SortedMap;
 use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
@@ -40,7 +40,7 @@ pub struct InputSummary {
     pub lines: u64,
     pub samples_per_sensor: Vec<u64>,
     pub rejected_lines: u64,
-    pub rejected_by_reason: BTreeMap<RejectReason, u64>,
+    pub rejected_by_reason: SortedMap<RejectReason, u64>,
     pub timestamps_synthesized: bool,
 }
 
@@ -63,7 +63,7 @@ pub struct SensorReport {
     pub by_quantity: ByQuantity,
     /// Angles between the per-quantity rotations, degrees, keyed
     /// `"magnetometer_accelerometer"` and the like.
-    pub disagreement_deg: BTreeMap<String, f64>,
+    pub disagreement_deg: SortedMap<String, f64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -252,10 +252,80 @@ pub struct Warning {
     pub message: String,
 }
 
+/// Compact JSON text (as `serde_json::to_string` writes it: no whitespace
+/// outside strings) re-indented byte for byte as `serde_json::to_string_pretty`
+/// would have written the same value: two spaces per level, `": "` after a key,
+/// `[]` and `{}` for empty ones. The wasm module then carries one JSON
+/// serializer for the report instead of two (the pretty one was 16 KiB).
+pub fn pretty_json(compact: &str) -> String {
+    let b = compact.as_bytes();
+    let mut out = String::with_capacity(compact.len() + compact.len() / 2);
+    let mut depth = 0usize;
+    let newline = |out: &mut String, depth: usize| {
+        out.push('\n');
+        for _ in 0..depth {
+            out.push_str("  ");
+        }
+    };
+    // Bytes from `run` on are copied as they are; only ASCII structure is
+    // rewritten, so every slice boundary is a char boundary.
+    let mut run = 0;
+    let mut i = 0;
+    while i < b.len() {
+        let c = b[i];
+        match c {
+            b'"' => {
+                // Skip the string, escapes included.
+                i += 1;
+                while i < b.len() && b[i] != b'"' {
+                    i += if b[i] == b'\\' { 2 } else { 1 };
+                }
+                i += 1;
+                continue;
+            }
+            b'{' | b'[' | b'}' | b']' | b',' | b':' => {}
+            _ => {
+                i += 1;
+                continue;
+            }
+        }
+        out.push_str(&compact[run..i]);
+        match c {
+            b'{' | b'[' if matches!(b.get(i + 1), Some(b'}' | b']')) => {
+                out.push_str(&compact[i..i + 2]);
+                i += 1;
+            }
+            b'{' | b'[' => {
+                out.push(c as char);
+                depth += 1;
+                newline(&mut out, depth);
+            }
+            b'}' | b']' => {
+                depth = depth.saturating_sub(1);
+                newline(&mut out, depth);
+                out.push(c as char);
+            }
+            b',' => {
+                out.push(',');
+                newline(&mut out, depth);
+            }
+            _ => out.push_str(": "),
+        }
+        i += 1;
+        run = i;
+    }
+    out.push_str(&compact[run.min(compact.len())..]);
+    out
+}
+
 impl Report {
-    /// Pretty JSON text.
+    /// Pretty JSON text: what serde_json's pretty printer writes, made by
+    /// re-indenting the compact text (see [`pretty_json`]).
     pub fn to_json(&self) -> String {
-        serde_json::to_string_pretty(self).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
+        match serde_json::to_string(self) {
+            Ok(compact) => pretty_json(&compact),
+            Err(e) => format!("{{\"error\": \"{e}\"}}"),
+        }
     }
 
     /// The rotations, intrinsic calibrations and checks as CSV, one row per
@@ -593,5 +663,68 @@ pub mod text {
             let _ = writeln!(s, "  [{}] {}", w.code, w.message);
         }
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+    use serde_json::Value;
+
+    fn report_of(cfg: crate::sim::SimConfig) -> Report {
+        let mut sim = crate::sim::Simulator::new(cfg).expect("simulator");
+        let mut e = crate::Engine::default();
+        let mut buf = Vec::new();
+        while !sim.is_done() {
+            buf.clear();
+            sim.next_chunk(10_000.0, &mut buf);
+            e.feed(&buf);
+        }
+        e.finish();
+        e.report(0).expect("report")
+    }
+
+    #[test]
+    fn to_json_is_serde_json_pretty() {
+        // A rod with iron near it (warnings, µ and ° in the messages), and
+        // one sensor: the report's objects, arrays, nulls and empty lists.
+        let iron = serde_json::from_str(r#"{"iron": true, "poses": 8, "seed": 7}"#).expect("config");
+        let one = serde_json::from_str(r#"{"sensors": 1, "poses": 4, "seed": 3}"#).expect("config");
+        for cfg in [iron, one] {
+            let r = report_of(cfg);
+            let want = serde_json::to_string_pretty(&r).expect("json");
+            assert_eq!(r.to_json(), want);
+            assert!(want.contains("[]") || want.contains("null"));
+        }
+    }
+
+    /// Any JSON value: nested, with empty arrays and objects, and strings
+    /// full of what the re-indenter must not touch (quotes, backslashes,
+    /// structural characters, control characters, non-ASCII).
+    fn json_value() -> impl Strategy<Value = Value> {
+        let leaf = prop_oneof![
+            Just(Value::Null),
+            any::<bool>().prop_map(Value::Bool),
+            any::<f64>().prop_filter("finite", |f| f.is_finite()).prop_map(|f| serde_json::json!(f)),
+            any::<i64>().prop_map(|i| serde_json::json!(i)),
+            "[\"\\\\{}\\[\\],: a-zµ°\\x00-\\x1f\u{2028}]{0,12}".prop_map(Value::String),
+        ];
+        leaf.prop_recursive(5, 64, 6, |inner| {
+            prop_oneof![
+                proptest::collection::vec(inner.clone(), 0..6).prop_map(Value::Array),
+                proptest::collection::vec(("[\"\\\\{}:, a-z]{0,6}", inner), 0..6)
+                    .prop_map(|kv| Value::Object(kv.into_iter().collect())),
+            ]
+        })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(512))]
+        #[test]
+        fn pretty_json_matches_serde_json(v in json_value()) {
+            let compact = serde_json::to_string(&v).expect("json");
+            prop_assert_eq!(pretty_json(&compact), serde_json::to_string_pretty(&v).expect("json"));
+        }
     }
 }

@@ -1,10 +1,10 @@
 #![cfg(target_arch = "wasm32")]
-//! The JS surface of the wasm module (src/wasm.rs, docs/js-api.md), run in
+//! The JS surface of the wasm module (wasm/src/lib.rs, docs/js-api.md), run in
 //! headless Chromium by wasm-bindgen-test (`make test-wasm`): the calls the
 //! page makes, on the values the page reads.
 
 use js_sys::{Array, Float64Array, Reflect, Uint8Array};
-use rodcal::wasm::{paper_example, version, WasmEngine, WasmSimulator};
+use rodcal_wasm::{paper_example, version, WasmEngine, WasmSimulator};
 use wasm_bindgen::{JsCast, JsValue};
 use wasm_bindgen_test::*;
 

@@ -33,7 +33,7 @@ pub fn polar(a: &Matrix3<f64>) -> Result<Polar> {
         return Err(Error::new(ErrorKind::Degenerate, "zero matrix has no polar decomposition"));
     }
     let an = a / scale;
-    let svd = an.svd(true, true);
+    let svd = an.svd_unordered(true, true); // order does not matter: U·Vᵀ and Vᵀ·S·V sum over the columns
     let (u, vt) = match (svd.u, svd.v_t) {
         (Some(u), Some(vt)) => (u, vt),
         _ => return Err(Error::new(ErrorKind::Singular, "SVD failed")),

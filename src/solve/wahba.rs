@@ -139,7 +139,7 @@ pub fn rotation_from_b(b: &Matrix3<f64>) -> Result<Matrix3<f64>> {
         return Err(Error::new(ErrorKind::Degenerate, "the vectors are too small (their products underflow)"));
     }
     let bn = b / scale;
-    let svd = bn.svd(true, true);
+    let svd = bn.svd_unordered(true, true); // sorted below where it matters
     let (u, vt) = match (svd.u, svd.v_t) {
         (Some(u), Some(vt)) => (u, vt),
         _ => return Err(Error::new(ErrorKind::Singular, "SVD failed")),

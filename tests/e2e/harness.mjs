@@ -34,12 +34,12 @@ export const CHROMIUM_ARGS = [
   '--disable-quic',
 ];
 
-/** The crate version from Cargo.toml, which the page must show. */
+/** The crate version from Cargo.toml (the workspace's, which the core and the wasm crate share), which the page must show. */
 export function crateVersion() {
   const toml = fs.readFileSync(path.join(ROOT, 'Cargo.toml'), 'utf8');
-  const pkg = toml.split(/^\[/m).find((s) => s.startsWith('package]')) ?? '';
+  const pkg = toml.split(/^\[/m).find((s) => s.startsWith('workspace.package]')) ?? '';
   const m = pkg.match(/^version\s*=\s*"([^"]+)"/m);
-  if (!m) throw new Error('Cargo.toml: no [package] version');
+  if (!m) throw new Error('Cargo.toml: no [workspace.package] version');
   return m[1];
 }
 

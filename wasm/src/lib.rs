@@ -7,18 +7,24 @@ use js_sys::{Array, Float64Array, Uint8Array};
 use serde::Serialize;
 use wasm_bindgen::prelude::*;
 
-use crate::engine::{Engine, EngineConfig};
-use crate::sim::{SimConfig, Simulator};
+use rodcal::engine::{Engine, EngineConfig};
+use rodcal::sim::{SimConfig, Simulator};
 
 /// Rust value → JS object. Written as JSON text by serde_json and read by
 /// the browser's JSON.parse: smaller and faster than building the object
 /// field by field across the boundary.
 fn to_js<T: Serialize + ?Sized>(v: &T) -> Result<JsValue, JsError> {
-    let text = serde_json::to_string(v).map_err(|e| JsError::new(&e.to_string()))?;
-    js_sys::JSON::parse(&text).map_err(|_| JsError::new("cannot read JSON"))
+    js_sys::JSON::parse(&json(v)?).map_err(|_| JsError::new("cannot read JSON"))
 }
 
-fn err(e: crate::Error) -> JsError {
+/// Rust value → compact JSON text. Every export serialises through this
+/// crate's copy of the serde code (compiled for size; see Cargo.toml), never
+/// through the core's helpers, which would bring a second copy of it.
+fn json<T: Serialize + ?Sized>(v: &T) -> Result<String, JsError> {
+    serde_json::to_string(v).map_err(|e| JsError::new(&e.to_string()))
+}
+
+fn err(e: rodcal::Error) -> JsError {
     JsError::new(&e.to_string())
 }
 
@@ -28,7 +34,7 @@ const LIVE_STALE: f64 = 0.05;
 /// The crate version.
 #[wasm_bindgen]
 pub fn version() -> String {
-    crate::VERSION.to_string()
+    rodcal::VERSION.to_string()
 }
 
 /// One calibration session, exported to JavaScript as `Engine`.
@@ -108,7 +114,8 @@ impl WasmEngine {
     /// --json` prints for the same data.
     #[wasm_bindgen(js_name = reportJson)]
     pub fn report_json(&self, reference: usize) -> Result<String, JsError> {
-        Ok(self.inner.report(reference).map_err(err)?.to_json())
+        // What Report::to_json does (the CLI's text), from this crate's serialiser.
+        Ok(rodcal::report::pretty_json(&json(&self.inner.report(reference).map_err(err)?)?))
     }
 
     #[wasm_bindgen(js_name = exportCsv)]
@@ -133,13 +140,13 @@ impl WasmEngine {
 
     /// The session as JSON text, for IndexedDB.
     pub fn session(&self) -> Result<String, JsError> {
-        serde_json::to_string(&self.inner.session()).map_err(|e| JsError::new(&e.to_string()))
+        json(&self.inner.session())
     }
 
     /// A new engine from `session()` text; throws on damaged text.
     pub fn restore(json: &str) -> Result<WasmEngine, JsError> {
         let v = js_sys::JSON::parse(json).map_err(|_| JsError::new("bad session: not JSON"))?;
-        let s: crate::engine::Session =
+        let s: rodcal::engine::Session =
             serde_wasm_bindgen::from_value(v).map_err(|e| JsError::new(&format!("bad session: {e}")))?;
         Ok(WasmEngine { inner: Engine::from_session(s).map_err(err)? })
     }
@@ -195,5 +202,5 @@ impl WasmSimulator {
 /// The checks on the paper's published eq. 10 matrices.
 #[wasm_bindgen(js_name = paperExample)]
 pub fn paper_example() -> Result<JsValue, JsError> {
-    to_js(&crate::analysis::paper_example(&crate::diagnose::SolveConfig::default()))
+    to_js(&rodcal::analysis::paper_example(&rodcal::diagnose::SolveConfig::default()))
 }
