@@ -350,7 +350,14 @@ def main(work, out_json, out_md):
         "(report, stats, live, poses, coverage, session) and, for `Engine.restore` and `new Simulator(options)`, the "
         "serde-wasm-bindgen deserialisation of a session and of the demo options. Largest functions: "
         + ", ".join(f"`{f['name']}` {f['bytes'] / 1024:.0f} KiB" for f in size["top_functions"][:5])
-        + "."
+        + ". How the wasm went from 210 to 153 kB gzip (each step measured in its own build of the code then, "
+        "not part of this run): the exports became a crate of their own (wasm/, rodcal-wasm) compiled at "
+        "opt-level \"z\" while the core stays at 2, so the generic serde and wasm-bindgen code they instantiate is "
+        "compiled for size (−21 kB, report() and the stream as fast); the pretty JSON of `reportJson` re-indents the "
+        "compact text instead of being a second serialiser, with one heapsort and one quickselect instead of core's "
+        "sort and select (−6 kB) and one serialisation helper in the export crate (−4 kB); the parser's rare slow path "
+        "for numbers is a big-integer division instead of `str::parse` and its 11 KiB table (−13 kB); and the SVD is "
+        "the unordered one, with a sorted vector instead of `BTreeMap` for the small maps (−11 kB)."
     )
     # Load.
     loads = [l for l in ld["loads"] if l["ready_ms"] is not None]
@@ -472,18 +479,11 @@ def main(work, out_json, out_md):
         )
     if missed("4", "page") and site["gzip9"] > 200 * KB:
         fixes.append(
-            "**Site size.** Not reached without giving up function or the report budget. Done: the page's modules are one "
-            "minified bundle, one f64 sort and selection instead of eleven sort instances, `wasm-opt --converge`. "
-            "Tried in separate builds of this code (gzip -9 of the wasm; not part of this run): the core at opt-level "
-            "\"s\" instead of 2 saves 12.6 kB, but report() then takes 1.6 ms against the 1 ms budget (and the stream "
-            "through Engine.feed drops from about 245 to 195 MB/s); reading the session "
-            "and the demo options with a small hand-written JSON reader instead of serde-wasm-bindgen saves 4.5 kB (the "
-            "types' derived Deserialize code, not the deserializer, is the bulk: 27–36 KiB each for the session and the "
-            "options, whichever deserializer drives it); without both deserialisations (no restore after a reload, no demo "
-            "options) the module is 37 kB smaller, the most that hand-written decoders could save. So keeping every "
-            "function, the reader and \"s\" together would leave the site near 225 kB with report() over its budget; "
-            "only dropping the restore and the demo options as well gets under 200 kB. Serving precompressed brotli, "
-            "where the host can, gives "
+            "**Site size.** The breakdown above names what is largest. Of what is left, the two deserialisations "
+            "(`Engine.restore` of a session, `new Simulator(options)`) are the biggest single items; hand-written "
+            "decoders instead of serde's derived ones would save most of them (in an earlier build, dropping both "
+            "deserialisations saved 37 kB, at the cost of the restore after a reload and the demo options). "
+            "Brotli, where the host serves it, gives "
             f"{fmt_b(site['brotli'])}."
         )
     if any(r["id"] == "4" and "cold load" in r["what"] and not r["pass"] for r in rows):
