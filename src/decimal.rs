@@ -16,7 +16,9 @@
 //! over; rounding those to the nearest `f64`, ties to even, is then exact.
 //! Digits past the 800th only matter through whether they are all zero
 //! (a value halfway between two `f64` has at most 768 significant digits),
-//! so they are kept as one sticky digit.
+//! so they are kept as one sticky digit. Numbers of at most 19 significant
+//! digits with a decimal exponent within ±18 or so (Python's and C's `%.17g`
+//! output, say) take the same steps in `u128` arithmetic, with no allocation.
 
 /// Significant digits kept exactly.
 const MAX_DIGITS: usize = 800;
@@ -40,7 +42,8 @@ pub fn parse(s: &[u8]) -> Option<f64> {
 
 /// `Digit+ | Digit+ '.' Digit* | Digit* '.' Digit+`, then `[eE] [+-]? Digit+`.
 fn number(s: &[u8]) -> Option<f64> {
-    let mut digits: Vec<u8> = Vec::new();
+    let mut buf = [0u8; MAX_DIGITS + 1];
+    let mut len = 0;
     let mut sticky = false; // a nonzero digit past MAX_DIGITS
     let mut exp: i64 = 0; // decimal exponent of the last kept digit
     let mut seen_digit = false;
@@ -50,10 +53,11 @@ fn number(s: &[u8]) -> Option<f64> {
         match s[i] {
             c @ b'0'..=b'9' => {
                 seen_digit = true;
-                if digits.is_empty() && c == b'0' {
+                if len == 0 && c == b'0' {
                     // A leading zero: not significant.
-                } else if digits.len() < MAX_DIGITS {
-                    digits.push(c - b'0');
+                } else if len < MAX_DIGITS {
+                    buf[len] = c - b'0';
+                    len += 1;
                 } else {
                     sticky |= c != b'0';
                     exp += 1; // the digit is dropped; the kept ones move up
@@ -100,11 +104,27 @@ fn number(s: &[u8]) -> Option<f64> {
         exp += if neg { -e } else { e };
     }
     if sticky {
-        digits.push(1);
+        buf[len] = 1;
+        len += 1;
         exp -= 1;
     }
+    let digits = &buf[..len];
     if digits.is_empty() {
         return Some(0.0);
+    }
+    if len <= 19 && (-18..=19).contains(&exp) {
+        // The digits fit a u64 and D · 10^E, or D · 2^s / 10^-E, a u128.
+        let m = digits.iter().fold(0u64, |a, &d| a * 10 + u64::from(d));
+        let bits = |v: u128| 128 - i64::from(v.leading_zeros());
+        if exp >= 0 {
+            let n = u128::from(m) * 10u128.pow(exp as u32);
+            let shift = (66 - bits(n)).max(0);
+            return Some(round(n << shift, false, -shift));
+        }
+        let p = 10u128.pow((-exp) as u32); // < 2^60
+        let shift = 66 + bits(p) - bits(u128::from(m)); // q = m · 2^shift / p has 66 or 67 bits
+        let n = u128::from(m) << shift;
+        return Some(round(n / p, n % p != 0, -shift));
     }
     // The value is below 10^top and at least 10^(top - 1).
     let top = digits.len() as i64 + exp;
@@ -116,13 +136,17 @@ fn number(s: &[u8]) -> Option<f64> {
         return Some(0.0);
     }
     let mut n = Big::default();
-    for &d in &digits {
-        n.mul_add(10, u32::from(d));
+    for chunk in digits.chunks(9) {
+        let v = chunk.iter().fold(0u32, |a, &d| a * 10 + u32::from(d));
+        n.mul_add(10u32.pow(chunk.len() as u32), v);
     }
     let mut p = Big::from(1);
     let scale = if exp >= 0 { &mut n } else { &mut p };
-    for _ in 0..exp.unsigned_abs() {
-        scale.mul_add(10, 0);
+    let mut k = exp.unsigned_abs();
+    while k > 0 {
+        let step = k.min(9);
+        scale.mul_add(10u32.pow(step as u32), 0);
+        k -= step;
     }
     // q = floor(n · 2^shift / p) with 2^65 <= q < 2^67.
     let shift = 66 - (n.bits() as i64 - p.bits() as i64);

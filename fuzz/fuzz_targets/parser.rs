@@ -1,6 +1,9 @@
 //! Arbitrary bytes in arbitrary splits into the protocol parser: it never
 //! panics, its line buffer stays bounded, and the split changes nothing
 //! (the records and counters equal those of the whole input fed at once).
+//! Every field is also read by the parser's own number reader
+//! (`rodcal::decimal::parse`), which must agree with `str::parse::<f64>`
+//! bit for bit.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
@@ -54,4 +57,9 @@ fuzz_target!(|data: &[u8]| {
     assert_eq!(st.bytes, bytes.len() as u64);
     assert_eq!(st.rejected_lines, st.rejected_by_reason.values().sum::<u64>());
     assert_eq!(st.records, whole.0.len() as u64);
+
+    for field in bytes.split(|&b| matches!(b, b',' | b'\n' | b'\t' | b' ')) {
+        let want = std::str::from_utf8(field).ok().and_then(|s| s.parse::<f64>().ok()).map(f64::to_bits);
+        assert_eq!(rodcal::decimal::parse(field).map(f64::to_bits), want, "decimal::parse and str::parse disagree on {field:?}");
+    }
 });
