@@ -350,8 +350,8 @@ def main(work, out_json, out_md):
         "(report, stats, live, poses, coverage, session) and, for `Engine.restore` and `new Simulator(options)`, the "
         "serde-wasm-bindgen deserialisation of a session and of the demo options. Largest functions: "
         + ", ".join(f"`{f['name']}` {f['bytes'] / 1024:.0f} KiB" for f in size["top_functions"][:5])
-        + ". How the wasm went from 210 to 153 kB gzip (each step measured in its own build of the code then, "
-        "not part of this run): the exports became a crate of their own (wasm/, rodcal-wasm) compiled at "
+        + ". How the wasm came down from 210 kB gzip (each step measured with gzip -9 in its own build of the code "
+        "then, not part of this run): the exports became a crate of their own (wasm/, rodcal-wasm) compiled at "
         "opt-level \"z\" while the core stays at 2, so the generic serde and wasm-bindgen code they instantiate is "
         "compiled for size (−21 kB, report() and the stream as fast); the pretty JSON of `reportJson` re-indents the "
         "compact text instead of being a second serialiser, with one heapsort and one quickselect instead of core's "
