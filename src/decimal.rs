@@ -17,8 +17,9 @@
 //! Digits past the 800th only matter through whether they are all zero
 //! (a value halfway between two `f64` has at most 768 significant digits),
 //! so they are kept as one sticky digit. Numbers of at most 19 significant
-//! digits with a decimal exponent within ±18 or so (Python's and C's `%.17g`
-//! output, say) take the same steps in `u128` arithmetic, with no allocation.
+//! digits whose last digit is worth 10^-18 to 10^19 (the `%.17g` text of
+//! values from 0.01 to 1e19, say) take the same steps in `u128` arithmetic,
+//! with no allocation, in about 0.1 µs; the others take 1 to 15 µs.
 
 /// Significant digits kept exactly.
 const MAX_DIGITS: usize = 800;
@@ -98,8 +99,14 @@ fn number(s: &[u8]) -> Option<f64> {
             if !c.is_ascii_digit() {
                 return None;
             }
-            // Far past any f64: the value is 0 or infinite either way.
-            e = (e * 10 + i64::from(c - b'0')).min(1 << 40);
+            // As str::parse: digits past a value of 0x10000 are read but
+            // not added, so that the exponent stays small. (A text of over
+            // 64 KiB whose digits offset a larger exponent is then read with
+            // the wrong exponent; str::parse does the same, and these are
+            // its bits.)
+            if e < 0x10000 {
+                e = e * 10 + i64::from(c - b'0');
+            }
         }
         exp += if neg { -e } else { e };
     }
@@ -371,6 +378,25 @@ mod tests {
             same(&format!("{digits}e-1075"));
             same(&format!("{digits}1e-1076"));
             assert!(odd != (1 << 53) - 1 || d.len() == 768, "{}", d.len());
+        }
+    }
+
+    #[test]
+    fn exponents_are_read_as_str_parse_reads_them() {
+        // str::parse stops adding exponent digits once the exponent passes
+        // 0x10000; a long enough digit string makes that visible.
+        let zeros = |n| "0".repeat(n);
+        for s in [
+            format!("1{}e-6553600000", zeros(65536)),
+            format!("1{}e-65536000", zeros(65230)),
+            format!("0.{}1e65536000", zeros(65230)),
+            format!("0.{}1e700001", zeros(700_000)),
+            format!("1{}e-700000", zeros(700_000)),
+            "1e99999999999999999999".into(),
+            "1e-99999999999999999999".into(),
+            "0e99999999999999999999".into(),
+        ] {
+            same(&s);
         }
     }
 

@@ -132,6 +132,11 @@ pub struct Session {
 
 const SESSION_SCHEMA: &str = "rodcal.session/1";
 
+/// Pose-table pose number → index in `poses` (a later pose wins).
+fn table_index(poses: &[Pose]) -> SortedMap<u32, usize> {
+    poses.iter().enumerate().filter(|(_, p)| p.source == PoseSource::Table).map(|(i, p)| (p.t_start_ms as u32, i)).collect()
+}
+
 /// One calibration session.
 pub struct Engine {
     cfg: EngineConfig,
@@ -475,11 +480,7 @@ impl Engine {
         }
         self.revision += 1;
         self.table.clear();
-        for (i, p) in self.poses.iter().enumerate() {
-            if p.source == PoseSource::Table {
-                self.table.insert(p.t_start_ms as u32, i);
-            }
-        }
+        self.table = table_index(&self.poses);
         self.poses.len() != before
     }
 
@@ -743,6 +744,9 @@ impl Engine {
         if s.mag_thin.len() != MAX_SENSORS || s.acc_thin.len() != MAX_SENSORS || s.health.len() != MAX_SENSORS {
             return Err(Error::new(ErrorKind::BadSession, "session holds the wrong number of sensors"));
         }
+        if s.poses.len() > MAX_POSES {
+            return Err(Error::new(ErrorKind::BadSession, format!("session holds more than {MAX_POSES} poses")));
+        }
         if s.poses.iter().any(|p| p.sensors.iter().any(|sp| sp.sensor as usize >= MAX_SENSORS)) {
             return Err(Error::new(ErrorKind::BadSession, "session holds a sensor id out of range"));
         }
@@ -757,11 +761,7 @@ impl Engine {
         e.base_stats = s.stats;
         e.base_format = s.format;
         e.n_cycles = s.cycles;
-        for (i, p) in e.poses.iter().enumerate() {
-            if p.source == PoseSource::Table {
-                e.table.insert(p.t_start_ms as u32, i);
-            }
-        }
+        e.table = table_index(&e.poses);
         Ok(e)
     }
 }
@@ -893,6 +893,27 @@ mod tests {
         assert_eq!(r.stats().samples_per_sensor, e.stats().samples_per_sensor);
         assert!(Engine::restore("{").is_err());
         assert!(Engine::restore("{\"schema\": 3}").is_err());
+    }
+
+    #[test]
+    fn a_restored_pose_table_is_indexed_and_too_many_poses_are_refused() {
+        let mut e = Engine::default();
+        e.feed(b"pose,sensor,mx,my,mz,ax,ay,az\n4,0,34.5,14.3,25.9,2.0,-9.0,-2.6\n2,0,18.0,19.6,30.3,6.2,-5.7,-4.7\n");
+        let r = Engine::restore(&e.session_json()).expect("restores");
+        // More rows of the same poses after the restore (a second file of
+        // the table, say) go to those poses.
+        let mut r2 = r;
+        r2.feed(b"pose,sensor,mx,my,mz,ax,ay,az\n4,1,34.0,14.0,26.0,2.0,-9.0,-2.6\n2,1,18.0,19.0,30.0,6.0,-5.0,-4.0\n");
+        r2.finish();
+        assert_eq!(r2.poses().len(), 2);
+        assert!(r2.poses().iter().all(|p| p.sensors.len() == 2));
+
+        let mut v: serde_json::Value = serde_json::from_str(&e.session_json()).expect("json");
+        let pose = v["poses"][0].clone();
+        v["poses"] = serde_json::Value::Array(vec![pose; MAX_POSES + 1]);
+        let err = Engine::restore(&v.to_string()).err().expect("refused");
+        assert_eq!(err.kind, ErrorKind::BadSession);
+        assert!(err.to_string().contains("more than 500 poses"), "{err}");
     }
 
     #[test]

@@ -13,8 +13,14 @@ use serde::ser::{Serialize, SerializeMap, Serializer};
 
 /// Keys in increasing order, each once. Serialized as a map (a JSON object
 /// with the keys in order), like `BTreeMap`.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Clone, PartialEq)]
 pub struct SortedMap<K, V>(Vec<(K, V)>);
+
+impl<K: fmt::Debug, V: fmt::Debug> fmt::Debug for SortedMap<K, V> {
+    fn fmt(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        f.debug_map().entries(self.0.iter().map(|(k, v)| (k, v))).finish()
+    }
+}
 
 impl<K, V> Default for SortedMap<K, V> {
     fn default() -> Self {
@@ -108,13 +114,20 @@ impl<'a, K: Ord, V> IntoIterator for &'a SortedMap<K, V> {
 }
 
 /// As `BTreeMap`: a later pair with the same key replaces the earlier one.
+/// Sorts once (`n log n`) rather than inserting one by one (`n²`).
 impl<K: Ord, V> FromIterator<(K, V)> for SortedMap<K, V> {
     fn from_iter<I: IntoIterator<Item = (K, V)>>(iter: I) -> Self {
-        let mut m = SortedMap::new();
-        for (k, v) in iter {
-            m.insert(k, v);
+        let mut v: Vec<(usize, (K, V))> = iter.into_iter().enumerate().collect();
+        crate::solve::sort_by_less(&mut v, |a, b| (&a.1 .0, a.0) < (&b.1 .0, b.0));
+        let mut out: Vec<(K, V)> = Vec::with_capacity(v.len());
+        for (_, (k, val)) in v {
+            match out.last_mut() {
+                // Same key, later pair (the sort kept their order): it wins.
+                Some(last) if last.0 == k => last.1 = val,
+                _ => out.push((k, val)),
+            }
         }
-        m
+        SortedMap(out)
     }
 }
 
@@ -180,9 +193,15 @@ mod tests {
         assert_eq!(json, serde_json::to_string(&b).expect("json"));
         let back: SortedMap<String, u64> = serde_json::from_str(&json).expect("back");
         assert_eq!(back, a);
-        let collected: SortedMap<u32, u32> = [(3, 1), (1, 2), (3, 4)].into_iter().collect();
-        let want: BTreeMap<u32, u32> = [(3, 1), (1, 2), (3, 4)].into_iter().collect();
+        let pairs = [(3, 1), (1, 2), (3, 4), (0, 9), (3, 7), (1, 1), (8, 0)];
+        let collected: SortedMap<u32, u32> = pairs.into_iter().collect();
+        let want: BTreeMap<u32, u32> = pairs.into_iter().collect();
         assert!(collected.iter().eq(want.iter()));
+        assert_eq!(format!("{collected:?}"), format!("{want:?}"));
+        let many: Vec<(u32, u32)> = (0..5000u32).map(|i| ((i * 7919) % 1000, i)).collect();
+        let m: SortedMap<u32, u32> = many.iter().copied().collect();
+        let want: BTreeMap<u32, u32> = many.iter().copied().collect();
+        assert!(m.iter().eq(want.iter()));
         a.clear();
         assert!(a.is_empty());
     }

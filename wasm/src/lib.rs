@@ -110,8 +110,10 @@ impl WasmEngine {
         to_js(&self.inner.report_live(reference, LIVE_STALE).map_err(err)?)
     }
 
-    /// The report as pretty JSON text, byte for byte what `rodcal solve
-    /// --json` prints for the same data.
+    /// The report as pretty JSON text, the document `rodcal solve
+    /// --json` prints for the same data, in the same layout. A number can
+    /// differ in its last digits: sines and arctangents come from Rust's
+    /// libm here and from the platform's natively, which may round apart.
     #[wasm_bindgen(js_name = reportJson)]
     pub fn report_json(&self, reference: usize) -> Result<String, JsError> {
         // What Report::to_json does (the CLI's text), from this crate's serialiser.
