@@ -479,7 +479,6 @@ impl Engine {
             self.open_pose = Some(0);
         }
         self.revision += 1;
-        self.table.clear();
         self.table = table_index(&self.poses);
         self.poses.len() != before
     }

@@ -92,7 +92,7 @@ impl<K: Ord, V> SortedMap<K, V> {
 
     /// The pairs in key order.
     pub fn iter(&self) -> impl Iterator<Item = (&K, &V)> {
-        self.0.iter().map(|(k, v)| (k, v))
+        self.into_iter()
     }
 
     pub fn keys(&self) -> impl Iterator<Item = &K> {

@@ -673,14 +673,9 @@ mod tests {
     use serde_json::Value;
 
     fn report_of(cfg: crate::sim::SimConfig) -> Report {
-        let mut sim = crate::sim::Simulator::new(cfg).expect("simulator");
+        let bytes = crate::sim::Simulator::new(cfg).expect("simulator").generate_all();
         let mut e = crate::Engine::default();
-        let mut buf = Vec::new();
-        while !sim.is_done() {
-            buf.clear();
-            sim.next_chunk(10_000.0, &mut buf);
-            e.feed(&buf);
-        }
+        e.feed(&bytes);
         e.finish();
         e.report(0).expect("report")
     }
