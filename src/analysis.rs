@@ -2,7 +2,7 @@
 //! calibration, the paper's checks, the proper rotations, the homogeneity
 //! test and the warnings that explain them.
 
-use crate::map::SortedMap;
+use crate::sorted_map::SortedMap;
 
 use nalgebra::{Matrix3, Vector3};
 

@@ -4,7 +4,7 @@
 use std::cell::RefCell;
 use std::collections::VecDeque;
 
-use crate::map::SortedMap;
+use crate::sorted_map::SortedMap;
 
 use serde::{Deserialize, Serialize};
 

@@ -26,7 +26,7 @@ pub mod analysis;
 pub mod decimal;
 pub mod diagnose;
 pub mod engine;
-pub mod map;
+pub mod sorted_map;
 pub mod error;
 pub mod motion;
 pub mod pose;

@@ -12,7 +12,7 @@
 //! that a valid header line switches to the format and columns it names.
 
 use serde::{Deserialize, Serialize};
-use crate::map::SortedMap;
+use crate::sorted_map::SortedMap;
 
 use crate::MAX_SENSORS;
 

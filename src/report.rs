@@ -2,7 +2,7 @@
 //! header exports. Matrices are row-major and map sensor k's vectors into
 //! the reference frame, `x_ref = R x_k` (eq. 1). Units: µT, m/s², deg/s.
 
-use crate::map::SortedMap;
+use crate::sorted_map::SortedMap;
 use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
