@@ -89,7 +89,7 @@ const MAX_FIT_POINTS: usize = 600;
 
 /// Lengths no healthy reading reaches: 200 µT (Earth's field ≤ 66 µT),
 /// 4 g at rest, 2000 deg/s.
-const LIMITS: [f64; 3] = [200.0, 4.0 * 9.80665, 2000.0];
+const LIMITS: [f64; 3] = [200.0, 4.0 * crate::STANDARD_GRAVITY, 2000.0];
 
 struct Fitted {
     fit: EllipsoidFit,

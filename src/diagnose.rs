@@ -51,7 +51,7 @@ impl Default for SolveConfig {
             min_poses: 13,
             min_excitation: 0.01,
             min_excitation_3d: 0.02,
-            gravity: 9.80665,
+            gravity: crate::STANDARD_GRAVITY,
             ellipsoid: EllipsoidConfig::default(),
             homogeneity_sigma: 5.0,
             homogeneity_field_floor_pct: 0.2,

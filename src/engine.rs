@@ -524,7 +524,7 @@ impl Engine {
                 // hypot: no overflow to infinity for huge (still finite) readings.
                 let norm = |v: &[f64; 3]| Some(v[0].hypot(v[1]).hypot(v[2])).filter(|n| n.is_finite());
                 let h = &self.health[k];
-                let statuses = [h[0].status(200.0), h[1].status(4.0 * 9.80665), h[2].status(2000.0)];
+                let statuses = [h[0].status(200.0), h[1].status(4.0 * crate::STANDARD_GRAVITY), h[2].status(2000.0)];
                 let status = if s.is_none() {
                     Status::Missing
                 } else if statuses.contains(&Status::Dead) {

@@ -41,5 +41,9 @@ pub use error::{Error, ErrorKind};
 /// The crate version, shown by the page and by `rodcal --version`.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");
 
+/// Standard gravity, m/s² (CGPM 1901): the `g` of every accelerometer scale in
+/// g, of the MotionCal raw scale and of the analysis' limits.
+pub const STANDARD_GRAVITY: f64 = 9.80665;
+
 /// Most sensors a rod carries (ids `0..MAX_SENSORS`).
 pub const MAX_SENSORS: usize = 6;

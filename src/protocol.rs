@@ -178,7 +178,7 @@ const LINE_SLACK: usize = 1;
 /// MotionCal `Raw:` accelerometer scale, LSB per g.
 const MC_RAW_ACC_LSB_PER_G: f64 = 8192.0;
 /// Standard gravity, m/s² per g, used to convert `Raw:` accelerometer counts.
-const STANDARD_GRAVITY: f64 = 9.80665;
+use crate::STANDARD_GRAVITY;
 /// MotionCal `Raw:` gyroscope scale, LSB per deg/s.
 const MC_RAW_GYRO_LSB_PER_DPS: f64 = 16.0;
 /// MotionCal `Raw:` magnetometer scale, LSB per µT.

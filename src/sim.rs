@@ -32,8 +32,8 @@ use crate::error::{Error, ErrorKind, Result};
 use crate::protocol::{Sample, V1_HEADER};
 use crate::MAX_SENSORS;
 
-/// Standard gravity, m/s² (also the `g` of the MotionCal raw scale).
-pub const STANDARD_GRAVITY: f64 = 9.80665;
+/// Standard gravity, m/s² (the crate's one constant).
+pub use crate::STANDARD_GRAVITY;
 /// Default sensor heights above the rod's bottom end, m (denser near the floor).
 pub const DEFAULT_HEIGHTS_M: [f64; MAX_SENSORS] = [0.05, 0.15, 0.30, 0.55, 1.05, 1.90];
 /// Default Earth field, µT ENU: about 49 µT, inclination 66° (central Europe).
