@@ -88,6 +88,127 @@ pub enum SimFormat {
     MotioncalRaw,
 }
 
+/// How a magnetometer's axes are labelled against its accelerometer's, in
+/// one IMU package.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MagAxes {
+    /// The same axes (as most 9-axis chips with one die).
+    #[default]
+    Same,
+    /// As the AK8963 in an MPU-9250 (the MPU-9250 product specification's
+    /// axis figure): the magnetometer's x is the accelerometer's y, its y the
+    /// accelerometer's x, its z the accelerometer's −z. Two sign changes of
+    /// orientation cancel: this map is proper (det +1), a 180° turn about
+    /// the x = y diagonal.
+    Mpu9250,
+    /// The magnetometer's x reversed against the accelerometer's: a
+    /// left-handed (improper, det −1) magnetometer, to test reflections.
+    MirroredX,
+}
+
+impl MagAxes {
+    /// `C` with `x_acc = C x_mag` (a signed permutation).
+    pub fn to_acc(self) -> [[f64; 3]; 3] {
+        match self {
+            MagAxes::Same => IDENTITY3,
+            MagAxes::Mpu9250 => [[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]],
+            MagAxes::MirroredX => [[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+        }
+    }
+}
+
+/// The unit the firmware sends the magnetometer in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum MagUnits {
+    /// Microtesla (the protocol's unit).
+    #[default]
+    #[serde(rename = "uT")]
+    MicroTesla,
+    /// Milligauss: 10 per µT.
+    #[serde(rename = "mG")]
+    MilliGauss,
+    /// Gauss: 0.01 per µT.
+    #[serde(rename = "G")]
+    Gauss,
+    /// Nanotesla: 1000 per µT.
+    #[serde(rename = "nT")]
+    NanoTesla,
+}
+
+impl MagUnits {
+    /// Units per µT.
+    pub fn per_ut(self) -> f64 {
+        match self {
+            MagUnits::MicroTesla => 1.0,
+            MagUnits::MilliGauss => 10.0,
+            MagUnits::Gauss => 0.01,
+            MagUnits::NanoTesla => 1000.0,
+        }
+    }
+}
+
+/// The unit the firmware sends the accelerometer in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum AccUnits {
+    /// m/s² (the protocol's unit).
+    #[default]
+    #[serde(rename = "m/s2")]
+    MetresPerSecond2,
+    /// Standard gravities.
+    #[serde(rename = "g")]
+    G,
+    /// Thousandths of a standard gravity.
+    #[serde(rename = "mg")]
+    MilliG,
+}
+
+impl AccUnits {
+    /// Units per m/s².
+    pub fn per_ms2(self) -> f64 {
+        match self {
+            AccUnits::MetresPerSecond2 => 1.0,
+            AccUnits::G => 1.0 / STANDARD_GRAVITY,
+            AccUnits::MilliG => 1000.0 / STANDARD_GRAVITY,
+        }
+    }
+}
+
+/// A sensor whose mount turns on the rod during the session.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SlipConfig {
+    /// The sensor that moves.
+    pub sensor: usize,
+    /// It moves during the move that follows this hold (0-based), so holds
+    /// `0..=after_pose` see the first mounting and the later ones the second.
+    pub after_pose: usize,
+    /// By how much it turns, degrees (about a seeded random axis).
+    pub angle_deg: f64,
+}
+
+/// One quantity of one sensor, for the dead and saturated faults.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultAt {
+    pub sensor: usize,
+    /// "magnetometer", "accelerometer" or "gyroscope".
+    pub quantity: SimQuantity,
+}
+
+/// A quantity of a sensor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SimQuantity {
+    Magnetometer,
+    Accelerometer,
+    Gyroscope,
+}
+
+/// Full scale of a saturated reading, per axis: 4912 µT (AK8963), 16 g,
+/// 2000 deg/s (MPU-9250 at its widest ranges).
+pub const SATURATION: [f64; 3] = [4912.0, 16.0 * STANDARD_GRAVITY, 2000.0];
+
 /// An iron object (a magnetic dipole) fixed in the world.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -172,6 +293,24 @@ pub struct SimConfig {
     pub pivot_height_m: f64,
     /// Rod length, m (at most [`MAX_ROD_LENGTH_M`]).
     pub rod_length_m: f64,
+    // Faults of real IMUs (docs/simulator.md, "Faults"); each default is no fault.
+    /// Each magnetometer's axes are turned against its accelerometer's by a
+    /// rotation of its own (seeded axis, angle uniform in 0.5..=1 × this),
+    /// degrees; real boards: about 1–2.5°.
+    pub mag_alignment_deg: f64,
+    /// Every magnetometer's axis convention against its accelerometer's.
+    pub mag_axes: MagAxes,
+    /// The unit the long and wide formats write the magnetometer in.
+    pub mag_units: MagUnits,
+    /// The unit the long and wide formats write the accelerometer in.
+    pub acc_units: AccUnits,
+    /// A sensor whose mount turns during the session.
+    pub slip: Option<SlipConfig>,
+    /// A quantity of a sensor that sends only zeros.
+    pub dead: Option<FaultAt>,
+    /// A quantity of a sensor pinned at its full scale ([`SATURATION`]) by a
+    /// strong magnet or a wrong range setting.
+    pub saturated: Option<FaultAt>,
 }
 
 impl Default for SimConfig {
@@ -204,6 +343,13 @@ impl Default for SimConfig {
             no_gyro: false,
             pivot_height_m: 0.985,
             rod_length_m: MAX_ROD_LENGTH_M,
+            mag_alignment_deg: 0.0,
+            mag_axes: MagAxes::Same,
+            mag_units: MagUnits::MicroTesla,
+            acc_units: AccUnits::MetresPerSecond2,
+            slip: None,
+            dead: None,
+            saturated: None,
         }
     }
 }
@@ -342,6 +488,28 @@ impl SimConfig {
                 self.poses, self.sweep_s
             )));
         }
+        check_range("mag_alignment_deg", self.mag_alignment_deg, 0.0, 180.0, "deg")?;
+        if self.format == SimFormat::MotioncalRaw
+            && (self.mag_units != MagUnits::default() || self.acc_units != AccUnits::default())
+        {
+            return Err(bad("mag_units and acc_units apply to the long and wide formats; MotionCal Raw: lines have fixed scales".into()));
+        }
+        if let Some(sl) = &self.slip {
+            if sl.sensor >= self.sensors {
+                return Err(bad(format!("slip.sensor must be below sensors ({}), got {}", self.sensors, sl.sensor)));
+            }
+            if sl.after_pose + 1 >= self.poses {
+                return Err(bad(format!("slip.after_pose must leave a later hold (poses {}), got {}", self.poses, sl.after_pose)));
+            }
+            check_range("slip.angle_deg", sl.angle_deg, 0.0, 180.0, "deg")?;
+        }
+        for (name, f) in [("dead", &self.dead), ("saturated", &self.saturated)] {
+            if let Some(f) = f {
+                if f.sensor >= self.sensors {
+                    return Err(bad(format!("{name}.sensor must be below sensors ({}), got {}", self.sensors, f.sensor)));
+                }
+            }
+        }
         let total = self.duration_s();
         if total > 1.0e7 {
             return Err(bad(format!("the stream would last {total} s; at most 1e7 s")));
@@ -392,6 +560,14 @@ pub struct Truth {
     pub pose_times_ms: Vec<(f64, f64)>,
     /// The rod's pose `Q` (rod → world, row-major) during each hold.
     pub pose_rotations: Vec<[[f64; 3]; 3]>,
+    /// `A_k` with `x_acc = A_k x_mag` (the magnetometer's axes in its
+    /// accelerometer's frame); absent when every one is the identity.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mag_alignment: Option<Vec<[[f64; 3]; 3]>>,
+    /// With a slip: `rotations` and `mounting` are those of the last
+    /// mounting, and these of the first.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotations_before_slip: Option<Vec<[[f64; 3]; 3]>>,
 }
 
 impl Truth {
@@ -424,6 +600,10 @@ struct SensorModel {
     /// Position relative to the pivot, rod frame.
     r_rod: V3,
     mount: M3,
+    /// The mounting after a slip (`None`: no slip).
+    slipped_mount: Option<M3>,
+    /// `A_kᵀ`: accelerometer frame → magnetometer frame.
+    acc_to_mag: M3,
     mag_gain: M3,
     mag_offset: V3,
     acc_scale: M3,
@@ -466,6 +646,8 @@ struct Kin {
     /// rad/s², rod frame.
     a: V3,
     hold: Option<usize>,
+    /// Past the slip of [`SimConfig::slip`] (if any).
+    slipped: bool,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -497,6 +679,8 @@ const STREAM_INTRINSIC: u64 = 2;
 const STREAM_POSES: u64 = 3;
 const STREAM_NOISE: u64 = 4;
 const STREAM_POSE_NOISE: u64 = 5;
+const STREAM_MAG_ALIGN: u64 = 6;
+const STREAM_SLIP: u64 = 7;
 
 impl Simulator {
     /// Validates `cfg` and draws the rod: mounting, intrinsic errors, poses.
@@ -520,9 +704,28 @@ impl Simulator {
             let acc_scale = symmetric_error(&mut rng, cfg.acc_scale_error);
             let gyro_scale = [0; 3].map(|_| 1.0 + rng.symmetric(cfg.gyro_scale_error));
             let gyro_bias = [0; 3].map(|_| rng.symmetric(cfg.gyro_bias_dps));
+            // Drawn from streams of their own, so the other draws (and the
+            // stream without faults) stay the same.
+            let mut rng = SplitMix64::new(derive_seed(cfg.seed, STREAM_MAG_ALIGN, k as u64));
+            let align_axis = random_unit(&mut rng);
+            let align_deg = cfg.mag_alignment_deg * (0.5 + 0.5 * rng.uniform());
+            let align = if cfg.mag_alignment_deg > 0.0 {
+                Quat::from_axis_angle(align_axis, align_deg.to_radians()).to_m3()
+            } else {
+                IDENTITY3
+            };
+            let mag_to_acc = mm(align, cfg.mag_axes.to_acc());
+            let mount = q.to_m3();
+            let slipped_mount = cfg.slip.as_ref().filter(|sl| sl.sensor == k).map(|sl| {
+                let mut rng = SplitMix64::new(derive_seed(cfg.seed, STREAM_SLIP, k as u64));
+                let axis = random_unit(&mut rng);
+                mm(Quat::from_axis_angle(axis, sl.angle_deg.to_radians()).to_m3(), mount)
+            });
             sensors.push(SensorModel {
                 r_rod: [0.0, 0.0, cfg.heights_m[k] - cfg.pivot_height_m],
-                mount: q.to_m3(),
+                mount,
+                slipped_mount,
+                acc_to_mag: transpose(mag_to_acc),
                 mag_gain,
                 mag_offset,
                 acc_scale,
@@ -538,15 +741,18 @@ impl Simulator {
         let pose_times_ms =
             (0..cfg.poses).map(|i| (i as f64 * period_ms, i as f64 * period_ms + cfg.hold_s * 1000.0)).collect();
 
-        let m0 = sensors[0].mount;
+        let rotations_of = |mounts: &[M3]| -> Vec<M3> {
+            mounts.iter().enumerate().map(|(k, m)| if k == 0 { IDENTITY3 } else { mm(transpose(mounts[0]), *m) }).collect()
+        };
+        let first: Vec<M3> = sensors.iter().map(|s| s.mount).collect();
+        let last: Vec<M3> = sensors.iter().map(|s| s.slipped_mount.unwrap_or(s.mount)).collect();
+        let mag_alignment: Vec<M3> = sensors.iter().map(|s| transpose(s.acc_to_mag)).collect();
         let truth = Truth {
             reference: 0,
-            rotations: sensors
-                .iter()
-                .enumerate()
-                .map(|(k, s)| if k == 0 { IDENTITY3 } else { mm(transpose(m0), s.mount) })
-                .collect(),
-            mounting: sensors.iter().map(|s| s.mount).collect(),
+            rotations: rotations_of(&last),
+            rotations_before_slip: cfg.slip.is_some().then(|| rotations_of(&first)),
+            mag_alignment: mag_alignment.iter().any(|a| *a != IDENTITY3).then_some(mag_alignment),
+            mounting: last.clone(),
             mag_offset_ut: sensors.iter().map(|s| s.mag_offset).collect(),
             mag_gain: sensors.iter().map(|s| s.mag_gain).collect(),
             acc_bias: sensors.iter().map(|s| s.acc_bias).collect(),
@@ -675,8 +881,9 @@ impl Simulator {
         let t = t_s.max(0.0);
         let i = if p <= 1 { 0 } else { ((t / period).floor() as usize).min(p - 1) };
         let tau = t - i as f64 * period;
+        let slipped = self.cfg.slip.as_ref().is_some_and(|sl| i > sl.after_pose || (i == sl.after_pose && tau >= hold));
         if i + 1 >= p || tau < hold {
-            return Kin { q: self.hold_mats[i], w: [0.0; 3], a: [0.0; 3], hold: Some(i) };
+            return Kin { q: self.hold_mats[i], w: [0.0; 3], a: [0.0; 3], hold: Some(i), slipped };
         }
         let tm = tau - hold;
         match &self.path {
@@ -693,12 +900,13 @@ impl Simulator {
                     w: scale(seg.axis, seg.angle * sd),
                     a: scale(seg.axis, seg.angle * sdd),
                     hold: None,
+                    slipped,
                 }
             }
             Path::Sweep(sw) => {
                 let (sig, sd, sdd) = sweep_profile(sw, self.move_dur_s, tm);
                 let (q, w, a) = sweep_state(sw, i as f64 * sw.seg_path_s + sig, sd, sdd);
-                Kin { q, w, a, hold: None }
+                Kin { q, w, a, hold: None, slipped }
             }
         }
     }
@@ -720,14 +928,25 @@ impl Simulator {
         let a_kin = add(cross(kin.a, s.r_rod), cross(kin.w, cross(kin.w, s.r_rod)));
         let up = [kin.q[2][0], kin.q[2][1], kin.q[2][2]];
         let f_rod = add(scale(up, STANDARD_GRAVITY), a_kin);
-        let mag = add(mv(s.mag_gain, mtv(s.mount, b_rod)), s.mag_offset);
-        let acc = add(mv(s.acc_scale, mtv(s.mount, f_rod)), s.acc_bias);
-        let w = mtv(s.mount, kin.w);
+        let mount = if kin.slipped { s.slipped_mount.unwrap_or(s.mount) } else { s.mount };
+        let b_acc = mtv(mount, b_rod);
+        // (Skipped when the identity, so a stream without faults keeps its bytes.)
+        let b_mag = if s.acc_to_mag == IDENTITY3 { b_acc } else { mv(s.acc_to_mag, b_acc) };
+        let mag = add(mv(s.mag_gain, b_mag), s.mag_offset);
+        let acc = add(mv(s.acc_scale, mtv(mount, f_rod)), s.acc_bias);
+        let w = mtv(mount, kin.w);
         let gyro = [0, 1, 2].map(|i| s.gyro_scale[i] * w[i] * RAD2DEG + s.gyro_bias[i]);
         Meas { acc, gyro, mag }
     }
 
     fn measure(&self, cycle: u64, kin: &Kin, k: usize) -> Meas {
+        fn pick(out: &mut Meas, q: SimQuantity) -> &mut V3 {
+            match q {
+                SimQuantity::Magnetometer => &mut out.mag,
+                SimQuantity::Accelerometer => &mut out.acc,
+                SimQuantity::Gyroscope => &mut out.gyro,
+            }
+        }
         let m = self.ideal(kin, k);
         let mut rng = SplitMix64::new(derive_seed(self.noise_seed, cycle, k as u64));
         let n = rng.normals9();
@@ -735,7 +954,22 @@ impl Simulator {
         let acc = [0, 1, 2].map(|i| m.acc[i] + c.acc_noise * n[i]);
         let gyro = if c.no_gyro { [0.0; 3] } else { [0, 1, 2].map(|i| m.gyro[i] + c.gyro_noise_dps * n[3 + i]) };
         let mag = [0, 1, 2].map(|i| m.mag[i] + c.mag_noise_ut * n[6 + i]);
-        Meas { acc, gyro, mag }
+        let mut out = Meas { acc, gyro, mag };
+        if let Some(f) = c.saturated.filter(|f| f.sensor == k) {
+            // A field or motion far beyond the range pins every axis at full scale.
+            let fs = SATURATION[f.quantity as usize];
+            *pick(&mut out, f.quantity) = [fs, -fs, fs];
+        }
+        if let Some(f) = c.dead.filter(|f| f.sensor == k) {
+            *pick(&mut out, f.quantity) = [0.0; 3];
+        }
+        if c.mag_units != MagUnits::MicroTesla {
+            out.mag = scale(out.mag, c.mag_units.per_ut());
+        }
+        if c.acc_units != AccUnits::MetresPerSecond2 {
+            out.acc = scale(out.acc, c.acc_units.per_ms2());
+        }
+        out
     }
 
     // --- output --------------------------------------------------------------
@@ -841,7 +1075,8 @@ pub fn pose_vectors(cfg: &SimConfig, noisy: bool) -> Result<(Vec<Vec<[f64; 3]>>,
     let mut mags = Vec::with_capacity(cfg.poses);
     let mut accs = Vec::with_capacity(cfg.poses);
     for (i, q) in sim.hold_mats.iter().enumerate() {
-        let kin = Kin { q: *q, w: [0.0; 3], a: [0.0; 3], hold: Some(i) };
+        let slipped = cfg.slip.as_ref().is_some_and(|sl| i > sl.after_pose);
+        let kin = Kin { q: *q, w: [0.0; 3], a: [0.0; 3], hold: Some(i), slipped };
         let mut mrow = Vec::with_capacity(cfg.sensors);
         let mut arow = Vec::with_capacity(cfg.sensors);
         for k in 0..cfg.sensors {
@@ -1441,6 +1676,75 @@ mod tests {
     }
     fn text(b: &[u8]) -> &str {
         std::str::from_utf8(b).unwrap()
+    }
+
+    #[test]
+    fn fault_options_change_only_what_they_model() {
+        let base = short(SimConfig::default());
+        let sim0 = Simulator::new(base.clone()).unwrap();
+        let at = |sim: &Simulator, c: u64| sim.samples_at(c);
+        let cycles = sim0.cycles();
+        // MPU-9250 axes: every magnetometer reading is Cᵀ of the same
+        // reading with the same axes, once hard iron, gain and noise are off.
+        let clean = SimConfig { hard_iron_ut: 0.0, gain_error: 0.0, mag_noise_ut: 0.0, ..base.clone() };
+        let same = Simulator::new(clean.clone()).unwrap();
+        let mpu = Simulator::new(SimConfig { mag_axes: MagAxes::Mpu9250, ..clean }).unwrap();
+        let c = m3(MagAxes::Mpu9250.to_acc());
+        assert!((c.determinant() - 1.0).abs() < 1e-12);
+        assert!((m3(MagAxes::MirroredX.to_acc()).determinant() + 1.0).abs() < 1e-12);
+        for cyc in [0, cycles / 2, cycles - 1] {
+            for (a, b) in at(&same, cyc).iter().zip(at(&mpu, cyc)) {
+                let want = c.transpose() * v3(a.mag.unwrap());
+                assert!((v3(b.mag.unwrap()) - want).norm() < 1e-9);
+                assert_eq!(a.acc, b.acc);
+            }
+        }
+        assert_eq!(mpu.truth().mag_alignment.as_ref().unwrap()[2], MagAxes::Mpu9250.to_acc());
+        assert!(sim0.truth().mag_alignment.is_none());
+        // Units scale the written values and nothing else.
+        let mg = Simulator::new(SimConfig { mag_units: MagUnits::MilliGauss, acc_units: AccUnits::G, ..base.clone() }).unwrap();
+        for (a, b) in at(&sim0, cycles / 3).iter().zip(at(&mg, cycles / 3)) {
+            assert!((v3(b.mag.unwrap()) - v3(a.mag.unwrap()) * 10.0).norm() < 1e-9);
+            assert!((v3(b.acc.unwrap()) - v3(a.acc.unwrap()) / STANDARD_GRAVITY).norm() < 1e-12);
+        }
+        // Alignment: each sensor's own rotation, of the angle asked for.
+        let al = Simulator::new(SimConfig { mag_alignment_deg: 2.0, ..base.clone() }).unwrap();
+        for a in al.truth().mag_alignment.as_ref().unwrap() {
+            let ang = crate::solve::rotation_angle_deg(&m3(*a));
+            assert!((1.0 - 1e-9..=2.0 + 1e-9).contains(&ang), "{ang}");
+        }
+        // A slip turns sensor 2 by 1.5° after hold 1 and leaves hold 0 alone.
+        let sl = Simulator::new(SimConfig { slip: Some(SlipConfig { sensor: 2, after_pose: 1, angle_deg: 1.5 }), ..base.clone() }).unwrap();
+        let t = sl.truth();
+        let before = t.rotations_before_slip.as_ref().unwrap();
+        assert_eq!(before[2], sim0.truth().rotations[2]);
+        let ang = crate::solve::angle_between_deg(&m3(before[2]), &m3(t.rotations[2]));
+        assert!((ang - 1.5).abs() < 1e-9, "{ang}");
+        assert_eq!(t.rotations[1], sim0.truth().rotations[1]);
+        assert_eq!(at(&sl, 0), at(&sim0, 0));
+        assert_ne!(at(&sl, cycles - 1)[2], at(&sim0, cycles - 1)[2]);
+        assert_eq!(at(&sl, cycles - 1)[1], at(&sim0, cycles - 1)[1]);
+        // Dead and saturated.
+        let bad = Simulator::new(SimConfig {
+            dead: Some(FaultAt { sensor: 1, quantity: SimQuantity::Gyroscope }),
+            saturated: Some(FaultAt { sensor: 3, quantity: SimQuantity::Magnetometer }),
+            ..base.clone()
+        })
+        .unwrap();
+        let s = at(&bad, 7);
+        assert_eq!(s[1].gyro, Some([0.0; 3]));
+        assert_eq!(s[3].mag, Some([SATURATION[0], -SATURATION[0], SATURATION[0]]));
+        assert_eq!(s[2], at(&sim0, 7)[2]);
+        // Out of range.
+        for c in [
+            SimConfig { slip: Some(SlipConfig { sensor: 9, after_pose: 1, angle_deg: 1.0 }), ..base.clone() },
+            SimConfig { slip: Some(SlipConfig { sensor: 1, after_pose: 4, angle_deg: 1.0 }), ..base.clone() },
+            SimConfig { dead: Some(FaultAt { sensor: 6, quantity: SimQuantity::Gyroscope }), ..base.clone() },
+            SimConfig { mag_units: MagUnits::NanoTesla, format: SimFormat::MotioncalRaw, ..base.clone() },
+            SimConfig { mag_alignment_deg: -1.0, ..base.clone() },
+        ] {
+            assert_eq!(c.validate().unwrap_err().kind, ErrorKind::BadConfig);
+        }
     }
 
     #[test]
