@@ -21,11 +21,13 @@
 //! - [`engine`]: ties the above into one incremental object fed with bytes.
 //! - [`report`]: the `rodcal.report/1` document and its CSV / C header exports.
 //! - [`sim`]: the virtual rod.
+//! - [`map`]: the field map (curl-free GP, reduced-rank), its `rodcal.map/1` document and change detection.
 
 pub mod analysis;
 pub mod decimal;
 pub mod diagnose;
 pub mod engine;
+pub mod map;
 pub mod sorted_map;
 pub mod error;
 pub mod motion;

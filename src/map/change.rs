@@ -1,0 +1,264 @@
+//! Change detection: whether new samples agree with a map.
+//!
+//! Each new value `y` at `x` is standardised by the map's predictive
+//! distribution of a measurement there, `z = (y − μ(x)) / sqrt(s(x)² + σ_n²)`
+//! (`s` the map's standard deviation, `σ_n` its noise; Rasmussen & Williams,
+//! "Gaussian Processes for Machine Learning", 2006, eq. 2.24, the predictive
+//! distribution of a noisy target). With an unchanged field `z ~ N(0, 1)`:
+//! the mean of `z²` is about 1 and a sample has some value beyond 3σ with
+//! probability `1 − 0.9973³ ≈ 0.8 %` (three values a sample).
+//!
+//! The samples with a value beyond 3σ are grouped into regions: the floor is
+//! cut into square cells of `link_m` and neighbouring occupied cells (8-way)
+//! form one region. A region of at least `min_region_samples` such samples,
+//! or a fraction beyond 3σ over `max_fraction`, is a change. Memory is
+//! `O(occupied cells)`, so any number of samples can be streamed through.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use serde::{Deserialize, Serialize};
+
+use super::fit::Map;
+use super::predict::Predictor;
+use super::Sample;
+use crate::error::{Error, ErrorKind, Result};
+
+/// Thresholds of the verdict.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ChangeConfig {
+    /// A value is an outlier beyond this many standard deviations.
+    pub sigma: f64,
+    /// Side of the cells that link outliers into regions, m (0: the map's length scale).
+    pub link_m: f64,
+    /// Outliers a region needs to count as a change.
+    pub min_region_samples: usize,
+    /// Fraction of samples with an outlier above which the field has changed
+    /// everywhere (about 6 times what an unchanged field gives).
+    pub max_fraction: f64,
+}
+
+impl Default for ChangeConfig {
+    fn default() -> Self {
+        ChangeConfig {
+            sigma: 3.0,
+            link_m: 0.0,
+            min_region_samples: 6,
+            max_fraction: 0.05,
+        }
+    }
+}
+
+/// A region where the field differs from the map.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Region {
+    /// Mean position of its outlying samples, m (world frame).
+    pub center_m: [f64; 3],
+    /// Corner of the bounding box of its outlying samples with the smallest coordinates, m.
+    pub min_m: [f64; 3],
+    /// Corner with the largest coordinates, m.
+    pub max_m: [f64; 3],
+    /// Number of its outlying samples.
+    pub samples: usize,
+    /// Largest `|z|` among them.
+    pub max_abs_z: f64,
+    /// Mean length of their residual vectors `y − μ`, µT.
+    pub mean_residual_ut: f64,
+}
+
+/// The verdict on a set of new samples.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ChangeReport {
+    /// Samples compared.
+    pub samples: usize,
+    /// Samples outside the map's domain, not compared.
+    pub outside_domain: usize,
+    /// Fraction of the compared samples with a value beyond `sigma` standard deviations.
+    pub beyond_3sigma_fraction: f64,
+    /// Mean of `z²` over every value (about 1 when nothing changed).
+    pub mean_z2: f64,
+    /// Whether the field has changed.
+    pub changed: bool,
+    /// The regions of change, largest first (only those of at least `min_region_samples`).
+    pub regions: Vec<Region>,
+}
+
+#[derive(Default, Clone)]
+struct Cell {
+    n: usize,
+    sum: [f64; 3],
+    lo: [f64; 3],
+    hi: [f64; 3],
+    max_z: f64,
+    resid: f64,
+}
+
+/// Streams samples against a map.
+pub struct Comparer<'a> {
+    predictor: Predictor<'a>,
+    noise: [f64; 3],
+    cfg: ChangeConfig,
+    link: f64,
+    n: usize,
+    outside: usize,
+    beyond: usize,
+    z2: f64,
+    cells: BTreeMap<(i64, i64), Cell>,
+}
+
+impl<'a> Comparer<'a> {
+    pub fn new(map: &'a Map, cfg: ChangeConfig) -> Result<Comparer<'a>> {
+        if !(cfg.sigma > 0.0) || !(cfg.link_m >= 0.0) || !(cfg.max_fraction >= 0.0) {
+            return Err(Error::new(
+                ErrorKind::BadConfig,
+                "change thresholds must be positive",
+            ));
+        }
+        let noise = match map.models.len() {
+            1 => [map.models[0].hyper.noise_ut; 3],
+            _ => [0, 1, 2].map(|k| map.models.get(k).map_or(1.0, |m| m.hyper.noise_ut)),
+        };
+        let link = if cfg.link_m > 0.0 {
+            cfg.link_m
+        } else {
+            map.models[0].hyper.length_scale_m
+        };
+        Ok(Comparer {
+            predictor: Predictor::new(map),
+            noise,
+            cfg,
+            link,
+            n: 0,
+            outside: 0,
+            beyond: 0,
+            z2: 0.0,
+            cells: BTreeMap::new(),
+        })
+    }
+
+    /// Compares one sample; returns its three standardised residuals (None
+    /// when it lies outside the map's domain).
+    pub fn add(&mut self, s: &Sample) -> Result<Option<[f64; 3]>> {
+        if !s.value_ut.iter().all(|v| v.is_finite()) {
+            return Err(Error::new(
+                ErrorKind::NotFinite,
+                "a sample's field is not finite",
+            ));
+        }
+        let p = match self.predictor.predict(&s.position_m) {
+            Ok(p) => p,
+            Err(e) if e.kind == ErrorKind::Degenerate => {
+                self.outside += 1;
+                return Ok(None);
+            }
+            Err(e) => return Err(e),
+        };
+        let mut z = [0.0; 3];
+        let mut r2 = 0.0;
+        for c in 0..3 {
+            let r = s.value_ut[c] - p.value_ut[c];
+            r2 += r * r;
+            z[c] = r / (p.sd_ut[c].powi(2) + self.noise[c].powi(2)).sqrt();
+            self.z2 += z[c] * z[c];
+        }
+        self.n += 1;
+        let max_z = z.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        if max_z > self.cfg.sigma {
+            self.beyond += 1;
+            let x = s.position_m;
+            let key = (
+                (x[0] / self.link).floor() as i64,
+                (x[1] / self.link).floor() as i64,
+            );
+            let c = self.cells.entry(key).or_insert_with(|| Cell {
+                lo: x,
+                hi: x,
+                ..Cell::default()
+            });
+            c.n += 1;
+            for d in 0..3 {
+                c.sum[d] += x[d];
+                c.lo[d] = c.lo[d].min(x[d]);
+                c.hi[d] = c.hi[d].max(x[d]);
+            }
+            c.max_z = c.max_z.max(max_z);
+            c.resid += r2.sqrt();
+        }
+        Ok(Some(z))
+    }
+
+    /// The verdict.
+    pub fn finish(self) -> ChangeReport {
+        let mut seen = BTreeSet::new();
+        let mut regions = Vec::new();
+        for &start in self.cells.keys() {
+            if !seen.insert(start) {
+                continue;
+            }
+            let mut stack = vec![start];
+            let mut acc = Cell {
+                lo: [f64::INFINITY; 3],
+                hi: [f64::NEG_INFINITY; 3],
+                ..Cell::default()
+            };
+            while let Some(k) = stack.pop() {
+                if let Some(c) = self.cells.get(&k) {
+                    acc.n += c.n;
+                    for d in 0..3 {
+                        acc.sum[d] += c.sum[d];
+                        acc.lo[d] = acc.lo[d].min(c.lo[d]);
+                        acc.hi[d] = acc.hi[d].max(c.hi[d]);
+                    }
+                    acc.max_z = acc.max_z.max(c.max_z);
+                    acc.resid += c.resid;
+                }
+                for dx in -1..=1 {
+                    for dy in -1..=1 {
+                        let nb = (k.0 + dx, k.1 + dy);
+                        if self.cells.contains_key(&nb) && seen.insert(nb) {
+                            stack.push(nb);
+                        }
+                    }
+                }
+            }
+            if acc.n >= self.cfg.min_region_samples {
+                let n = acc.n as f64;
+                regions.push(Region {
+                    center_m: acc.sum.map(|v| v / n),
+                    min_m: acc.lo,
+                    max_m: acc.hi,
+                    samples: acc.n,
+                    max_abs_z: acc.max_z,
+                    mean_residual_ut: acc.resid / n,
+                });
+            }
+        }
+        regions.sort_by(|a, b| {
+            b.samples
+                .cmp(&a.samples)
+                .then(b.max_abs_z.total_cmp(&a.max_abs_z))
+        });
+        let n = self.n.max(1) as f64;
+        let fraction = self.beyond as f64 / n;
+        ChangeReport {
+            samples: self.n,
+            outside_domain: self.outside,
+            beyond_3sigma_fraction: if self.n == 0 { 0.0 } else { fraction },
+            mean_z2: if self.n == 0 {
+                0.0
+            } else {
+                self.z2 / (3.0 * n)
+            },
+            changed: !regions.is_empty() || (self.n > 0 && fraction > self.cfg.max_fraction),
+            regions,
+        }
+    }
+}
+
+/// Compares samples held in memory with a map.
+pub fn compare(map: &Map, samples: &[Sample], cfg: ChangeConfig) -> Result<ChangeReport> {
+    let mut c = Comparer::new(map, cfg)?;
+    for s in samples {
+        c.add(s)?;
+    }
+    Ok(c.finish())
+}

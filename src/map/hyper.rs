@@ -1,0 +1,298 @@
+//! Hyperparameters by maximising the marginal likelihood, on an even
+//! subsample and a smaller basis, then one conditioning on every sample.
+//!
+//! Source: the reduced-rank marginal likelihood of Solin & Särkkä, Stat.
+//! Comput. 30, 2020, Sec. 4 (see [`super::fit`]), maximised over
+//! `(log σ_B, log l, log σ_n)` by the Nelder–Mead simplex (J. A. Nelder,
+//! R. Mead, "A simplex method for function minimization", The Computer
+//! Journal 7(4), 1965) with the standard coefficients (1, 2, ½, ½).
+//!
+//! The length scale is bounded below by `min_length_factor / ω_max` of the
+//! search basis: a shorter one describes detail the basis cannot represent,
+//! and the likelihood then keeps shrinking it (on real survey data it ran
+//! away to 0.1 m). The search uses an even subsample (every k-th sample):
+//! each evaluation is one Cholesky factorisation of the search basis' matrix,
+//! independent of the number of samples once the sums are accumulated.
+
+use serde::{Deserialize, Serialize};
+
+use super::accumulate::Accumulator;
+use super::basis::{Basis, Domain, DomainConfig};
+use super::fit::{fit_map, log_likelihood, FitConfig, Hyper, Map};
+use super::{MapKind, Sample};
+use crate::error::{Error, ErrorKind, Result};
+
+/// Settings of the hyperparameter search.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct HyperConfig {
+    /// Largest number of samples the search uses (an even subsample of them).
+    pub subsample: usize,
+    /// Basis size of the search (at most the map's).
+    pub search_basis: usize,
+    /// The length scale's lower bound is this over the search basis' `ω_max`.
+    pub min_length_factor: f64,
+    /// Most likelihood evaluations per model.
+    pub max_evaluations: usize,
+    /// The search stops when the simplex' log-likelihoods differ by less than this, nats.
+    pub tolerance: f64,
+}
+
+impl Default for HyperConfig {
+    fn default() -> Self {
+        HyperConfig {
+            subsample: 5000,
+            search_basis: 512,
+            min_length_factor: 3.0,
+            max_evaluations: 120,
+            tolerance: 1e-3,
+        }
+    }
+}
+
+/// What the search found, for each model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SearchReport {
+    /// The hyperparameters, one set per model.
+    pub hyper: Vec<Hyper>,
+    /// Samples the search used.
+    pub samples: usize,
+    /// Basis size of the search.
+    pub basis: usize,
+    /// The lower bound of the length scale, m.
+    pub min_length_m: f64,
+    /// Likelihood evaluations, summed over the models.
+    pub evaluations: usize,
+    /// Whether a length scale ended on its lower bound (the data may hold
+    /// finer detail than the basis resolves: a larger basis would help).
+    pub at_length_bound: bool,
+}
+
+/// Settings of a whole fit.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FitOptions {
+    /// Number of basis functions `m` of the map.
+    pub basis: usize,
+    pub domain: DomainConfig,
+    pub fit: FitConfig,
+    pub search: HyperConfig,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        FitOptions {
+            basis: 1024,
+            domain: DomainConfig::default(),
+            fit: FitConfig::default(),
+            search: HyperConfig::default(),
+        }
+    }
+}
+
+/// Every k-th sample, so that at most `n_max` remain (order kept).
+pub fn even_subsample<T: Clone>(all: &[T], n_max: usize) -> Vec<T> {
+    let step = all.len().div_ceil(n_max.max(1)).max(1);
+    all.iter().step_by(step).cloned().collect()
+}
+
+/// A start for the search: the spread of the values about their mean, a
+/// tenth of it as noise, an eighth of the box as length scale.
+fn start(samples: &[Sample], q: Option<usize>, domain: &Domain, l_min: f64) -> Hyper {
+    let comps: Vec<usize> = match q {
+        Some(q) => vec![q],
+        None => vec![0, 1, 2],
+    };
+    let mut var = 0.0;
+    for &c in &comps {
+        let n = samples.len() as f64;
+        let mean = samples.iter().map(|s| s.value_ut[c]).sum::<f64>() / n;
+        var += samples
+            .iter()
+            .map(|s| (s.value_ut[c] - mean).powi(2))
+            .sum::<f64>()
+            / n;
+    }
+    let sd = (var / comps.len() as f64).sqrt().max(0.01);
+    let span = domain.half_extent_m.iter().fold(0.0f64, |a, &b| a.max(b));
+    Hyper {
+        magnitude_ut: sd,
+        length_scale_m: (span / 4.0).max(1.5 * l_min),
+        noise_ut: (0.1 * sd).max(0.01),
+    }
+}
+
+/// Nelder–Mead minimisation of `f` from `x0` with initial steps `step`.
+fn nelder_mead(
+    f: &mut dyn FnMut(&[f64; 3]) -> f64,
+    x0: [f64; 3],
+    step: f64,
+    max_eval: usize,
+    tol: f64,
+) -> ([f64; 3], usize) {
+    let mut pts: Vec<([f64; 3], f64)> = Vec::with_capacity(4);
+    let mut evals = 0;
+    let mut eval = |x: [f64; 3], evals: &mut usize| {
+        *evals += 1;
+        (x, f(&x))
+    };
+    pts.push(eval(x0, &mut evals));
+    for d in 0..3 {
+        let mut x = x0;
+        x[d] += step;
+        pts.push(eval(x, &mut evals));
+    }
+    while evals < max_eval {
+        pts.sort_by(|a, b| a.1.total_cmp(&b.1));
+        if (pts[3].1 - pts[0].1).abs() < tol {
+            break;
+        }
+        let mut c = [0.0; 3];
+        for p in &pts[..3] {
+            for d in 0..3 {
+                c[d] += p.0[d] / 3.0;
+            }
+        }
+        let along = |t: f64| -> [f64; 3] { [0, 1, 2].map(|d| c[d] + t * (pts[3].0[d] - c[d])) };
+        let r = eval(along(-1.0), &mut evals);
+        if r.1 < pts[0].1 {
+            let e = eval(along(-2.0), &mut evals);
+            pts[3] = if e.1 < r.1 { e } else { r };
+        } else if r.1 < pts[2].1 {
+            pts[3] = r;
+        } else {
+            let k = if r.1 < pts[3].1 {
+                eval(along(-0.5), &mut evals)
+            } else {
+                eval(along(0.5), &mut evals)
+            };
+            if k.1 < pts[3].1.min(r.1) {
+                pts[3] = k;
+            } else {
+                let best = pts[0].0;
+                for p in pts.iter_mut().skip(1) {
+                    let x = [0, 1, 2].map(|d| best[d] + 0.5 * (p.0[d] - best[d]));
+                    *p = eval(x, &mut evals);
+                }
+            }
+        }
+    }
+    pts.sort_by(|a, b| a.1.total_cmp(&b.1));
+    (pts[0].0, evals)
+}
+
+/// The hyperparameters of every model of a map of `kind` on `domain`.
+pub fn search(
+    samples: &[Sample],
+    kind: MapKind,
+    domain: &Domain,
+    opt: &FitOptions,
+) -> Result<SearchReport> {
+    if samples.is_empty() {
+        return Err(Error::new(
+            ErrorKind::TooFewVectors,
+            "no samples to fit hyperparameters on",
+        ));
+    }
+    let sub = even_subsample(samples, opt.search.subsample);
+    let basis = Basis::new(*domain, opt.search.search_basis.min(opt.basis).max(1))?;
+    let l_min = opt.search.min_length_factor / basis.omega_max();
+    let span = domain.half_extent_m.iter().fold(0.0f64, |a, &b| a.max(b));
+    let l_max = (4.0 * span).max(2.0 * l_min);
+    let mut acc = Accumulator::new(basis.clone(), kind);
+    for s in &sub {
+        acc.add(s)?;
+    }
+    let normals = acc.normal_equations();
+    let mut hyper = Vec::new();
+    let mut evaluations = 0;
+    let mut at_bound = false;
+    for (k, ne) in normals.iter().enumerate() {
+        let q = if kind == MapKind::Vector {
+            None
+        } else {
+            Some(k)
+        };
+        let h0 = start(&sub, q, domain, l_min);
+        let to_hyper = |x: &[f64; 3]| Hyper {
+            magnitude_ut: x[0].exp().clamp(1e-4, 1e5),
+            length_scale_m: x[1].exp().clamp(l_min, l_max),
+            noise_ut: x[2].exp().clamp(1e-4, 1e4),
+        };
+        let mut objective = |x: &[f64; 3]| -> f64 {
+            let h = to_hyper(x);
+            // Outside the bounds: the bound's value plus a slope back in.
+            let out = (x[1] - h.length_scale_m.ln()).abs()
+                + (x[0] - h.magnitude_ut.ln()).abs()
+                + (x[2] - h.noise_ut.ln()).abs();
+            match log_likelihood(ne, &basis, kind, &h, &opt.fit) {
+                Ok(ll) => -ll + 1e3 * out,
+                Err(_) => f64::MAX / 4.0,
+            }
+        };
+        let x0 = [
+            h0.magnitude_ut.ln(),
+            h0.length_scale_m.ln(),
+            h0.noise_ut.ln(),
+        ];
+        let (x, ev) = nelder_mead(
+            &mut objective,
+            x0,
+            0.5,
+            opt.search.max_evaluations,
+            opt.search.tolerance,
+        );
+        evaluations += ev;
+        let h = to_hyper(&x);
+        at_bound |= h.length_scale_m <= l_min * 1.001;
+        hyper.push(h);
+    }
+    Ok(SearchReport {
+        hyper,
+        samples: sub.len(),
+        basis: basis.len(),
+        min_length_m: l_min,
+        evaluations,
+        at_length_bound: at_bound,
+    })
+}
+
+/// A map of samples held in memory: the hyperparameters (searched, or the
+/// `fixed` ones), then one pass over all samples.
+pub fn fit_samples(
+    samples: &[Sample],
+    kind: MapKind,
+    fixed: Option<&[Hyper]>,
+    opt: &FitOptions,
+) -> Result<(Map, Option<SearchReport>)> {
+    if samples.is_empty() {
+        return Err(Error::new(
+            ErrorKind::TooFewVectors,
+            "a map needs at least one sample",
+        ));
+    }
+    let domain = Domain::around(samples.iter().map(|s| &s.position_m), &opt.domain)?;
+    fit_on_domain(samples, kind, &domain, fixed, opt)
+}
+
+/// As [`fit_samples`], on a given domain (the page's survey area).
+pub fn fit_on_domain(
+    samples: &[Sample],
+    kind: MapKind,
+    domain: &Domain,
+    fixed: Option<&[Hyper]>,
+    opt: &FitOptions,
+) -> Result<(Map, Option<SearchReport>)> {
+    let (hyper, report) = match fixed {
+        Some(h) => (h.to_vec(), None),
+        None => {
+            let r = search(samples, kind, domain, opt)?;
+            (r.hyper.clone(), Some(r))
+        }
+    };
+    let basis = Basis::new(*domain, opt.basis)?;
+    let mut acc = Accumulator::new(basis.clone(), kind);
+    for s in samples {
+        acc.add(s)?;
+    }
+    let map = fit_map(kind, &basis, &acc.normal_equations(), &hyper, &opt.fit)?;
+    Ok((map, report))
+}

@@ -1,0 +1,90 @@
+//! The field map against the simulated building: the "done when"
+//! checks (accuracy against the exact GP; change detection).
+
+use rodcal::map::building::{random_points, Building, Survey};
+use rodcal::map::change::{compare, ChangeConfig};
+use rodcal::map::exact::ExactGp;
+use rodcal::map::hyper::{fit_samples, FitOptions};
+use rodcal::map::{heading_free, MapKind, Sample};
+
+fn survey(b: &Building, seed: u64, offset: [f64; 2]) -> Vec<Sample> {
+    let s = Survey {
+        spacing_m: 0.5,
+        offset_m: offset,
+        heights_m: vec![0.2, 0.6, 1.0, 1.4],
+        noise_ut: 0.1,
+        seed,
+        ..Survey::default()
+    };
+    s.run(b)
+        .expect("survey")
+        .into_iter()
+        .map(|t| t.sample)
+        .collect()
+}
+
+fn rmse(a: &[f64], b: &[f64]) -> f64 {
+    (a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>() / a.len() as f64).sqrt()
+}
+
+#[test]
+fn held_out_rmse_of_the_total_field_is_within_10_percent_of_the_exact_gp() {
+    let b = Building::random(11, 5.0, 4.0).expect("building");
+    let train = survey(&b, 1, [0.0, 0.0]);
+    let opt = FitOptions::default();
+    let (map, search) = fit_samples(&train, MapKind::Vector, None, &opt).expect("fit");
+    let search = search.expect("searched");
+    let hyper = map.models[0].hyper;
+    let exact = ExactGp::fit(&train, &hyper, &map.config).expect("exact");
+    let pts = random_points(&b, (0.2, 1.4), 300, 5);
+    let truth: Vec<f64> = pts.iter().map(|x| heading_free(b.field(x))[0]).collect();
+    let rr: Vec<f64> = pts
+        .iter()
+        .map(|x| map.predict(x).expect("predict").total_ut)
+        .collect();
+    let ex: Vec<f64> = pts.iter().map(|x| heading_free(exact.mean(x))[0]).collect();
+    let (e_rr, e_ex) = (rmse(&rr, &truth), rmse(&ex, &truth));
+    eprintln!(
+        "hyper {hyper:?} search {search:?}: |B| RMSE reduced-rank {e_rr:.4} µT, exact {e_ex:.4} µT"
+    );
+    assert!(
+        e_rr <= 1.1 * e_ex,
+        "reduced-rank {e_rr} µT against exact {e_ex} µT"
+    );
+    // And the map is a map: far better than the mean field.
+    let mean = truth.iter().sum::<f64>() / truth.len() as f64;
+    assert!(e_rr < 0.2 * rmse(&vec![mean; truth.len()], &truth));
+}
+
+#[test]
+fn change_detection_flags_a_moved_dipole_and_not_a_fresh_survey() {
+    let b = Building::random(11, 5.0, 4.0).expect("building");
+    let train = survey(&b, 1, [0.0, 0.0]);
+    let (map, _) = fit_samples(&train, MapKind::Vector, None, &FitOptions::default()).expect("fit");
+    let fresh = survey(&b, 2, [0.25, 0.25]);
+    let same = compare(&map, &fresh, ChangeConfig::default()).expect("compare");
+    eprintln!("unchanged: {same:?}");
+    assert!(
+        !same.changed,
+        "a fresh survey of the unchanged building was flagged: {same:?}"
+    );
+    assert!(same.mean_z2 < 2.0);
+    let k = b.strongest_floor_dipole().expect("a floor dipole");
+    let moved = b.with_moved_dipole(k, [1.0, 0.0, 0.0]).expect("moved");
+    let after = survey(&moved, 3, [0.25, 0.25]);
+    let diff = compare(&map, &after, ChangeConfig::default()).expect("compare");
+    eprintln!(
+        "moved dipole {k} at {:?}: {diff:?}",
+        b.dipoles[k].position_m
+    );
+    assert!(diff.changed, "the moved dipole was not flagged: {diff:?}");
+    // The largest region lies around the dipole's old or new place.
+    let r = &diff.regions[0];
+    let p = b.dipoles[k].position_m;
+    let near = |x: f64, y: f64| (r.center_m[0] - x).hypot(r.center_m[1] - y) < 1.5;
+    assert!(
+        near(p[0], p[1]) || near(p[0] + 1.0, p[1]),
+        "region at {:?}, dipole at {p:?}",
+        r.center_m
+    );
+}
