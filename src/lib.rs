@@ -11,8 +11,7 @@
 //! `rodcal` binary owns files and exit codes.
 //!
 //! Modules, in the order data flows through them:
-//! - [`protocol`]: incremental parser of the rod line protocol and the other accepted formats
-//!   (with [`decimal`], its correctly rounded number parser for what the fast path does not take).
+//! - [`protocol`]: incremental parser of the rod line protocol and the other accepted formats.
 //! - [`pose`]: stillness detection and pose averaging.
 //! - [`motion`]: what the motion between poses contributes (thinned samples, gyroscope pairs).
 //! - [`solve`]: one algorithm per file (eq. 7, Wahba/Kabsch, polar decomposition, ellipsoid fits).
@@ -24,7 +23,6 @@
 //! - [`map`]: the field map (curl-free GP, reduced-rank), its `rodcal.map/1` document and change detection.
 
 pub mod analysis;
-pub mod decimal;
 pub mod diagnose;
 pub mod engine;
 pub mod map;

@@ -42,12 +42,8 @@ pub const DEFAULT_FIELD_UT: [f64; 3] = [1.5, 20.0, -44.5];
 pub const PIVOT_WORLD_M: [f64; 3] = [0.0, 0.0, 1.0];
 /// The longest rod, m.
 pub const MAX_ROD_LENGTH_M: f64 = 1.97;
-/// MotionCal raw accelerometer scale: LSB per g ([`STANDARD_GRAVITY`]).
-pub const MOTIONCAL_ACC_LSB_PER_G: f64 = 8192.0;
-/// MotionCal raw gyroscope scale: LSB per deg/s.
-pub const MOTIONCAL_GYRO_LSB_PER_DPS: f64 = 16.0;
-/// MotionCal raw magnetometer scale: LSB per µT.
-pub const MOTIONCAL_MAG_LSB_PER_UT: f64 = 10.0;
+/// The MotionCal `Raw:` scales the simulator writes with: the parser's own.
+pub use crate::protocol::{MOTIONCAL_ACC_LSB_PER_G, MOTIONCAL_GYRO_LSB_PER_DPS, MOTIONCAL_MAG_LSB_PER_UT};
 /// Sweep: rate of the turn about the vertical (azimuth of the rod axis), deg/s.
 pub const SWEEP_AZIMUTH_RATE_DPS: f64 = 10.0;
 /// Sweep: rate of the turn of the rod about its own axis, deg/s.

@@ -2,7 +2,7 @@
 //! panics, its line buffer stays bounded, and the split changes nothing
 //! (the records and counters equal those of the whole input fed at once).
 //! Every field is also read by the parser's own number reader
-//! (`rodcal::decimal::parse`), which must agree with `str::parse::<f64>`
+//! (`rodcal::protocol::decimal_parse`), which must agree with `str::parse::<f64>`
 //! bit for bit.
 #![no_main]
 
@@ -60,6 +60,6 @@ fuzz_target!(|data: &[u8]| {
 
     for field in bytes.split(|&b| matches!(b, b',' | b'\n' | b'\t' | b' ')) {
         let want = std::str::from_utf8(field).ok().and_then(|s| s.parse::<f64>().ok()).map(f64::to_bits);
-        assert_eq!(rodcal::decimal::parse(field).map(f64::to_bits), want, "decimal::parse and str::parse disagree on {field:?}");
+        assert_eq!(rodcal::protocol::decimal_parse(field).map(f64::to_bits), want, "decimal::parse and str::parse disagree on {field:?}");
     }
 });
