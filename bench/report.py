@@ -47,6 +47,63 @@ def fmt_rate(r):
     return f"{r / MB:.1f} MB/s" if r >= MB else f"{r / KB:.1f} kB/s"
 
 
+def page_cost_rows(pc, row):
+    """7. The live page's cost while the rod streams (bench/page-cost.mjs, issue 15)."""
+    runs = {r["label"]: r for r in pc["runs"]}
+    pct = lambda x: f"{x * 100:.1f} %"
+    for label, limit in (("rod 1x", 0.15), ("rod 20x", 0.50)):
+        r = runs.get(label)
+        if not r:
+            continue
+        row(
+            "7",
+            f"page cost, {label}: main thread busy (CDP TaskDuration over {r['window_s']:.0f} s; script {pct(r['script_share'])}, "
+            f"layout {pct(r['layout_share'])}, style {pct(r['style_share'])}; {r['paints_per_s']:.0f} canvas paints/s, "
+            f"{r['mutations_per_s']['live']:.0f} DOM changes/s in the live panel, {r['mutations_per_s']['other']:.0f} elsewhere)",
+            pct(r["busy_share"]),
+            "one core",
+            f"{r['busy_share']:.3f}",
+            f"≤ {limit * 100:.0f} %",
+            r["busy_share"] <= limit,
+        )
+        row(
+            "7",
+            f"page cost, {label}: bytes read / bytes the port sent ({r['lost_bytes']} B lost to a full port buffer); "
+            f"the live view's largest lag {r['max_lag_s']:.2f} s",
+            f"{r['read_bytes_per_s'] / KB:.1f} kB/s",
+            f"{r['sent_bytes_per_s'] / KB:.1f} kB/s",
+            f"{r['read_share']:.4f}",
+            "≥ 0.95",
+            r["read_share"] >= 0.95,
+        )
+        if r.get("longest_task_ms") is not None or r.get("report_refresh_max_ms") is not None:
+            row(
+                "7",
+                f"page cost, {label}: longest main-thread task (Long Tasks API; {r['long_tasks']} tasks over 50 ms); "
+                f"report refresh ({r['report_refreshes']}, {r['poses']} poses) median {r['report_refresh_median_ms'] or 0:.1f} ms",
+                f"{r['longest_task_ms'] or 0:.0f} ms",
+                f"refresh max {r['report_refresh_max_ms'] or 0:.1f} ms",
+                "—",
+                "—",
+                None,
+            )
+    h = runs.get("rod 1x hidden")
+    if h:
+        drawn = h["frame_callbacks"] + h["paints"] + h["mutations"]["live"] + h["mutations"]["other"]
+        row(
+            "7",
+            f"page cost, hidden page at 1× for {h['window_s']:.0f} s: frame callbacks + canvas paints + DOM changes "
+            f"(reading {pct(h['read_share'])} of the port; busy {pct(h['busy_share'])}; on return {h['after_return']['paints']} paints, "
+            f"lag {h['after_return']['lag_s']:.2f} s)",
+            f"{h['frame_callbacks']} + {h['paints']} + {h['mutations']['live'] + h['mutations']['other']}",
+            "0",
+            "—",
+            "= 0",
+            drawn == 0 and h["read_share"] >= 0.95 and h["after_return"]["paints"] > 0,
+        )
+    return pc
+
+
 def main(work, out_json, out_md):
     acc = load(work, "accuracy.json")
     acc_sp = load(work, "accuracy_scipy.json")
@@ -260,6 +317,8 @@ def main(work, out_json, out_md):
             s["stats"]["lines"] == s["lines_sent"] and s["stats"]["bytes"] == s["bytes_sent"],
         )
 
+    page_cost = page_cost_rows(load(work, "page_cost.json"), row)
+
     targets = [r for r in rows if r["pass"] is not None]
     passed = sum(1 for r in targets if r["pass"])
     failed = [r for r in targets if not r["pass"]]
@@ -288,6 +347,7 @@ def main(work, out_json, out_md):
             "browser": br,
             "wasm_size": size,
             "browser_opt_level_3": br_o3,
+            "page_cost": page_cost,
         },
     }
     with open(out_json, "w") as f:

@@ -177,6 +177,12 @@ else
   rm -f "$WORK/browser_o3.json"
 fi
 
+page_cost() { # issue 15: the live page's main-thread cost while the fake port streams
+  step "7. page cost: the live page in headless Chromium, the fake port at 1× and 20× the rod's rate, and hidden"
+  node bench/page-cost.mjs "$WORK/page_cost.json" || die "page cost measurements failed"
+}
+page_cost
+
 step "writing bench/results.json and bench/RESULTS.md"
 "$PY" bench/report.py "$WORK" bench/results.json bench/RESULTS.md || die "report failed"
 step "done in $((SECONDS - start)) s"

@@ -27,7 +27,8 @@
 //   cancelChooser()       the next requestPort() rejects with NotFoundError, as when the user cancels
 //   grant()               the port is already permitted, so getPorts() lists it
 //   written()             what the page wrote to the port, as text
-//   counters: opened, closed, requested, baudRate, bufferSize, isOpen, readerLocked, pushedBytes
+//   counters: opened, closed, requested, baudRate, bufferSize, isOpen, readerLocked, pushedBytes,
+//             queued (bytes pushed and not yet read by the page)
 (() => {
   if (Object.prototype.hasOwnProperty.call(window, '__fakeSerial')) return;
 
@@ -311,6 +312,10 @@
     },
     get readerLocked() {
       return Boolean(readable && readable.locked);
+    },
+    get queued() {
+      // A byte stream's desiredSize is its high-water mark (0) less the bytes queued.
+      return readController ? Math.max(0, -(readController.desiredSize ?? 0)) : 0;
     },
   };
   for (const key of Object.keys(counters)) {

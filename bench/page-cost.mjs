@@ -1,0 +1,357 @@
+#!/usr/bin/env node
+// The "page cost" section of `make bench` (issue 15): what the live page
+// costs while the rod streams, measured as a user would run it: the built
+// page (dist/) in headless Chromium, the fake Web Serial port of
+// tests/e2e/fake-serial.js connected through the page's own Connect button,
+// and a clock outside the page's main thread (a worker) handing the port the
+// demo rod's bytes at the rod's real rate (1×) or faster.
+//
+//   node bench/page-cost.mjs OUT.json
+//   PAGE_COST_WINDOW_S=10 node bench/page-cost.mjs OUT.json    (a shorter window, to try things)
+//
+// For each run:
+//   busy       the main thread's busy share of one core: the difference of
+//              Chromium's Performance domain metric TaskDuration (seconds of
+//              main-thread tasks) over the window, divided by the window's
+//              length (the metric's own Timestamp); with its Script, Layout
+//              and RecalcStyle parts and the layout / style counts a second
+//   bytes      sent by the clock against read by the page (what left the
+//              port's queue), and lost (what arrived while the port's buffer,
+//              the bufferSize the page opened it with, was full: a real port
+//              drops those too)
+//   frames     animation-frame callbacks the page ran a second, canvas paints
+//              (clearRect calls: every redraw of the plot or the sphere starts
+//              with one) and DOM mutations a second, inside the live panel
+//              (#live) and outside it (a MutationObserver, on only for a
+//              census of a few seconds after the window, so it does not
+//              weigh on the busy share)
+//   lag        how far the live view's byte counter trails what the page has
+//              read, sampled once a second, in seconds of stream
+//   report     the longest main-thread task (Long Tasks API) of the window,
+//              and after the stream stops (when the exact report is drawn),
+//              with the page's own performance.measure('rodcal-report')
+//              entries: how long each report refresh took
+// The hidden run streams at 1×, hides the page, counts what the page still
+// does, and shows it again. Headless Chromium keeps every page visible (a
+// second tab in front, a minimised window: still "visible"), so hiding is
+// emulated the way the page sees it: document.visibilityState and
+// document.hidden say "hidden" and a visibilitychange event fires. The
+// browser then goes on offering animation frames, so any frame the page
+// still asks for, any canvas paint and any DOM change is the page's own doing.
+
+import fs from 'node:fs';
+import path from 'node:path';
+import { fileURLToPath } from 'node:url';
+import { chromium } from 'playwright-core';
+import { CHROMIUM, CHROMIUM_ARGS, FAKE_SERIAL, serveDist } from '../tests/e2e/harness.mjs';
+
+const ROOT = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '..');
+const OUT = path.resolve(process.argv[2] ?? path.join(ROOT, 'bench', 'work', 'page_cost.json'));
+const WINDOW_S = Number(process.env.PAGE_COST_WINDOW_S || 30);
+/** Streaming before the window opens: the page's start, the first poses. */
+const WARM_S = 5;
+/** The census of DOM mutations, after the window. */
+const CENSUS_S = 5;
+/** After the stream stops: the views catch up, the exact report is drawn. */
+const SETTLE_S = 4;
+/** The clock's tick: a real port hands the page what arrived every few ms. */
+const TICK_MS = 10;
+/** A tick that reaches the page this much later than sent found the main thread busy. */
+const LATE_MS = 3 * TICK_MS;
+const log = (...a) => console.error('bench/page-cost:', ...a);
+const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+
+/** Counters the page itself cannot see: installed before the page's scripts. */
+const PROBE = `(() => {
+  const pc = (window.__pageCost = { raf: 0, paints: 0, longest_ms: 0, longtasks: [], mutations: { live: 0, other: 0 } });
+  const raf = window.requestAnimationFrame.bind(window);
+  window.requestAnimationFrame = (cb) => raf((t) => { pc.raf++; cb(t); });
+  const clear = CanvasRenderingContext2D.prototype.clearRect;
+  CanvasRenderingContext2D.prototype.clearRect = function (...a) { pc.paints++; return clear.apply(this, a); };
+  try {
+    new PerformanceObserver((list) => {
+      for (const e of list.getEntries()) { pc.longtasks.push({ at_ms: e.startTime, ms: e.duration }); if (e.duration > pc.longest_ms) pc.longest_ms = e.duration; }
+    }).observe({ type: 'longtask', buffered: true });
+  } catch { /* no Long Tasks API */ }
+  let hidden = false;
+  Object.defineProperty(document, 'visibilityState', { get: () => (hidden ? 'hidden' : 'visible'), configurable: true });
+  Object.defineProperty(document, 'hidden', { get: () => hidden, configurable: true });
+  pc.hide = (h) => { hidden = h; document.dispatchEvent(new Event('visibilitychange')); };
+  pc.census = (on) => {
+    if (!on) { pc.observer?.disconnect(); pc.observer = null; return; }
+    pc.mutations = { live: 0, other: 0, other_targets: {} };
+    pc.observer = new MutationObserver((records) => {
+      for (const r of records) {
+        const n = r.target.nodeType === 1 ? r.target : r.target.parentElement;
+        if (n?.closest('#live')) pc.mutations.live++;
+        else {
+          pc.mutations.other++;
+          const key = n ? (n.id ? '#' + n.id : n.tagName.toLowerCase() + (n.className ? '.' + String(n.className).split(' ')[0] : '')) : '?';
+          pc.mutations.other_targets[key] = (pc.mutations.other_targets[key] ?? 0) + 1;
+        }
+      }
+    });
+    pc.observer.observe(document.documentElement, { subtree: true, childList: true, characterData: true, attributes: true });
+  };
+})();`;
+
+/** The clock, in a worker: bytes due at `rate` B/s, posted every TICK_MS. */
+const CLOCK = `
+let bytes = null, rate = 0, off = 0, start = 0, timer = 0;
+const tick = () => {
+  const due = Math.min(bytes.length, Math.floor((rate * (performance.now() - start)) / 1000));
+  if (due > off) { const c = bytes.slice(off, due); off = due; postMessage({ c, at: performance.timeOrigin + performance.now() }, [c.buffer]); }
+  if (off >= bytes.length) { postMessage('end'); return; }
+  timer = setTimeout(tick, ${TICK_MS});
+};
+onmessage = (e) => {
+  if (e.data === 'stop') { clearTimeout(timer); postMessage('stopped'); return; }
+  ({ bytes, rate } = e.data); off = 0; start = performance.now(); tick();
+};`;
+
+async function metrics(cdp) {
+  const { metrics } = await cdp.send('Performance.getMetrics');
+  return Object.fromEntries(metrics.map((m) => [m.name, m.value]));
+}
+
+function busy(m0, m1) {
+  const dt = m1.Timestamp - m0.Timestamp;
+  const d = (k) => (m1[k] ?? 0) - (m0[k] ?? 0);
+  return {
+    window_s: dt,
+    busy_share: d('TaskDuration') / dt,
+    script_share: d('ScriptDuration') / dt,
+    layout_share: d('LayoutDuration') / dt,
+    style_share: d('RecalcStyleDuration') / dt,
+    layouts_per_s: d('LayoutCount') / dt,
+    style_recalcs_per_s: d('RecalcStyleCount') / dt,
+  };
+}
+
+/** What the page and the port have done so far (in the page). */
+const snapshot = (page) =>
+  page.evaluate(() => {
+    const c = window.__clock;
+    const pc = window.__pageCost;
+    const f = window.__fakeSerial;
+    const shown = Number(document.querySelector('[data-testid="bytes"]')?.dataset.bytes ?? 0);
+    return {
+      t_ms: performance.now(),
+      sent: c.sent,
+      lost: c.lost,
+      read: f.pushedBytes - f.queued,
+      shown,
+      raf: pc.raf,
+      paints: pc.paints,
+      visibility: document.visibilityState,
+    };
+  });
+
+/**
+ * One run: a fresh page, connected to the fake port, fed by the clock at
+ * `speed` times the rod's rate. `hidden`: hide the page for the window.
+ */
+async function run(browser, url, { speed, hidden = false, label }) {
+  const context = await browser.newContext({ bypassCSP: true, viewport: { width: 1280, height: 900 } });
+  await context.addInitScript({ path: FAKE_SERIAL });
+  await context.addInitScript({ content: PROBE });
+  const page = await context.newPage();
+  page.on('pageerror', (e) => log(`${label}: page error:`, String(e)));
+  await page.goto(url);
+  await page.locator('html[data-ready="1"]').waitFor({ state: 'attached', timeout: 30_000 });
+
+  // The demo rod's stream, long enough for the whole run, made by a second
+  // instance of the engine's module (its own wasm memory, freed after).
+  const streamS = WARM_S + WINDOW_S + CENSUS_S + 5;
+  const gen = await page.evaluate(
+    async ({ speed, streamS, clock, LATE_MS }) => {
+      const m = await import('/pkg/rodcal.js');
+      await m.default();
+      const probe = new m.Simulator({ seed: 21, poses: 13 });
+      const perPoseMs = probe.durationMs() / 13;
+      probe.free();
+      const poses = Math.ceil((speed * streamS * 1000) / perPoseMs) + 2;
+      const sim = new m.Simulator({ seed: 21, poses });
+      const durationMs = sim.durationMs();
+      const parts = [];
+      let total = 0;
+      while (!sim.done()) {
+        const p = sim.next(60_000);
+        parts.push(p);
+        total += p.byteLength;
+      }
+      sim.free();
+      const all = new Uint8Array(total);
+      let o = 0;
+      for (const p of parts) {
+        all.set(p, o);
+        o += p.byteLength;
+      }
+      const rodRate = total / (durationMs / 1000);
+      const worker = new Worker(URL.createObjectURL(new Blob([clock], { type: 'text/javascript' })));
+      const c = (window.__clock = { worker, sent: 0, lost: 0, pending: 0, ended: false, rate: rodRate * speed, bytes: all });
+      worker.onmessage = (e) => {
+        if (typeof e.data === 'string') {
+          if (e.data === 'end') c.ended = true;
+          return;
+        }
+        // The port's buffer (the bufferSize the page opened it with) holds
+        // what the page has not read. A message that comes late was sent
+        // while the main thread was busy, when the page could not read: the
+        // bytes of a run of late messages pile up in the buffer, and what
+        // does not fit is lost, as on a real port.
+        const { c: bytes, at } = e.data;
+        const f = window.__fakeSerial;
+        const late = performance.timeOrigin + performance.now() - at > LATE_MS;
+        if (!late) c.pending = 0;
+        const room = Math.max(0, f.bufferSize - f.queued - c.pending);
+        const n = Math.min(room, bytes.length);
+        if (n > 0) f.push(n === bytes.length ? bytes : bytes.subarray(0, n));
+        if (late) c.pending += n;
+        c.sent += bytes.length;
+        c.lost += bytes.length - n;
+      };
+      return { bytes: total, duration_ms: durationMs, poses, rod_bytes_per_s: rodRate };
+    },
+    { speed, streamS, clock: CLOCK, LATE_MS },
+  );
+
+  await page.getByRole('button', { name: 'Connect', exact: true }).click();
+  await page.waitForFunction(() => window.__fakeSerial.isOpen && window.__fakeSerial.readerLocked, null, { timeout: 10_000 });
+  const cdp = await context.newCDPSession(page);
+  await cdp.send('Performance.enable', { timeDomain: 'timeTicks' });
+  await page.evaluate(() => {
+    const c = window.__clock;
+    c.worker.postMessage({ bytes: c.bytes, rate: c.rate }, [c.bytes.buffer]);
+    c.bytes = null;
+  });
+  await sleep(WARM_S * 1000);
+
+  if (hidden) {
+    await page.evaluate(() => window.__pageCost.hide(true));
+    await sleep(1000);
+    await page.evaluate(() => window.__pageCost.census(true));
+  }
+  const s0 = await snapshot(page);
+  const m0 = await metrics(cdp);
+  let maxLag = 0;
+  for (let i = 0; i < WINDOW_S; i++) {
+    await sleep(1000);
+    if (!hidden) {
+      const s = await snapshot(page);
+      maxLag = Math.max(maxLag, (s.read - s.shown) / (gen.rod_bytes_per_s * speed));
+    }
+  }
+  const m1 = await metrics(cdp);
+  const s1 = await snapshot(page);
+  const dt = (s1.t_ms - s0.t_ms) / 1000;
+  const out = {
+    label,
+    speed,
+    hidden,
+    stream: gen,
+    visibility: s1.visibility,
+    ...busy(m0, m1),
+    sent_bytes: s1.sent - s0.sent,
+    read_bytes: s1.read - s0.read,
+    lost_bytes: s1.lost - s0.lost,
+    read_share: (s1.read - s0.read) / Math.max(1, s1.sent - s0.sent),
+    sent_bytes_per_s: (s1.sent - s0.sent) / dt,
+    read_bytes_per_s: (s1.read - s0.read) / dt,
+    frame_callbacks_per_s: (s1.raf - s0.raf) / dt,
+    paints_per_s: (s1.paints - s0.paints) / dt,
+    frame_callbacks: s1.raf - s0.raf,
+    paints: s1.paints - s0.paints,
+    max_lag_s: hidden ? null : maxLag,
+  };
+  if (hidden) {
+    const census = await page.evaluate(() => {
+      const pc = window.__pageCost;
+      pc.census(false);
+      return pc.mutations;
+    });
+    out.mutations = { live: census.live, other: census.other };
+    out.mutations_outside_live = census.other_targets;
+    // Shown again: the page draws the state it has now, once.
+    await page.evaluate(() => window.__pageCost.hide(false));
+    await sleep(1000);
+    const s2 = await snapshot(page);
+    out.after_return = {
+      visibility: s2.visibility,
+      paints: s2.paints - s1.paints,
+      frame_callbacks: s2.raf - s1.raf,
+      lag_s: (s2.read - s2.shown) / (gen.rod_bytes_per_s * speed),
+    };
+  } else {
+    // The census of DOM mutations, inside and outside the live panel.
+    await page.evaluate(() => window.__pageCost.census(true));
+    await sleep(CENSUS_S * 1000);
+    const census = await page.evaluate(() => {
+      const pc = window.__pageCost;
+      pc.census(false);
+      return pc.mutations;
+    });
+    out.mutations_per_s = { live: census.live / CENSUS_S, other: census.other / CENSUS_S };
+    out.mutations_outside_live = census.other_targets;
+    // The stream stops: the views catch up and the exact report is drawn.
+    const stopAt = await page.evaluate(() => {
+      window.__clock.worker.postMessage('stop');
+      return performance.now();
+    });
+    await sleep(SETTLE_S * 1000);
+    const tail = await page.evaluate((stopAt) => {
+      const pc = window.__pageCost;
+      const reports = performance.getEntriesByName('rodcal-report').map((e) => e.duration);
+      const after = pc.longtasks.filter((t) => t.at_ms >= stopAt).map((t) => t.ms);
+      return {
+        longest_task_ms: pc.longest_ms || null,
+        longest_task_after_stop_ms: after.length ? Math.max(...after) : null,
+        long_tasks: pc.longtasks.length,
+        report_refreshes: reports.length,
+        report_refresh_max_ms: reports.length ? Math.max(...reports) : null,
+        report_refresh_median_ms: reports.length ? [...reports].sort((a, b) => a - b)[reports.length >> 1] : null,
+        poses: Number(document.querySelector('[data-testid="pose-count"]')?.textContent ?? 0),
+      };
+    }, stopAt);
+    Object.assign(out, tail);
+  }
+  await context.close();
+  return out;
+}
+
+const fmtPct = (x) => `${(x * 100).toFixed(1)} %`;
+
+const server = await serveDist();
+const results = { chromium: null, window_s: WINDOW_S, loadavg_start: fs.readFileSync('/proc/loadavg', 'utf8').trim(), runs: [] };
+let browser;
+try {
+  browser = await chromium.launch({ executablePath: CHROMIUM, headless: true, args: CHROMIUM_ARGS });
+  results.chromium = browser.version();
+  const only = (process.env.PAGE_COST_ONLY ?? '').split(',').filter(Boolean);
+  for (const r of [
+    { label: 'rod 1x', speed: 1 },
+    { label: 'rod 20x', speed: 20 },
+    { label: 'rod 1x hidden', speed: 1, hidden: true },
+  ]) {
+    if (only.length && !only.includes(r.label.replace(/ /g, '-'))) continue;
+    log(`${r.label}: streaming for ${WARM_S + WINDOW_S} s`);
+    const o = await run(browser, server.url, r);
+    results.runs.push(o);
+    log(
+      `${r.label}: main thread busy ${fmtPct(o.busy_share)} (script ${fmtPct(o.script_share)}, layout ${fmtPct(o.layout_share)}, style ${fmtPct(o.style_share)}); ` +
+        `read ${(o.read_bytes_per_s / 1e3).toFixed(1)} of ${(o.sent_bytes_per_s / 1e3).toFixed(1)} kB/s (${fmtPct(o.read_share)}); ` +
+        `${o.frame_callbacks_per_s.toFixed(1)} frame callbacks/s, ${o.paints_per_s.toFixed(1)} canvas paints/s` +
+        (o.mutations_per_s ? `, DOM mutations/s ${o.mutations_per_s.live.toFixed(0)} live, ${o.mutations_per_s.other.toFixed(0)} elsewhere` : '') +
+        (o.max_lag_s !== null ? `; lag ≤ ${o.max_lag_s.toFixed(2)} s` : '') +
+        (o.longest_task_ms !== undefined ? `; longest task ${o.longest_task_ms?.toFixed(0) ?? '< 50'} ms, report refresh max ${o.report_refresh_max_ms?.toFixed(1) ?? '?'} ms` : '') +
+        (o.after_return ? `; ${o.visibility}: ${o.frame_callbacks} frame callbacks, ${o.paints} paints, ${o.mutations.live + o.mutations.other} DOM mutations; back: ${o.after_return.paints} paints, lag ${o.after_return.lag_s.toFixed(2)} s` : ''),
+    );
+  }
+} finally {
+  await browser?.close();
+  await server.close();
+}
+results.loadavg_end = fs.readFileSync('/proc/loadavg', 'utf8').trim();
+fs.mkdirSync(path.dirname(OUT), { recursive: true });
+fs.writeFileSync(OUT, JSON.stringify(results, null, 2) + '\n');
+log(`wrote ${path.relative(process.cwd(), OUT)} (load average ${results.loadavg_start} -> ${results.loadavg_end})`);
