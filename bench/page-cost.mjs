@@ -234,6 +234,12 @@ async function run(browser, url, { speed, hidden = false, label }) {
   }
   const s0 = await snapshot(page);
   const m0 = await metrics(cdp);
+  // Long tasks count from here (the page's start and the stream's making are before).
+  await page.evaluate(() => {
+    const pc = window.__pageCost;
+    pc.longtasks = [];
+    pc.longest_ms = 0;
+  });
   let maxLag = 0;
   for (let i = 0; i < WINDOW_S; i++) {
     await sleep(1000);
@@ -244,6 +250,7 @@ async function run(browser, url, { speed, hidden = false, label }) {
   }
   const m1 = await metrics(cdp);
   const s1 = await snapshot(page);
+  if (process.env.PAGE_COST_TRACE === '1' && !hidden) await traceSummary(browser, page, label);
   const dt = (s1.t_ms - s0.t_ms) / 1000;
   const out = {
     label,
@@ -317,6 +324,29 @@ async function run(browser, url, { speed, hidden = false, label }) {
   }
   await context.close();
   return out;
+}
+
+/**
+ * PAGE_COST_TRACE=1: a 5 s trace of the renderer's main thread after the
+ * window, summed by event name (inclusive times), printed: where the busy
+ * share goes.
+ */
+async function traceSummary(browser, page, label) {
+  await browser.startTracing(page, { categories: ['devtools.timeline', 'disabled-by-default-devtools.timeline', 'blink', 'cc', 'toplevel'] });
+  await sleep(5000);
+  const trace = JSON.parse((await browser.stopTracing()).toString('utf8'));
+  const events = trace.traceEvents ?? trace;
+  const main = new Set(events.filter((e) => e.ph === 'M' && e.name === 'thread_name' && e.args?.name === 'CrRendererMain').map((e) => `${e.pid}:${e.tid}`));
+  const by = new Map();
+  for (const e of events) {
+    if (e.ph !== 'X' || !main.has(`${e.pid}:${e.tid}`)) continue;
+    const o = by.get(e.name) ?? { ms: 0, n: 0 };
+    o.ms += (e.dur ?? 0) / 1000;
+    o.n++;
+    by.set(e.name, o);
+  }
+  const top = [...by.entries()].sort((a, b) => b[1].ms - a[1].ms).slice(0, 25);
+  log(`${label}: trace of 5 s, main thread, inclusive ms (count):\n` + top.map(([k, v]) => `  ${v.ms.toFixed(1).padStart(8)} ms ${String(v.n).padStart(6)}  ${k}`).join('\n'));
 }
 
 const fmtPct = (x) => `${(x * 100).toFixed(1)} %`;

@@ -29,7 +29,8 @@
 // and render.js (results).
 
 import init, * as rodcal from './pkg/rodcal.js';
-import { $, el, setText, fmt, fmtBytes, fmtInt, download, stamp } from './dom.js';
+import { $, el, setText, setHidden, setData, fmt, fmtBytes, fmtInt, download, stamp } from './dom.js';
+import { FrameScheduler, TEXT_EVERY_MS, pageHidden } from './frame.js';
 import { SerialLink, serialUnavailableReason } from './serial.js';
 import { DemoRod } from './demo.js';
 import { Recording, DEFAULT_CAP, BLOCK } from './recording.js';
@@ -88,8 +89,8 @@ let importAbort = null;
 let liveView;
 let plot;
 let sphere;
+let frames = null; // FrameScheduler: when frame() runs
 
-let frameQueued = false;
 let bytesSinceFrame = 0;
 let lastDataAt = -Infinity;
 let shownRevision = null; // stats().pose_revision when the pose list was last read
@@ -100,6 +101,7 @@ let lastCoverageAt = 0;
 let lastFlowReportAt = 0;
 let lastSaveAt = 0;
 let reportTimer = 0;
+let reportSkipped = false; // a report came due while the page was hidden: drawn on return
 let lastReportAt = -Infinity;
 let lastReportCost = 0;
 let lastPosesAt = -Infinity;
@@ -114,9 +116,24 @@ let silenceNoted = false;
 // ------------------------------------------------------------ small utils
 
 function message(text, level = 'info') {
-  const m = $('#message');
-  m.dataset.level = level;
-  setText(m, text);
+  whenShown('message', () => {
+    const m = $('#message');
+    m.dataset.level = level;
+    setText(m, text);
+  });
+}
+
+/**
+ * While the page is hidden nothing is drawn: a change to the page waits for
+ * the page's return (the latest one of each `key`); else it happens now.
+ */
+const deferred = new Map();
+function whenShown(key, draw) {
+  if (pageHidden()) deferred.set(key, draw);
+  else {
+    deferred.delete(key);
+    draw();
+  }
 }
 
 function noteMissing(name) {
@@ -175,7 +192,9 @@ function ingest(bytes) {
   const r = call('feed', bytes);
   if (!r.ok && r.error) message(`The engine refused the data: ${errorText(r.error)}`, 'error');
   bytesSinceFrame += bytes.byteLength;
-  requestFrame();
+  requestFrame({});
+  // Hidden, no frame notices new poses: the session is still saved now and then.
+  if (pageHidden() && performance.now() - lastSaveAt > SAVE_WHILE_FLOWING_MS) saveSoon();
 }
 
 /**
@@ -211,15 +230,23 @@ function isEmpty() {
 
 // ------------------------------------------------------------ frame loop
 
-function requestFrame() {
-  if (frameQueued) return;
-  frameQueued = true;
-  requestAnimationFrame(frame);
+/**
+ * A frame soon (www/frame.js decides when: at most 20 a second, none while
+ * hidden). By default the numbers are redrawn in it: a change of state
+ * (connected, an import done, a pose captured) shows everywhere at once.
+ * New bytes ask with `{}`: the numbers follow at their own pace.
+ */
+function requestFrame(options = { text: true }) {
+  frames?.request(options);
 }
 
-/** Once per animation frame: read the engine once, update every view. */
-function frame(now) {
-  frameQueued = false;
+/**
+ * One frame: read the engine once, update the views. The plot follows new
+ * bytes on every frame; the numbers and badges only when `text` is due (a
+ * few times a second). `returned`: the page is shown again (or a redraw is
+ * forced), everything is drawn once from the engine's state.
+ */
+function frame(now, { text = true, returned = false } = {}) {
   if (!engine) return;
   const flowing = bytesSinceFrame > 0;
   bytesSinceFrame = 0;
@@ -227,26 +254,34 @@ function frame(now) {
   checkSilence(now, flowing);
 
   const stats = value('stats');
-  const live = value('live');
-  updateLayout(stats);
-  liveView.update(stats, live, now);
-  updateStill(live);
-  updateInputWarning(stats);
-  if (stats) updatePoseCount(stats);
-  if (flowing) {
-    const trace = value('trace');
-    if (trace) plot.update(trace);
-  }
-
   const poses = stats?.poses ?? 0;
   const changed = poseRevision(stats) !== shownRevision;
+  // New poses: the list, the sphere, the results and the stored session follow,
+  // each at its own pace (a fast import finds hundreds of poses a second).
+  // (Timed here, not from the frame's timestamp, which may lie well before
+  // this callback when the tab is busy.) The numbers follow in the same frame.
+  const t0 = performance.now();
+  const posesDue = changed && t0 - lastPosesAt >= Math.max(POSES_EVERY_MS, 10 * lastPosesCost);
+  if (posesDue) text = true;
+  if (flowing || returned) {
+    const trace = value('trace');
+    if (trace) plot.update(trace, true);
+  }
+  if (returned) {
+    for (const draw of deferred.values()) draw();
+    deferred.clear();
+  }
+  if (text) {
+    const live = value('live');
+    updateLayout(stats);
+    liveView.update(stats, live, now);
+    updateStill(live);
+    updateInputWarning(stats);
+    if (stats) updatePoseCount(stats);
+  }
+
   if (changed) {
-    // New poses: the list, the sphere, the results and the stored session follow,
-    // each at its own pace (a fast import finds hundreds of poses a second).
-    // (Timed here, not from the frame's timestamp, which may lie well before
-    // this callback when the tab is busy.)
-    const t0 = performance.now();
-    if (t0 - lastPosesAt >= Math.max(POSES_EVERY_MS, 10 * lastPosesCost)) {
+    if (posesDue) {
       refreshPoses();
       refreshCoverage();
       lastPosesCost = performance.now() - t0;
@@ -255,11 +290,17 @@ function frame(now) {
     saveSoon();
   } else if (flowing) {
     if (now - lastCoverageAt > COVERAGE_WHILE_FLOWING_MS) refreshCoverage();
-    if (now - lastFlowReportAt > REPORT_WHILE_FLOWING_MS && poses > 0) {
+    // One IMU: MotionCal's figures (from the report) grow while it turns. The
+    // rod's results change with its poses, and once the data stop.
+    if (singleLayout && now - lastFlowReportAt > REPORT_WHILE_FLOWING_MS && poses > 0) {
       lastFlowReportAt = now;
       scheduleReport();
     }
     if (now - lastSaveAt > SAVE_WHILE_FLOWING_MS) saveSoon();
+  }
+  if (returned) {
+    refreshCoverage();
+    if (reportSkipped) scheduleReport();
   }
   // The motion between poses changes the results too (intrinsic fits,
   // gyroscope pairs): once the data stop, the views catch up with the last bytes.
@@ -271,9 +312,10 @@ function frame(now) {
   }
 
   const active = sourceActive();
-  const stale = String(!active && (stats?.bytes ?? 0) > 0);
-  if ($('#live').dataset.stale !== stale) $('#live').dataset.stale = stale;
-  if (active || now - lastDataAt < 1500 || changed) requestFrame();
+  if (text) setData($('#live'), 'stale', !active && (stats?.bytes ?? 0) > 0);
+  // While nothing arrives the frames slow to the text's pace (the silence
+  // check, the catch-up); new bytes ask for a frame at once (ingest()).
+  if (active || now - lastDataAt < 1500 || changed) requestFrame({ after: flowing || changed ? 0 : TEXT_EVERY_MS });
   else liveView.idle();
 }
 
@@ -331,22 +373,22 @@ function updateInputWarning(stats) {
   const box = $('#input-warning');
   const text = stats?.input_warning ?? '';
   setText(box, text);
-  box.hidden = !text;
+  setHidden(box, !text);
 }
 
 function updateStill(live) {
   const node = $('#rod-still');
   if (!live || live.t_ms === null || live.t_ms === undefined) {
     setText(node, 'no data');
-    node.dataset.still = '';
+    setData(node, 'still', '');
     return;
   }
   if (live.still) {
     setText(node, `rod still${live.still_for_ms > 0 ? ` for ${fmt(live.still_for_ms / 1000, 1)} s` : ''}`);
-    node.dataset.still = 'true';
+    setData(node, 'still', 'true');
   } else {
     setText(node, 'rod moving');
-    node.dataset.still = 'false';
+    setData(node, 'still', 'false');
   }
 }
 
@@ -364,7 +406,7 @@ function refreshPoses() {
   renderPoses(list, poses, removePose, { open });
   // The newest pose (the one being held) in view at the end of the list.
   if (grew) list.scrollTop = list.scrollHeight;
-  $('#no-poses').hidden = poses.length > 0;
+  setHidden($('#no-poses'), poses.length > 0);
   updatePoseCount(stats, poses.length);
 }
 
@@ -375,11 +417,11 @@ function refreshPoses() {
 function updatePoseCount(stats, n = stats?.poses ?? 0) {
   const open = stats?.pose_open === true;
   setText($('#pose-holding'), open ? `holding pose ${n}\u2026` : '');
-  $('#pose-holding').hidden = !open;
+  setHidden($('#pose-holding'), !open);
   setText($('#pose-count'), String(n));
   const target = stats?.pose_target;
   setText($('#pose-target'), Number.isFinite(target) ? String(target) : '\u2014');
-  $('#pose-more').hidden = singleLayout || !Number.isFinite(target) || n >= target * 2;
+  setHidden($('#pose-more'), singleLayout || !Number.isFinite(target) || n >= target * 2);
   const box = $('.pose-count');
   const enough = Number.isFinite(target) && n >= target ? 'true' : 'false';
   if (box.dataset.enough !== enough) box.dataset.enough = enough;
@@ -418,7 +460,7 @@ function refreshCoverage() {
   if (Number.isFinite(cov?.gaps)) parts.push(`${cov.gaps} / 100`);
   if (Number.isFinite(cov?.gravity_gaps)) parts.push(`gravity ${cov.gravity_gaps} / 100`);
   if (Number.isFinite(cov?.field_gaps)) parts.push(`field ${cov.field_gaps} / 100`);
-  $('#gaps-box').hidden = parts.length === 0;
+  setHidden($('#gaps-box'), parts.length === 0);
   setText($('#coverage-gaps'), parts.join(', '));
 }
 
@@ -436,12 +478,20 @@ function scheduleReport(exact = false) {
   const wait = Math.max(0, lastReportAt + every - performance.now());
   reportTimer = setTimeout(() => {
     reportTimer = 0;
+    if (pageHidden()) {
+      // Drawn once when the page is shown again (frame(), `returned`).
+      reportSkipped = true;
+      requestFrame();
+      return;
+    }
+    reportSkipped = false;
     const t0 = performance.now();
     lastReportAt = t0;
     const exactNow = reportExact;
     reportExact = false;
     computeReport(exactNow);
     lastReportCost = performance.now() - t0;
+    performance.measure?.('rodcal-report', { start: t0 });
   }, wait);
 }
 
@@ -557,7 +607,7 @@ function newSession() {
   refreshPoses();
   refreshCoverage();
   computeReport();
-  frame(performance.now());
+  frame(performance.now(), { returned: true });
   updateControls();
 }
 
@@ -623,7 +673,8 @@ function saveNow() {
       return;
     }
     await s.save({ session, settings: { ...settings } }, recording);
-    setText($('#storage-state'), `Session saved in this browser at ${new Date().toLocaleTimeString()}.`);
+    const at = new Date().toLocaleTimeString();
+    whenShown('storage-state', () => setText($('#storage-state'), `Session saved in this browser at ${at}.`));
   });
 }
 
@@ -933,6 +984,8 @@ async function onImport(event) {
       message(`Import of ${file.name} cancelled.`, 'warn');
     } else {
       call('finish');
+      // Every number agrees with the message below from the start.
+      frame(performance.now());
       const s = value('stats');
       const capNote = recording.capped ? ` Save recording keeps only the first ${fmtBytes(recording.cap)} of it (the file itself is the full recording).` : '';
       message(`Imported ${file.name}: ${fmtInt(s?.lines)} lines (${fmtInt(s?.rejected_lines)} rejected), ${poseWord(s?.poses ?? 0)}.${capNote}`);
@@ -1094,6 +1147,7 @@ async function main() {
   liveView = new LiveView($('#sensor-grid'), $('#counters'));
   plot = new LivePlot($('#plot'));
   sphere = new CoverageSphere($('#sphere'));
+  frames = new FrameScheduler(frame);
 
   if (typeof rodcal.Engine === 'function') {
     Engine = rodcal.Engine;
@@ -1135,7 +1189,7 @@ async function main() {
   refreshCoverage();
   computeReport();
   bytesSinceFrame = 1; // draw the restored state once
-  requestFrame();
+  requestFrame({ now: true, force: true });
 
   document.documentElement.dataset.ready = '1';
   performance.mark('rodcal-ready');

@@ -10,7 +10,14 @@ export class Surface {
     this.ctx = canvas.getContext('2d');
     this.pending = false;
     this.dpr = 0;
-    new ResizeObserver(() => this.request()).observe(canvas);
+    // The CSS size as the resize observer last saw it: read there, painting
+    // never asks for a layout (clientWidth would force one mid-frame).
+    this.size = null;
+    new ResizeObserver((entries) => {
+      const box = entries[entries.length - 1].contentRect;
+      this.size = { w: Math.round(box.width), h: Math.round(box.height) };
+      this.request();
+    }).observe(canvas);
     this.#watchDpr();
   }
 
@@ -39,8 +46,8 @@ export class Surface {
   paint() {
     const { canvas, ctx } = this;
     const dpr = window.devicePixelRatio || 1;
-    const w = canvas.clientWidth;
-    const h = canvas.clientHeight;
+    const w = this.size ? this.size.w : canvas.clientWidth;
+    const h = this.size ? this.size.h : canvas.clientHeight;
     if (w === 0 || h === 0) return;
     const pw = Math.round(w * dpr);
     const ph = Math.round(h * dpr);
@@ -52,12 +59,27 @@ export class Surface {
     ctx.clearRect(0, 0, w, h);
     this.drawFn(ctx, w, h);
   }
+
+  /** Draw now (inside a frame the caller is already in), instead of at the next animation frame. */
+  paintNow() {
+    this.paint();
+  }
 }
+
+// The colours change only with the colour scheme: read once per scheme, not
+// on every redraw (getComputedStyle would bring a style pass forward).
+let scheme = 0;
+if (typeof matchMedia === 'function') matchMedia('(prefers-color-scheme: dark)').addEventListener('change', () => scheme++);
+const colourCache = new WeakMap();
 
 /** Read CSS custom properties (colours) from an element, for canvas drawing. */
 export function cssVars(node, names) {
+  const key = names.join();
+  const hit = colourCache.get(node);
+  if (hit && hit.scheme === scheme && hit.key === key) return hit.out;
   const style = getComputedStyle(node);
   const out = {};
   for (const n of names) out[n] = style.getPropertyValue(`--${n}`).trim() || '#888';
+  colourCache.set(node, { scheme, key, out });
   return out;
 }

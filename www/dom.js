@@ -40,6 +40,22 @@ export function setText(node, text) {
   if (node.textContent !== s) node.textContent = s;
 }
 
+/** Set `hidden` only when it changes (setting it, even to the value it has, is a DOM change). */
+export function setHidden(node, hidden) {
+  if (node.hidden !== hidden) node.hidden = hidden;
+}
+
+/** Set `data-KEY` only when it changes. */
+export function setData(node, key, value) {
+  const s = String(value);
+  if (node.dataset[key] !== s) node.dataset[key] = s;
+}
+
+/** Set the class list only when it changes. */
+export function setClass(node, cls) {
+  if (node.className !== cls) node.className = cls;
+}
+
 /** `document.querySelector` that fails loudly on a missing element. */
 export function $(selector, root = document) {
   const node = root.querySelector(selector);

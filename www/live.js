@@ -2,7 +2,7 @@
 // from engine.stats() (rates are differences of the engine's counters over
 // the last second, the only arithmetic done here).
 
-import { el, setText, fmt, fmtInt, fmtBytes, humanize, DASH } from './dom.js';
+import { el, setText, setData, setClass, fmt, fmtInt, fmtBytes, humanize, DASH } from './dom.js';
 
 export const SENSORS = 6;
 
@@ -82,12 +82,15 @@ export class LiveView {
 
   /** `stats` from engine.stats(), `live` from engine.live() (either may be null). */
   update(stats, live, now = performance.now()) {
-    const q = (id) => this.counters.querySelector(`[data-testid="${id}"]`);
+    // Every write below happens only when the value changed: a page that
+    // streams for hours must not restyle what did not change.
+    const q = (id) => (this.nodes ??= {})[id] ?? (this.nodes[id] = this.counters.querySelector(`[data-testid="${id}"]`));
     if (stats) {
       setText(q('bytes'), fmtBytes(stats.bytes));
       // The exact count, for a tooltip and for tests.
-      q('bytes').dataset.bytes = String(stats.bytes ?? 0);
-      q('bytes').title = `${fmtInt(stats.bytes)} bytes`;
+      setData(q('bytes'), 'bytes', stats.bytes ?? 0);
+      const title = `${fmtInt(stats.bytes)} bytes`;
+      if (q('bytes').title !== title) q('bytes').title = title;
       setText(q('lines'), fmtInt(stats.lines));
       setText(q('rejected'), fmtInt(stats.rejected_lines));
       setText(q('format'), stats.format ? humanize(stats.format) : DASH);
@@ -115,15 +118,15 @@ export class LiveView {
       } else if (which?.length) text = `${text}: ${which.map((q) => QUANTITY_SHORT[q] ?? q).join(', ')}`;
       setText(c.status, text);
       const cls = `status status-${STATUS_TEXT[status] || status === 'no-gyro' || status === 'idle' ? status : 'other'}`;
-      if (c.status.className !== cls) c.status.className = cls;
-      c.card.dataset.status = status;
+      setClass(c.status, cls);
+      setData(c.card, 'status', status);
       setText(c.field, fmt(s?.field_ut, 1));
       setText(c.tilt, fmt(s?.tilt_deg, 1));
       setText(c.rate, fmt(s?.rate_dps, 1));
       const still = s?.still === true;
       const seen = s?.seen !== false && s != null && status !== 'missing';
       setText(c.stillText, !seen ? 'no data' : still ? 'still' : 'moving');
-      c.still.className = `still-dot ${!seen ? 'none' : still ? 'on' : 'off'}`;
+      setClass(c.still, `still-dot ${!seen ? 'none' : still ? 'on' : 'off'}`);
     });
   }
 

@@ -11,9 +11,11 @@ export class LivePlot {
     this.surface = new Surface(canvas, (ctx, w, h) => this.#draw(ctx, w, h));
   }
 
-  update(trace) {
+  /** `now`: draw at once (the caller is in an animation frame), else at the next frame. */
+  update(trace, now = false) {
     this.trace = trace;
-    this.surface.request();
+    if (now) this.surface.paintNow();
+    else this.surface.request();
   }
 
   #draw(ctx, w, h) {

@@ -30,6 +30,18 @@ export function bufferSizeFor(baudRate) {
   return size;
 }
 
+/**
+ * A reader of the port's stream: a BYOB reader where the stream is a byte
+ * stream (Chromium's serial port is), else the default reader.
+ */
+function readerOf(readable) {
+  try {
+    return { reader: readable.getReader({ mode: 'byob' }), byob: true };
+  } catch {
+    return { reader: readable.getReader(), byob: false };
+  }
+}
+
 export class SerialLink {
   constructor({ onBytes, onState, onStreamError }) {
     this.onBytes = onBytes;
@@ -86,7 +98,7 @@ export class SerialLink {
     this.closing = false;
     port.addEventListener('disconnect', this.onDeviceGone);
     this.onState('connected', `Connected at ${baudRate} baud.`);
-    this.loop = this.#readLoop(port);
+    this.loop = this.#readLoop(port, bufferSizeFor(baudRate));
   }
 
   /** Release the port: cancel the reader first, since close() fails on a locked stream. */
@@ -99,13 +111,21 @@ export class SerialLink {
     this.onState('closed', 'Disconnected. The session and its poses are kept.');
   }
 
-  async #readLoop(port) {
+  async #readLoop(port, size) {
+    // One buffer, as large as the port's: each read takes everything the port
+    // holds at that moment (a byte stream's BYOB read fills the view from all
+    // the chunks queued), so the engine gets one call per read however the
+    // device's bytes were cut. onBytes copies what it keeps before the next read.
+    let buffer = new ArrayBuffer(size);
     while (port.readable && !this.closing) {
-      const reader = port.readable.getReader();
+      // A read that failed kept the buffer it was given (now detached).
+      if (buffer.byteLength === 0) buffer = new ArrayBuffer(size);
+      const { reader, byob } = readerOf(port.readable);
       this.reader = reader;
       try {
         for (;;) {
-          const { value, done } = await reader.read();
+          const { value, done } = byob ? await reader.read(new Uint8Array(buffer, 0, size)) : await reader.read();
+          if (byob && value) buffer = value.buffer;
           if (done) break;
           if (value && value.byteLength) this.onBytes(value);
         }

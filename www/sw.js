@@ -24,6 +24,7 @@ const PRECACHE = [
   'recording.js',
   'importer.js',
   'live.js',
+  'frame.js',
   'plot.js',
   'sphere.js',
   'canvas.js',
