@@ -8,6 +8,9 @@
 //
 //   node bench/page-cost.mjs OUT.json
 //   PAGE_COST_WINDOW_S=10 node bench/page-cost.mjs OUT.json    (a shorter window, to try things)
+//   PAGE_COST_ONLY=rod-1x,rod-20x,rod-1x-hidden   some of the runs
+//   PAGE_COST_TRACE=1     also a 5 s trace of the main thread, summed by event (where the time goes)
+//   PAGE_COST_INIT='...'  a script run in the page before its own (experiments)
 //
 // For each run:
 //   busy       the main thread's busy share of one core: the difference of
@@ -109,6 +112,39 @@ onmessage = (e) => {
   ({ bytes, rate } = e.data); off = 0; start = performance.now(); tick();
 };`;
 
+/**
+ * CPU seconds used so far by the main thread of each of the
+ * browser's renderer processes (Linux /proc; {} elsewhere): a figure the
+ * other jobs on the machine do not inflate, unlike the wall time of tasks.
+ */
+async function mainThreadCpu(browserCdp) {
+  const out = {};
+  let infos = [];
+  try {
+    infos = (await browserCdp.send('SystemInfo.getProcessInfo')).processInfo.filter((p) => p.type === 'renderer');
+  } catch {
+    return out;
+  }
+  const tck = 100; // USER_HZ: clock ticks a second in /proc/*/stat on Linux
+  for (const { id } of infos) {
+    try {
+      // The main thread is the one whose id is the process's.
+      const f = fs.readFileSync(`/proc/${id}/task/${id}/stat`, 'utf8').split(') ')[1].split(' ');
+      out[id] = (Number(f[11]) + Number(f[12])) / tck; // utime + stime (fields 14 and 15)
+    } catch {
+      /* gone */
+    }
+  }
+  return out;
+}
+
+/** The busiest renderer's main-thread CPU seconds between two readings: the page's. */
+function cpuDelta(c0, c1) {
+  let best = null;
+  for (const [pid, t] of Object.entries(c1)) if (pid in c0 && (best === null || t - c0[pid] > best)) best = t - c0[pid];
+  return best;
+}
+
 async function metrics(cdp) {
   const { metrics } = await cdp.send('Performance.getMetrics');
   return Object.fromEntries(metrics.map((m) => [m.name, m.value]));
@@ -155,6 +191,8 @@ async function run(browser, url, { speed, hidden = false, label }) {
   const context = await browser.newContext({ bypassCSP: true, viewport: { width: 1280, height: 900 } });
   await context.addInitScript({ path: FAKE_SERIAL });
   await context.addInitScript({ content: PROBE });
+  // PAGE_COST_INIT: a script run in the page before its own, for experiments.
+  if (process.env.PAGE_COST_INIT) await context.addInitScript({ content: process.env.PAGE_COST_INIT });
   const page = await context.newPage();
   page.on('pageerror', (e) => log(`${label}: page error:`, String(e)));
   await page.goto(url);
@@ -232,6 +270,8 @@ async function run(browser, url, { speed, hidden = false, label }) {
     await sleep(1000);
     await page.evaluate(() => window.__pageCost.census(true));
   }
+  const browserCdp = await browser.newBrowserCDPSession();
+  const c0 = await mainThreadCpu(browserCdp);
   const s0 = await snapshot(page);
   const m0 = await metrics(cdp);
   // Long tasks count from here (the page's start and the stream's making are before).
@@ -250,6 +290,7 @@ async function run(browser, url, { speed, hidden = false, label }) {
   }
   const m1 = await metrics(cdp);
   const s1 = await snapshot(page);
+  const c1 = await mainThreadCpu(browserCdp);
   if (process.env.PAGE_COST_TRACE === '1' && !hidden) await traceSummary(browser, page, label);
   const dt = (s1.t_ms - s0.t_ms) / 1000;
   const out = {
@@ -259,6 +300,7 @@ async function run(browser, url, { speed, hidden = false, label }) {
     stream: gen,
     visibility: s1.visibility,
     ...busy(m0, m1),
+    main_thread_cpu_share: cpuDelta(c0, c1) === null ? null : cpuDelta(c0, c1) / ((s1.t_ms - s0.t_ms) / 1000),
     sent_bytes: s1.sent - s0.sent,
     read_bytes: s1.read - s0.read,
     lost_bytes: s1.lost - s0.lost,
@@ -334,7 +376,9 @@ async function run(browser, url, { speed, hidden = false, label }) {
 async function traceSummary(browser, page, label) {
   await browser.startTracing(page, { categories: ['devtools.timeline', 'disabled-by-default-devtools.timeline', 'blink', 'cc', 'toplevel'] });
   await sleep(5000);
-  const trace = JSON.parse((await browser.stopTracing()).toString('utf8'));
+  const raw = await browser.stopTracing();
+  fs.writeFileSync(path.join(path.dirname(OUT), `trace-${label.replace(/\W+/g, '-')}.json`), raw);
+  const trace = JSON.parse(raw.toString('utf8'));
   const events = trace.traceEvents ?? trace;
   const main = new Set(events.filter((e) => e.ph === 'M' && e.name === 'thread_name' && e.args?.name === 'CrRendererMain').map((e) => `${e.pid}:${e.tid}`));
   const by = new Map();
@@ -368,7 +412,7 @@ try {
     const o = await run(browser, server.url, r);
     results.runs.push(o);
     log(
-      `${r.label}: main thread busy ${fmtPct(o.busy_share)} (script ${fmtPct(o.script_share)}, layout ${fmtPct(o.layout_share)}, style ${fmtPct(o.style_share)}); ` +
+      `${r.label}: main thread busy ${fmtPct(o.busy_share)}, CPU ${o.main_thread_cpu_share === null ? '?' : fmtPct(o.main_thread_cpu_share)} (script ${fmtPct(o.script_share)}, layout ${fmtPct(o.layout_share)}, style ${fmtPct(o.style_share)}); ` +
         `read ${(o.read_bytes_per_s / 1e3).toFixed(1)} of ${(o.sent_bytes_per_s / 1e3).toFixed(1)} kB/s (${fmtPct(o.read_share)}); ` +
         `${o.frame_callbacks_per_s.toFixed(1)} frame callbacks/s, ${o.paints_per_s.toFixed(1)} canvas paints/s` +
         (o.mutations_per_s ? `, DOM mutations/s ${o.mutations_per_s.live.toFixed(0)} live, ${o.mutations_per_s.other.toFixed(0)} elsewhere` : '') +

@@ -44,6 +44,12 @@ import { openStore } from './store.js';
 
 /** Least time between two reports; longer when the report itself is slow (many poses). */
 const REPORT_EVERY_MS = 250;
+/**
+ * Least time between two reports while a source streams: a pose held still
+ * changes on every frame, and each report redraws the whole results panel
+ * (a layout of most of the page).
+ */
+const REPORT_STREAMING_EVERY_MS = 1000;
 /** Least time between two redraws of the pose list and the sphere. */
 const POSES_EVERY_MS = 250;
 /** Least time between two saves when poses arrive. */
@@ -453,7 +459,7 @@ function refreshCoverage() {
     return;
   }
   const cov = r.value;
-  sphere.update(cov);
+  sphere.update(cov, frames?.inFrame === true);
   setText($('#coverage-hint'), cov?.hint ?? '');
   // Empty regions out of 100 equal-area ones, as MotionCal counts them.
   const parts = [];
@@ -474,7 +480,7 @@ function refreshCoverage() {
 function scheduleReport(exact = false) {
   if (exact) reportExact = true;
   if (reportTimer) return;
-  const every = Math.max(REPORT_EVERY_MS, 10 * lastReportCost);
+  const every = Math.max(REPORT_EVERY_MS, 10 * lastReportCost, sourceActive() && !exact ? REPORT_STREAMING_EVERY_MS : 0);
   const wait = Math.max(0, lastReportAt + every - performance.now());
   reportTimer = setTimeout(() => {
     reportTimer = 0;

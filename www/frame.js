@@ -12,8 +12,13 @@
 // read and fed to the engine, and on return one frame draws the state the
 // engine has then.
 
-/** Least time between two frames: the plot and the sphere redraw at most this often (20 a second). */
-export const DRAW_EVERY_MS = 50;
+/**
+ * Least time between two frames: the plot and the sphere redraw at most this
+ * often (10 a second). Each redraw of a canvas costs a commit of the page's
+ * layers; at 20 a second the plot alone took a fifth of a core (bench,
+ * "page cost").
+ */
+export const DRAW_EVERY_MS = 100;
 /** Least time between two updates of the numbers and badges (4 a second). */
 export const TEXT_EVERY_MS = 250;
 
@@ -46,6 +51,11 @@ export class FrameScheduler {
         this.request({ now: true, force: true });
       }
     });
+  }
+
+  /** True while onFrame runs: a canvas may draw at once instead of at the next frame. */
+  get inFrame() {
+    return this.running === true;
   }
 
   /**
@@ -108,6 +118,11 @@ export class FrameScheduler {
     this.textNow = false;
     this.lastFrameAt = t;
     if (text) this.lastTextAt = t;
-    this.onFrame(now, { text, returned });
+    this.running = true;
+    try {
+      this.onFrame(now, { text, returned });
+    } finally {
+      this.running = false;
+    }
   }
 }

@@ -21,9 +21,11 @@ export class CoverageSphere {
     this.surface.request();
   }
 
-  update(coverage) {
+  /** `now`: draw at once (the caller is in an animation frame), else at the next frame. */
+  update(coverage, now = false) {
     this.coverage = coverage;
-    this.surface.request();
+    if (now) this.surface.paintNow();
+    else this.surface.request();
   }
 
   #draw(ctx, w, h) {
