@@ -57,7 +57,8 @@ def page_cost_rows(pc, row):
             continue
         row(
             "7",
-            f"page cost, {label}: main thread busy (CDP TaskDuration over {r['window_s']:.0f} s; script {pct(r['script_share'])}, "
+            f"page cost, {label}: main thread busy (CDP TaskDuration over {r['window_s']:.0f} s; its CPU time "
+            f"{pct(r['main_thread_cpu_share']) if r.get('main_thread_cpu_share') is not None else '?'}; script {pct(r['script_share'])}, "
             f"layout {pct(r['layout_share'])}, style {pct(r['style_share'])}; {r['paints_per_s']:.0f} canvas paints/s, "
             f"{r['mutations_per_s']['live']:.0f} DOM changes/s in the live panel, {r['mutations_per_s']['other']:.0f} elsewhere)",
             pct(r["busy_share"]),
