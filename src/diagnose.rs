@@ -1,68 +1,13 @@
-//! Diagnosis: how well the poses excite each quantity, whether the field was
-//! homogeneous, whether a sensor is dead or saturated, and the settings of
-//! all the checks.
+//! Diagnosis helpers the analysis and the engine share: how well a set of
+//! vectors excites a rotation, the plain dip-angle spread, and a sensor's
+//! health (dead, saturated) from its samples. The thresholds are in
+//! `analysis::config`.
+//!
+//! May import: `solve` and nalgebra only.
 
 use nalgebra::{Matrix3, Matrix4, Vector3, Vector4};
 use serde::{Deserialize, Serialize};
 
-use crate::solve::ellipsoid::EllipsoidConfig;
-
-/// Tolerances and thresholds of the solve and its checks.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
-pub struct SolveConfig {
-    /// Largest accepted `|det R − 1|` and `‖R'R − I‖_F` of eq. 7 (eqs. 8, 9).
-    pub tolerance: f64,
-    /// Poses recommended (the paper used 13); fewer raise `too_few_poses`.
-    pub min_poses: usize,
-    /// Second eigenvalue of the direction scatter `mean(u u')` below which a
-    /// quantity's directions are too close to one line to fix a rotation
-    /// (`poor_excitation`). 0.01 ≈ all directions within about 6° of a line.
-    pub min_excitation: f64,
-    /// Smallest eigenvalue of the direction scatter below which a quantity
-    /// cannot support an intrinsic (ellipsoid) calibration from poses alone.
-    pub min_excitation_3d: f64,
-    /// Standard gravity used to scale the accelerometer, m/s².
-    pub gravity: f64,
-    pub ellipsoid: EllipsoidConfig,
-    /// A sensor's field is inhomogeneous when its calibrated field spread or
-    /// its dip spread exceeds this many times the spread noise would give…
-    pub homogeneity_sigma: f64,
-    /// …and this floor, % (MEMS magnetometers drift by about this much).
-    pub homogeneity_field_floor_pct: f64,
-    /// …or this floor for the dip spread, degrees.
-    pub homogeneity_dip_floor_deg: f64,
-    /// Per-quantity rotations further apart than this (and than their
-    /// uncertainties allow) raise `sensor_disagreement`, degrees.
-    pub disagreement_deg: f64,
-    /// Noise floors on the per-component residual of each quantity's
-    /// rotation fit (so a perfect fit does not get infinite weight): µT.
-    pub mag_floor_ut: f64,
-    /// m/s².
-    pub acc_floor: f64,
-    /// deg/s.
-    pub gyro_floor_dps: f64,
-}
-
-impl Default for SolveConfig {
-    fn default() -> Self {
-        SolveConfig {
-            tolerance: 0.02,
-            min_poses: 13,
-            min_excitation: 0.01,
-            min_excitation_3d: 0.02,
-            gravity: crate::STANDARD_GRAVITY,
-            ellipsoid: EllipsoidConfig::default(),
-            homogeneity_sigma: 5.0,
-            homogeneity_field_floor_pct: 0.2,
-            homogeneity_dip_floor_deg: 0.2,
-            disagreement_deg: 1.0,
-            mag_floor_ut: 0.01,
-            acc_floor: 0.001,
-            gyro_floor_dps: 0.02,
-        }
-    }
-}
 
 /// Eigenvalues (descending) of the scatter `mean(u u')` of the unit
 /// directions of `v`: they sum to 1; `(1, 0, 0)` for one direction,

@@ -9,7 +9,8 @@ use crate::sorted_map::SortedMap;
 use serde::{Deserialize, Serialize};
 
 use crate::analysis::{self, Inputs, MagFit, MIN_MOTION_POINTS};
-use crate::diagnose::{Health, SolveConfig, Status};
+use crate::analysis::SolveConfig;
+use crate::diagnose::{Health, Status};
 use crate::error::{Error, ErrorKind, Result};
 use crate::motion::{GyroPairs, MotionConfig, Thinned};
 use crate::pose::{Cycle, CycleBuilder, Pose, PoseConfig, PoseDetector, PoseSource, SensorPose};
@@ -524,7 +525,8 @@ impl Engine {
                 // hypot: no overflow to infinity for huge (still finite) readings.
                 let norm = |v: &[f64; 3]| Some(v[0].hypot(v[1]).hypot(v[2])).filter(|n| n.is_finite());
                 let h = &self.health[k];
-                let statuses = [h[0].status(200.0), h[1].status(4.0 * crate::STANDARD_GRAVITY), h[2].status(2000.0)];
+                let lim = self.cfg.solve.limits.as_array();
+                let statuses = [h[0].status(lim[0]), h[1].status(lim[1]), h[2].status(lim[2])];
                 let status = if s.is_none() {
                     Status::Missing
                 } else if statuses.contains(&Status::Dead) {
@@ -630,15 +632,15 @@ impl Engine {
         };
         let mut r = analysis::analyse(&inputs, reference, &self.cfg.solve)?;
         if self.poses_not_kept > 0 {
-            r.warnings.push(crate::report::Warning {
-                code: "pose_limit".into(),
-                sensor: None,
-                quantity: None,
-                message: format!(
+            r.warnings.push(crate::report::Warning::new(
+                crate::report::WarningCode::PoseLimit,
+                None,
+                None,
+                format!(
                     "{} more poses were found after the first {MAX_POSES} and not kept; start a new session for a new calibration.",
                     self.poses_not_kept
                 ),
-            });
+            ));
         }
         for p in self.poses.iter().filter(|p| p.source == PoseSource::Manual) {
             let moving = p.sensors.iter().any(|s| {
@@ -647,18 +649,18 @@ impl Engine {
                 acc > self.cfg.pose.acc_still || rate > 2.0 * self.cfg.pose.gyro_still_dps
             });
             if moving {
-                r.warnings.push(crate::report::Warning {
-                    code: "pose_not_still".into(),
-                    sensor: None,
-                    quantity: None,
-                    message: format!("Pose {} was captured while the rod moved; remove it and capture again with the rod at rest.", p.id),
-                });
+                r.warnings.push(crate::report::Warning::new(
+                    crate::report::WarningCode::PoseNotStill,
+                    None,
+                    None,
+                    format!("Pose {} was captured while the rod moved; remove it and capture again with the rod at rest.", p.id),
+                ));
             }
         }
         if let Some(msg) = input_warning {
             r.warnings.insert(
                 0,
-                crate::report::Warning { code: "input_rejected".into(), sensor: None, quantity: None, message: msg.into() },
+                crate::report::Warning::new(crate::report::WarningCode::InputRejected, None, None, msg.into()),
             );
         }
         Ok(r)

@@ -203,6 +203,30 @@ fn average(cycles: impl Iterator<Item = Cycle>) -> (Vec<SensorPose>, f64, f64) {
     (sensors, t0, t1)
 }
 
+/// The factor of the unit a vector of length `len` is most plausibly in,
+/// against the protocol's unit, among `units` (units per protocol unit):
+/// the one that brings `len` nearest (in ratio) to `typical`. The still
+/// thresholds are in µT and m/s²; firmware that sends mG or g would
+/// otherwise see every hold as moving, or every move as still.
+fn unit_factor(len: f64, typical: f64, units: &[f64]) -> f64 {
+    if !(len > 0.0) || !len.is_finite() {
+        return 1.0;
+    }
+    let off = |u: f64| (len / u / typical).ln().abs();
+    units.iter().copied().fold(1.0, |best, u| if off(u) < off(best) { u } else { best })
+}
+
+/// Magnetometer units per µT: µT, mG, nT, G.
+const MAG_UNITS: [f64; 4] = [1.0, 10.0, 1000.0, 0.01];
+/// Accelerometer units per m/s²: m/s², g, mg.
+const ACC_UNITS: [f64; 3] = [1.0, 1.0 / crate::STANDARD_GRAVITY, 1000.0 / crate::STANDARD_GRAVITY];
+/// A typical raw magnetometer length, µT (Earth's field plus hard iron).
+const TYPICAL_FIELD_UT: f64 = 50.0;
+
+fn len3(v: &[f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
 /// Finds still segments in a stream of cycles.
 #[derive(Debug, Clone)]
 pub struct PoseDetector {
@@ -283,7 +307,7 @@ impl PoseDetector {
         }
         if let (Some(a), Some(m)) = (&s.acc, &self.acc_mean[k]) {
             let d = ((a[0] - m[0]).powi(2) + (a[1] - m[1]).powi(2) + (a[2] - m[2]).powi(2)).sqrt();
-            if d > self.cfg.acc_still {
+            if d > self.cfg.acc_still * unit_factor(len3(m), crate::STANDARD_GRAVITY, &ACC_UNITS) {
                 return false;
             }
         }
@@ -340,8 +364,10 @@ impl PoseDetector {
         let drifted = still
             && self.run_ref.as_ref().is_some_and(|r| {
                 (0..MAX_SENSORS).any(|k| {
-                    let acc = matches!((&r[k].0, &self.acc_mean[k]), (Some(a), Some(b)) if dist(a, b) > self.cfg.acc_drift);
-                    let mag = matches!((&r[k].1, &self.mag_mean[k]), (Some(a), Some(b)) if dist(a, b) > self.cfg.mag_drift_ut);
+                    let acc = matches!((&r[k].0, &self.acc_mean[k]), (Some(a), Some(b))
+                        if dist(a, b) > self.cfg.acc_drift * unit_factor(len3(a), crate::STANDARD_GRAVITY, &ACC_UNITS));
+                    let mag = matches!((&r[k].1, &self.mag_mean[k]), (Some(a), Some(b))
+                        if dist(a, b) > self.cfg.mag_drift_ut * unit_factor(len3(a), TYPICAL_FIELD_UT, &MAG_UNITS));
                     acc || mag
                 })
             });

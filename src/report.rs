@@ -64,6 +64,9 @@ pub struct SensorReport {
     /// Angles between the per-quantity rotations, degrees, keyed
     /// `"magnetometer_accelerometer"` and the like.
     pub disagreement_deg: SortedMap<String, f64>,
+    /// Set when the sensor's mount moved during the session.
+    #[serde(default)]
+    pub moved: Option<Moved>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -186,6 +189,10 @@ pub struct MagIntrinsic {
     /// "motion" when fitted on thinned samples of the whole stream, "poses" otherwise.
     pub source: String,
     pub pass: QualityPass,
+    /// The magnetometer's axes against the accelerometer's (`null` when
+    /// the poses do not determine it).
+    #[serde(default)]
+    pub alignment: Option<Alignment>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -239,17 +246,179 @@ pub struct HomogeneitySensor {
     /// magnetometer-to-accelerometer misalignment, degrees.
     pub dip_spread_deg: f64,
     pub expected_dip_spread_deg: f64,
+    /// Whether the dip spread was judged (not with fewer poses than
+    /// `homogeneity_min_dip_poses`: only the magnitude then).
+    #[serde(default = "yes")]
+    pub dip_judged: bool,
     pub homogeneous: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Warning {
     /// Stable code (docs/report.md).
-    pub code: String,
+    pub code: WarningCode,
     pub sensor: Option<usize>,
     pub quantity: Option<String>,
     /// Plain words: what happened and what to do.
     pub message: String,
+    /// `sensor_moved`: the two poses between which the sensor moved.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub poses: Option<[usize; 2]>,
+    /// `sensor_moved`: by how much, degrees.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub angle_deg: Option<f64>,
+    /// `units_suspect`: the factor the values are off by (10 for mG, 1000
+    /// for nT, 0.01 for G; 1/9.80665 for g, 1000/9.80665 for mg).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub factor: Option<f64>,
+}
+
+impl Warning {
+    /// A warning with only the four common fields.
+    pub fn new(code: WarningCode, sensor: Option<usize>, quantity: Option<&str>, message: String) -> Warning {
+        Warning { code, sensor, quantity: quantity.map(str::to_string), message, poses: None, angle_deg: None, factor: None }
+    }
+}
+
+/// Declares [`WarningCode`] with one doc line per code, kept as the
+/// code's `doc()` too (docs/report.md's table is checked against it).
+macro_rules! warning_codes {
+    ($($(#[doc = $doc:literal])* $name:ident = $text:literal,)*) => {
+        /// The stable codes of the report's warnings, serialised as their
+        /// snake_case names. Each one is a claim about the rod or the data.
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+        #[serde(rename_all = "snake_case")]
+        pub enum WarningCode {
+            $($(#[doc = $doc])* $name,)*
+        }
+
+        impl WarningCode {
+            /// Every code, in declaration order.
+            pub const ALL: &'static [WarningCode] = &[$(WarningCode::$name,)*];
+
+            /// The serialised name.
+            pub fn as_str(self) -> &'static str {
+                match self {
+                    $(WarningCode::$name => $text,)*
+                }
+            }
+
+            /// The one-line meaning (docs/report.md).
+            pub fn doc(self) -> &'static str {
+                match self {
+                    $(WarningCode::$name => concat!($($doc),*).trim_ascii(),)*
+                }
+            }
+        }
+    };
+}
+
+warning_codes! {
+    /// An eq. 7 matrix's det or R'R deviates beyond the tolerance; the message says why (sensor error with the offset and gain figures, an inhomogeneous field, or too few directions).
+    NotOrthogonal = "not_orthogonal",
+    /// Xk Xk' of eq. 7 cannot be inverted.
+    Eq7Singular = "eq7_singular",
+    /// (with `quantity`) That quantity's directions barely vary over the poses; it cannot fix a rotation, and is left out if another quantity can.
+    PoorExcitation = "poor_excitation",
+    /// (with `quantity`) The poses do not determine that sensor's offsets and gains.
+    IntrinsicUnidentified = "intrinsic_unidentified",
+    /// Only a simpler model (per-axis gains or offset only) is determined.
+    IntrinsicPartial = "intrinsic_partial",
+    /// The rotation rests on vectors whose gains could not be calibrated (offsets removed by centring); gain errors can turn it by up to a degree or two, and the uncertainty includes what the residuals show.
+    UncalibratedRotation = "uncalibrated_rotation",
+    /// (with `sensor`) After its own calibration and alignment, the sensor's field magnitude or its angle to gravity varies between poses beyond the noise: iron near the rod. Its magnetometer is left out of the rotations.
+    FieldInhomogeneous = "field_inhomogeneous",
+    /// Fewer poses than recommended (13, as in the paper).
+    TooFewPoses = "too_few_poses",
+    /// The per-quantity rotations of a sensor differ by more than max(1°, 3 × their combined uncertainty); also for a pair of published matrices whose polar rotations differ.
+    SensorDisagreement = "sensor_disagreement",
+    /// (with `quantity`) A sensor sends only zeros or one constant value.
+    SensorDead = "sensor_dead",
+    /// A sensor sent nothing while higher-numbered ones did, or is missing from some poses.
+    SensorMissing = "sensor_missing",
+    /// A recommended rotation's uncertainty exceeds 5°: not yet usable.
+    UncertainRotation = "uncertain_rotation",
+    /// (with `quantity`) A sensor sits at its full-scale value: saturated. It is left out.
+    SensorSaturated = "sensor_saturated",
+    /// Magnetometer points far beyond the noise off the fitted ellipsoid (a magnet or tool passing by) were left out.
+    Outliers = "outliers",
+    /// Nothing determines that sensor's rotation yet.
+    NoRotation = "no_rotation",
+    /// A magnetometer's axes are labelled in another convention than its accelerometer's (a signed permutation, e.g. an MPU-9250's AK8963); the alignment corrects it. With `sensor`, or without when all sensors share it.
+    AxisConvention = "axis_convention",
+    /// (with `quantity`, and `sensor` where not all share it) The values are far from any plausible Earth field or gravity in the protocol's units (µT, m/s²) but plausible after the `factor` (mG, G, nT; g, mg). Calibrated anyway in the units received.
+    UnitsSuspect = "units_suspect",
+    /// (with `sensor`, `poses`, `angle_deg`) The sensor's rotation against the reference changed in a step between two poses: its mount moved. The rotation given is that of the latest mounting.
+    SensorMoved = "sensor_moved",
+    /// Most lines were rejected: the baud rate or the firmware's format is wrong.
+    InputRejected = "input_rejected",
+    /// A pose captured on demand was taken while the rod moved.
+    PoseNotStill = "pose_not_still",
+    /// More than 500 poses were found; the rest were counted, not kept.
+    PoseLimit = "pose_limit",
+}
+
+/// Compares with the serialised name (`code == "outliers"`).
+impl PartialEq<&str> for WarningCode {
+    fn eq(&self, other: &&str) -> bool {
+        self.as_str() == *other
+    }
+}
+
+impl PartialEq<str> for WarningCode {
+    fn eq(&self, other: &str) -> bool {
+        self.as_str() == other
+    }
+}
+
+impl std::fmt::Display for WarningCode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// `intrinsic[].magnetometer.alignment`: the magnetometer's axes against
+/// its own accelerometer's, `x_acc = matrix · x_mag` (Kok & Schön 2016,
+/// the inclination constraint: the angle between gravity and the field is
+/// the same in every pose of a homogeneous field).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Alignment {
+    /// Orthogonal, row-major; maps magnetometer axes to accelerometer axes.
+    pub matrix: Mat,
+    /// Angle of the turn away from the identity (of `matrix · P⁻¹` for the
+    /// convention `P` when there is one), degrees.
+    pub angle_deg: f64,
+    /// One-sigma RMS angle error, degrees.
+    pub uncertainty_deg: f64,
+    /// false for a reflection (det −1).
+    pub proper: bool,
+    /// The nearest signed permutation of the axes when it is not the
+    /// identity, in words ("x and y swapped, z reversed").
+    pub convention: Option<String>,
+    /// Whether the magnetometer vectors were put into the accelerometer
+    /// frame with it (false when it is too uncertain to improve on the identity).
+    pub applied: bool,
+    /// RMS residual of the field-to-gravity angle over the poses, degrees.
+    pub residual_deg: f64,
+    /// Poses it rests on.
+    pub poses: usize,
+}
+
+/// `sensors[].moved`: the sensor's mount turned during the session.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Moved {
+    /// The last pose of the first mounting and the first of the latest (0-based).
+    pub between_poses: [usize; 2],
+    /// Angle between the two mountings' rotations, degrees.
+    pub angle_deg: f64,
+    /// The rotation of the first mounting (`rotation` is the latest's).
+    pub rotation_before: Mat,
+    /// Poses of the latest mounting that `rotation` rests on.
+    pub poses_after: usize,
+}
+
+fn yes() -> bool {
+    true
 }
 
 /// Compact JSON text (as `serde_json::to_string` writes it: no whitespace
@@ -495,180 +664,30 @@ impl Report {
 }
 
 /// Human-readable rendering for `rodcal solve` (the default output).
-pub mod text {
-    use std::fmt::Write as _;
-
-    use super::*;
-
-    fn mat(s: &mut String, m: &Mat, indent: &str) {
-        for r in m {
-            let _ = writeln!(s, "{indent}[ {:>9.5} {:>9.5} {:>9.5} ]", r[0], r[1], r[2]);
-        }
-    }
-
-    fn mark(p: bool) -> &'static str {
-        if p {
-            "pass"
-        } else {
-            "FAIL"
-        }
-    }
-
-    fn eq7(s: &mut String, name: &str, c: &Option<Eq7Check>, tol: &Tolerance) {
-        let Some(c) = c else {
-            let _ = writeln!(s, "  Paper eq. 7, {name}: no data");
-            return;
-        };
-        match (&c.matrix, c.det, c.orthogonality_error) {
-            (Some(m), Some(d), Some(o)) => {
-                let _ = writeln!(
-                    s,
-                    "  Paper eq. 7, {name:<13}  det {d:.4} (eq. 9)   |R'R - I| {o:.4} (eq. 8)   {}  (tolerance {})",
-                    mark(c.pass),
-                    tol.det
-                );
-                mat(s, m, "      ");
-                if let Some(p) = &c.polar {
-                    let _ = writeln!(s, "      polar decomposition: turns {:.2}°, stretch diagonal {:.4} {:.4} {:.4}", p.angle_deg, p.stretch[0][0], p.stretch[1][1], p.stretch[2][2]);
-                }
-                if let Some(k) = &c.calibrated {
-                    let _ = writeln!(s, "      after intrinsic calibration: det {:.4}, |R'R - I| {:.4}  {}", k.det, k.orthogonality_error, mark(k.pass));
-                }
-            }
-            _ => {
-                let _ = writeln!(s, "  Paper eq. 7, {name:<13}  SINGULAR: {}", c.message.clone().unwrap_or_default());
-            }
-        }
-    }
-
-    pub fn render(r: &Report) -> String {
-        let mut s = String::new();
-        let fmt = r.input.format.map(|f| format!("{f:?}").to_lowercase()).unwrap_or_else(|| "unknown".into());
-        let _ = writeln!(
-            s,
-            "{} — reference sensor {}, {} poses\ninput: {fmt}, {} lines, {} rejected{}\n",
-            r.generator,
-            r.reference,
-            r.poses,
-            r.input.lines,
-            r.input.rejected_lines,
-            if r.input.rejected_by_reason.is_empty() {
-                String::new()
-            } else {
-                let v: Vec<String> = r
-                    .input
-                    .rejected_by_reason
-                    .iter()
-                    .map(|(k, n)| format!("{n} {}", k.as_str()))
-                    .collect();
-                format!(" ({})", v.join(", "))
-            }
-        );
-        let _ = writeln!(s, "Field: {} — {}\n", r.homogeneity.verdict, r.homogeneity.message);
-        for sr in &r.sensors {
-            let _ = writeln!(s, "Sensor {} ({} poses with the reference)", sr.sensor, sr.poses_used);
-            eq7(&mut s, "magnetometer", &sr.least_squares.magnetometer, &r.tolerance);
-            eq7(&mut s, "accelerometer", &sr.least_squares.accelerometer, &r.tolerance);
-            match &sr.rotation {
-                Some(rot) => {
-                    let _ = writeln!(
-                        s,
-                        "  Recommended rotation ({}): {:.3}° ± {:.3}°, det {:.12}",
-                        rot.quantities.join(" + "),
-                        rot.angle_deg,
-                        rot.uncertainty_deg,
-                        rot.det
-                    );
-                    mat(&mut s, &rot.matrix, "      ");
-                }
-                None => {
-                    let _ = writeln!(s, "  Recommended rotation: not determined");
-                }
-            }
-            for (name, q) in [
-                ("magnetometer", &sr.by_quantity.magnetometer),
-                ("accelerometer", &sr.by_quantity.accelerometer),
-                ("gyroscope", &sr.by_quantity.gyroscope),
-            ] {
-                if let Some(q) = q {
-                    let _ = writeln!(
-                        s,
-                        "    {name:<13} alone: {:.3}° ± {:.3}° ({} vectors, {} pairs){}",
-                        q.angle_deg,
-                        q.uncertainty_deg,
-                        q.vectors,
-                        q.pairs,
-                        q.dropped_because.as_ref().map(|d| format!(" — left out: {d}")).unwrap_or_default()
-                    );
-                }
-            }
-            for (k, v) in &sr.disagreement_deg {
-                let _ = writeln!(s, "    angle {}: {v:.3}°", k.replace('_', " vs "));
-            }
-            s.push('\n');
-        }
-        let _ = writeln!(s, "Intrinsic calibration (calibrated = S · (raw − offset))");
-        for i in &r.intrinsic {
-            let _ = writeln!(s, "  Sensor {}", i.sensor);
-            match &i.magnetometer {
-                Some(m) => {
-                    let _ = writeln!(
-                        s,
-                        "    magnetometer ({} fit on {} {} points): offset [{:.2} {:.2} {:.2}] µT, field {:.2} µT, spread {:.2} % → {:.2} %, gaps {}, wobble {:.2} %, fit error {:.2} %, outliers {}",
-                        m.model, m.points, m.source, m.offset[0], m.offset[1], m.offset[2], m.field_ut, m.raw_field_spread_pct, m.field_spread_pct, m.gaps, m.wobble_pct, m.fit_error_pct, m.outliers
-                    );
-                    mat(&mut s, &m.soft_iron, "      ");
-                }
-                None => {
-                    let _ = writeln!(s, "    magnetometer: not determined");
-                }
-            }
-            match &i.accelerometer {
-                Some(a) => {
-                    let _ = writeln!(
-                        s,
-                        "    accelerometer ({} fit on {} points): bias [{:.4} {:.4} {:.4}] m/s², |g| spread {:.3} % → {:.3} %",
-                        a.model, a.points, a.bias[0], a.bias[1], a.bias[2], a.raw_magnitude_spread_pct, a.magnitude_spread_pct
-                    );
-                    mat(&mut s, &a.scale, "      ");
-                }
-                None => {
-                    let _ = writeln!(s, "    accelerometer: not determined");
-                }
-            }
-            if let Some(g) = &i.gyroscope {
-                let _ = writeln!(s, "    gyroscope bias [{:.3} {:.3} {:.3}] deg/s", g.bias[0], g.bias[1], g.bias[2]);
-            }
-        }
-        if !r.warnings.is_empty() {
-            let _ = writeln!(s, "\nWarnings");
-            for w in &r.warnings {
-                let _ = writeln!(s, "  [{}] {}", w.code, w.message);
-            }
-        }
-        s
-    }
-
-    pub fn render_paper(p: &crate::analysis::PaperExample) -> String {
-        let mut s = String::new();
-        let _ = writeln!(s, "{}\n", p.source);
-        let tol = Tolerance { det: 0.02, orthogonality: 0.02 };
-        eq7(&mut s, "magnetometer", &Some(p.magnetometer.clone()), &tol);
-        eq7(&mut s, "accelerometer", &Some(p.accelerometer.clone()), &tol);
-        let _ = writeln!(s, "  (the paper prints det {} and {}, eq. 11)", p.paper_det[0], p.paper_det[1]);
-        if let Some(a) = p.angle_between_deg {
-            let _ = writeln!(s, "  angle between the two rotations: {a:.2}°");
-        }
-        for w in &p.warnings {
-            let _ = writeln!(s, "  [{}] {}", w.code, w.message);
-        }
-        s
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// docs/report.md's table of warning codes is the enum, line for line.
+    #[test]
+    fn the_warning_table_is_the_enum() {
+        let mut t = String::from("\n| code | when |\n| --- | --- |\n");
+        for c in WarningCode::ALL {
+            t += &format!("| `{}` | {} |\n", c.as_str(), c.doc());
+            // The serialised name is the name the table gives.
+            assert_eq!(serde_json::to_string(c).expect("json"), format!("\"{}\"", c.as_str()));
+            assert!(!c.doc().is_empty());
+        }
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/docs/report.md");
+        let doc = std::fs::read_to_string(path).expect("docs/report.md");
+        let (b, e) = ("<!-- warning-codes:begin -->", "<!-- warning-codes:end -->");
+        let (Some(i), Some(j)) = (doc.find(b), doc.find(e)) else { panic!("docs/report.md lacks the markers") };
+        if std::env::var_os("UPDATE_DOCS").is_some() {
+            std::fs::write(path, format!("{}{b}{t}{}", &doc[..i], &doc[j..])).expect("write");
+        } else {
+            assert_eq!(&doc[i + b.len()..j], t, "docs/report.md's warning table is out of date: UPDATE_DOCS=1 cargo test --lib the_warning_table");
+        }
+    }
     use proptest::prelude::*;
     use serde_json::Value;
 

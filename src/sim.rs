@@ -183,6 +183,20 @@ pub struct SlipConfig {
     pub angle_deg: f64,
 }
 
+/// A magnet carried past one sensor: a field added at that sensor alone
+/// (fixed in the world) for a while.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MagnetPass {
+    pub sensor: usize,
+    /// When it starts, s of stream time.
+    pub start_s: f64,
+    /// How long it stays, s.
+    pub duration_s: f64,
+    /// The field it adds, µT ENU.
+    pub field_ut: [f64; 3],
+}
+
 /// One quantity of one sensor, for the dead and saturated faults.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -307,6 +321,8 @@ pub struct SimConfig {
     /// A quantity of a sensor pinned at its full scale ([`SATURATION`]) by a
     /// strong magnet or a wrong range setting.
     pub saturated: Option<FaultAt>,
+    /// A magnet carried past one sensor.
+    pub magnet_pass: Option<MagnetPass>,
 }
 
 impl Default for SimConfig {
@@ -346,6 +362,7 @@ impl Default for SimConfig {
             slip: None,
             dead: None,
             saturated: None,
+            magnet_pass: None,
         }
     }
 }
@@ -498,6 +515,16 @@ impl SimConfig {
                 return Err(bad(format!("slip.after_pose must leave a later hold (poses {}), got {}", self.poses, sl.after_pose)));
             }
             check_range("slip.angle_deg", sl.angle_deg, 0.0, 180.0, "deg")?;
+        }
+        if let Some(m) = &self.magnet_pass {
+            if m.sensor >= self.sensors {
+                return Err(bad(format!("magnet_pass.sensor must be below sensors ({}), got {}", self.sensors, m.sensor)));
+            }
+            check_range("magnet_pass.start_s", m.start_s, 0.0, 1.0e7, "s")?;
+            check_range("magnet_pass.duration_s", m.duration_s, 0.0, 1.0e7, "s")?;
+            for i in 0..3 {
+                check_range(&format!("magnet_pass.field_ut[{i}]"), m.field_ut[i], -1000.0, 1000.0, "µT")?;
+            }
         }
         for (name, f) in [("dead", &self.dead), ("saturated", &self.saturated)] {
             if let Some(f) = f {
@@ -936,6 +963,21 @@ impl Simulator {
     }
 
     fn measure(&self, cycle: u64, kin: &Kin, k: usize) -> Meas {
+        let mut m = self.ideal(kin, k);
+        if let Some(mp) = self.cfg.magnet_pass.as_ref().filter(|mp| mp.sensor == k) {
+            let t = cycle as f64 / self.cfg.rate_hz;
+            if t >= mp.start_s && t < mp.start_s + mp.duration_s {
+                // World → rod → sensor (accelerometer) → magnetometer axes, then the gain.
+                let s = &self.sensors[k];
+                let mount = if kin.slipped { s.slipped_mount.unwrap_or(s.mount) } else { s.mount };
+                let d = mv(s.acc_to_mag, mtv(mount, mtv(kin.q, mp.field_ut)));
+                m.mag = add(m.mag, mv(s.mag_gain, d));
+            }
+        }
+        self.measure_from(cycle, m, k)
+    }
+
+    fn measure_from(&self, cycle: u64, m: Meas, k: usize) -> Meas {
         fn pick(out: &mut Meas, q: SimQuantity) -> &mut V3 {
             match q {
                 SimQuantity::Magnetometer => &mut out.mag,
@@ -943,7 +985,6 @@ impl Simulator {
                 SimQuantity::Gyroscope => &mut out.gyro,
             }
         }
-        let m = self.ideal(kin, k);
         let mut rng = SplitMix64::new(derive_seed(self.noise_seed, cycle, k as u64));
         let n = rng.normals9();
         let c = &self.cfg;

@@ -209,7 +209,7 @@ mod turned_only_about_the_vertical {
 mod the_paper {
     #[test]
     fn published_matrices_are_checked_and_their_disagreement_reported() {
-        let ex = rodcal::analysis::paper_example(&rodcal::diagnose::SolveConfig::default());
+        let ex = rodcal::analysis::paper_example(&rodcal::analysis::SolveConfig::default());
         assert!((ex.magnetometer.det.expect("det") - 0.793).abs() < 5e-4);
         assert!((ex.accelerometer.det.expect("det") - 1.037).abs() < 5e-4);
         let pm = ex.magnetometer.polar.as_ref().expect("polar");

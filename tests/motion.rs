@@ -3,6 +3,7 @@
 
 use nalgebra::Matrix3;
 use rodcal::engine::{Engine, EngineConfig};
+use rodcal::analysis::SolveConfig;
 use rodcal::report::Report;
 use rodcal::sim::{Motion, SimConfig, SimFormat, Simulator, Truth};
 use rodcal::solve::{angle_between_deg, from_rows, polar::polar};
@@ -117,7 +118,7 @@ mod continuous_rotation {
         e.finish();
         let r = e.report(0).expect("report");
         let m = r.intrinsic[0].magnetometer.as_ref().expect("still calibrated");
-        assert!(m.outliers >= 10, "only {} outliers counted", m.outliers);
+        assert!(m.outliers >= SolveConfig::default().outliers.min_count, "only {} outliers counted", m.outliers);
         assert!(r.warnings.iter().any(|w| w.code == "outliers"));
         // The fit is not dragged by them.
         let o = truth.mag_offset_ut[0];

@@ -171,7 +171,7 @@ mod check {
             }
         }
         for w in &r.warnings {
-            prop_assert!(!w.code.is_empty() && !w.message.trim().is_empty(), "empty warning {:?}", w);
+            prop_assert!(!w.message.trim().is_empty(), "empty warning {:?}", w);
         }
         Ok(())
     }

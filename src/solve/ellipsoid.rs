@@ -485,21 +485,43 @@ pub fn region(u: &Vector3<f64>) -> usize {
 /// the scatter expected for their count. `None`: all alike.
 pub fn quality_on(fit: &EllipsoidFit, points: &[Vector3<f64>], counts: Option<&[u32]>, cfg: &EllipsoidConfig) -> (Quality, usize) {
     let r: Vec<f64> = points.iter().map(|x| fit.normalised_length(x) - 1.0).collect();
-    let sqrt_n: Vec<f64> = match counts {
-        Some(c) if c.len() == points.len() => c.iter().map(|&n| (n.max(1) as f64).sqrt()).collect(),
-        _ => vec![1.0; points.len()],
-    };
-    let mut normalised: Vec<f64> = r.iter().zip(&sqrt_n).map(|(r, s)| (r * s).abs()).collect();
-    let k = normalised.len() / 2;
-    let sigma = super::nth_smallest(&mut normalised, k).unwrap_or(0.0) * 1.4826;
-    let mask: Vec<bool> = r
-        .iter()
-        .zip(&sqrt_n)
-        .map(|(r, s)| r.abs() <= (cfg.outlier_sigma * sigma / s).max(cfg.outlier_floor_rel))
-        .collect();
+    let sigma = single_sample_sigma(&r, counts);
+    // A voxel's mean is no closer to the surface than its samples are: its
+    // samples were selected by the voxel's faces, not drawn around one
+    // point, so a voxel that only the noise tail of a hold reaches has a
+    // mean off by up to a few σ however many samples it holds. Every
+    // sample lies within the noise band of the surface, and so does any
+    // mean of them: a point is an outlier when it lies beyond
+    // `outlier_sigma` single-sample σ, whatever its count.
+    let limit = (cfg.outlier_sigma * sigma).max(cfg.outlier_floor_rel);
+    let mask: Vec<bool> = r.iter().map(|r| r.abs() <= limit).collect();
     let outliers = mask.iter().filter(|m| !**m).count();
     let all = EllipsoidFit { inliers: mask, ..fit.clone() };
     (quality(&all, points), outliers)
+}
+
+/// The robust standard deviation (1.4826 × median absolute residual) of
+/// one sample's relative residual. Voxels of one or two samples estimate it
+/// directly; when there are too few of them, every voxel's residual is
+/// scaled by √count, which over-estimates it for voxels cut from a hold (a
+/// cautious direction: fewer points are called outliers).
+fn single_sample_sigma(r: &[f64], counts: Option<&[u32]>) -> f64 {
+    const MIN_SMALL: usize = 50;
+    let counts = counts.filter(|c| c.len() == r.len());
+    let small: Vec<f64> = match counts {
+        Some(c) => r.iter().zip(c).filter(|(_, &n)| n <= 2).map(|(r, &n)| r.abs() * (n.max(1) as f64).sqrt()).collect(),
+        None => r.iter().map(|r| r.abs()).collect(),
+    };
+    let mut v = if small.len() >= MIN_SMALL {
+        small
+    } else {
+        match counts {
+            Some(c) => r.iter().zip(c).map(|(r, &n)| r.abs() * (n.max(1) as f64).sqrt()).collect(),
+            None => r.iter().map(|r| r.abs()).collect(),
+        }
+    };
+    let k = v.len() / 2;
+    super::nth_smallest(&mut v, k).unwrap_or(0.0) * 1.4826
 }
 
 /// Quality figures of `fit` on `points` (inliers only).

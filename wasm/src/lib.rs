@@ -204,5 +204,5 @@ impl WasmSimulator {
 /// The checks on the paper's published eq. 10 matrices.
 #[wasm_bindgen(js_name = paperExample)]
 pub fn paper_example() -> Result<JsValue, JsError> {
-    to_js(&rodcal::analysis::paper_example(&rodcal::diagnose::SolveConfig::default()))
+    to_js(&rodcal::analysis::paper_example(&rodcal::analysis::SolveConfig::default()))
 }

@@ -146,7 +146,7 @@ fn solve(args: &[String]) -> Result<(), Fail> {
         "csv" => report.to_csv(),
         "c" => report.to_c_header(),
         "motioncal" => report.to_motioncal_text(reference),
-        _ => rodcal::report::text::render(&report),
+        _ => crate::text::render(&report),
     };
     out(&text)
 }
@@ -241,9 +241,9 @@ fn paper(args: &[String]) -> Result<(), Fail> {
         [a] if a == "--json" => true,
         _ => return Err(Fail::Usage("paper takes only --json".into())),
     };
-    let ex = rodcal::analysis::paper_example(&rodcal::diagnose::SolveConfig::default());
+    let ex = rodcal::analysis::paper_example(&rodcal::analysis::SolveConfig::default());
     if json {
         return out(&(serde_json::to_string_pretty(&ex).map_err(|e| Fail::Output(e.to_string()))? + "\n"));
     }
-    out(&rodcal::report::text::render_paper(&ex))
+    out(&crate::text::render_paper(&ex))
 }

@@ -1,0 +1,241 @@
+//! Every threshold of the analysis, in one place, each with its source.
+//!
+//! May import: `solve::ellipsoid` (its own config) and the crate's constants.
+
+use serde::{Deserialize, Serialize};
+
+use crate::solve::ellipsoid::EllipsoidConfig;
+
+/// Tolerances and thresholds of the solve and its checks.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SolveConfig {
+    /// Largest accepted `|det R − 1|` and `‖R'R − I‖_F` of eq. 7 (eqs. 8, 9).
+    pub tolerance: f64,
+    /// Poses recommended (the paper used 13); fewer raise `too_few_poses`.
+    pub min_poses: usize,
+    /// Second eigenvalue of the direction scatter `mean(u u')` below which a
+    /// quantity's directions are too close to one line to fix a rotation
+    /// (`poor_excitation`). 0.01 ≈ all directions within about 6° of a line.
+    pub min_excitation: f64,
+    /// Smallest eigenvalue of the direction scatter below which a quantity
+    /// cannot support an intrinsic (ellipsoid) calibration from poses alone.
+    pub min_excitation_3d: f64,
+    /// Standard gravity used to scale the accelerometer, m/s².
+    pub gravity: f64,
+    pub ellipsoid: EllipsoidConfig,
+    /// A sensor's field is inhomogeneous when its calibrated field spread or
+    /// its dip spread exceeds this many times the spread noise would give…
+    pub homogeneity_sigma: f64,
+    /// …and this floor, % (MEMS magnetometers drift by about this much).
+    pub homogeneity_field_floor_pct: f64,
+    /// …or this floor for the dip spread, degrees.
+    pub homogeneity_dip_floor_deg: f64,
+    /// Fewest poses for the dip spread to be judged (the alignment takes
+    /// four of their degrees of freedom).
+    pub homogeneity_min_dip_poses: usize,
+    /// Per-quantity rotations further apart than this (and than their
+    /// uncertainties allow) raise `sensor_disagreement`, degrees.
+    pub disagreement_deg: f64,
+    /// …and further apart than this many combined standard deviations.
+    pub disagreement_sigma: f64,
+    /// Noise floors on the per-component residual of each quantity's
+    /// rotation fit (so a perfect fit does not get infinite weight): µT.
+    pub mag_floor_ut: f64,
+    /// m/s².
+    pub acc_floor: f64,
+    /// deg/s.
+    pub gyro_floor_dps: f64,
+    /// A recommended rotation less certain than this raises
+    /// `uncertain_rotation`, degrees.
+    pub max_uncertainty_deg: f64,
+    /// Condition number of `Σ k k'` of the gyroscope rates below which the
+    /// polar factor of the linear fit is used (it ignores per-axis scale
+    /// errors); above it the plain Procrustes solution.
+    pub gyro_polar_max_cond: f64,
+    /// Fewest simultaneous gyroscope rate pairs for a gyroscope rotation.
+    pub min_gyro_pairs: u64,
+    /// MotionCal's pass marks for a magnetometer calibration.
+    pub pass: PassMarks,
+    /// Lengths no healthy reading reaches (saturation).
+    pub limits: HealthLimits,
+    /// The `outliers` warning.
+    pub outliers: OutlierRule,
+    /// The magnetometer-to-accelerometer alignment.
+    pub alignment: AlignmentConfig,
+    /// The `sensor_moved` test.
+    pub moved: MovedConfig,
+    /// The `units_suspect` test.
+    pub units: UnitsConfig,
+}
+
+impl Default for SolveConfig {
+    fn default() -> Self {
+        SolveConfig {
+            tolerance: 0.02,
+            min_poses: 13,
+            min_excitation: 0.01,
+            min_excitation_3d: 0.02,
+            gravity: crate::STANDARD_GRAVITY,
+            ellipsoid: EllipsoidConfig::default(),
+            homogeneity_sigma: 5.0,
+            homogeneity_field_floor_pct: 0.2,
+            homogeneity_dip_floor_deg: 0.2,
+            homogeneity_min_dip_poses: 8,
+            disagreement_deg: 1.0,
+            disagreement_sigma: 3.0,
+            mag_floor_ut: 0.01,
+            acc_floor: 0.001,
+            gyro_floor_dps: 0.02,
+            max_uncertainty_deg: 5.0,
+            gyro_polar_max_cond: 1e4,
+            min_gyro_pairs: 10,
+            pass: PassMarks::default(),
+            limits: HealthLimits::default(),
+            outliers: OutlierRule::default(),
+            alignment: AlignmentConfig::default(),
+            moved: MovedConfig::default(),
+            units: UnitsConfig::default(),
+        }
+    }
+}
+
+/// MotionCal's pass marks (PJRC MotionCal, its calibration quality display):
+/// gaps < 15 of 100 regions, field variance < 4.5 %, wobble < 4 %, fit
+/// error < 5 %.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct PassMarks {
+    /// Empty regions of 100, fewer passes.
+    pub gaps: u32,
+    /// %.
+    pub field_spread_pct: f64,
+    /// %.
+    pub wobble_pct: f64,
+    /// %.
+    pub fit_error_pct: f64,
+}
+
+impl Default for PassMarks {
+    fn default() -> Self {
+        PassMarks { gaps: 15, field_spread_pct: 4.5, wobble_pct: 4.0, fit_error_pct: 5.0 }
+    }
+}
+
+/// Lengths no healthy reading reaches: 200 µT (the Earth's field is at most
+/// about 66 µT, IGRF), 4 g at rest, 2000 deg/s (the widest MEMS range).
+/// The engine's live status and the analysis both use these.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct HealthLimits {
+    /// µT.
+    pub mag_ut: f64,
+    /// m/s².
+    pub acc: f64,
+    /// deg/s.
+    pub gyro_dps: f64,
+}
+
+impl Default for HealthLimits {
+    fn default() -> Self {
+        HealthLimits { mag_ut: 200.0, acc: 4.0 * crate::STANDARD_GRAVITY, gyro_dps: 2000.0 }
+    }
+}
+
+impl HealthLimits {
+    /// Magnetometer, accelerometer, gyroscope.
+    pub fn as_array(&self) -> [f64; 3] {
+        [self.mag_ut, self.acc, self.gyro_dps]
+    }
+}
+
+/// The `outliers` warning: raised when at least `min_count` points and at
+/// least `min_fraction` of them lie beyond
+/// [`EllipsoidConfig::outlier_sigma`] single-sample standard deviations.
+/// Under Gaussian noise the chance of one point beyond 5σ is 6e-7, so five
+/// of them mean a disturbance (a magnet, a tool), not noise; a single
+/// glitch sample is left out of the fit without a warning.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct OutlierRule {
+    pub min_count: usize,
+    pub min_fraction: f64,
+}
+
+impl Default for OutlierRule {
+    fn default() -> Self {
+        OutlierRule { min_count: 5, min_fraction: 0.002 }
+    }
+}
+
+/// The magnetometer-to-accelerometer alignment (alignment.rs).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct AlignmentConfig {
+    /// Fewest poses with both a calibrated field and gravity (4 unknowns:
+    /// three angles and the dip).
+    pub min_poses: usize,
+    /// An alignment less certain than this is reported but not applied
+    /// (the identity is then the better guess), degrees.
+    pub max_applied_uncertainty_deg: f64,
+    /// Within this of a signed permutation other than the identity, the
+    /// alignment is an axis convention (`axis_convention`), degrees.
+    pub convention_within_deg: f64,
+    /// Floor of the residual per pose used for the uncertainty, radians
+    /// (noise-free data must not look infinitely certain).
+    pub residual_floor_rad: f64,
+    /// Gauss–Newton iterations from each starting permutation.
+    pub iterations: usize,
+}
+
+impl Default for AlignmentConfig {
+    fn default() -> Self {
+        AlignmentConfig {
+            min_poses: 6,
+            max_applied_uncertainty_deg: 2.0,
+            convention_within_deg: 5.0,
+            residual_floor_rad: 1e-4,
+            iterations: 12,
+        }
+    }
+}
+
+/// The `sensor_moved` test (moved.rs): a step in a sensor's rotation
+/// between two poses, against one rotation for the whole session.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct MovedConfig {
+    /// Fewest poses on each side of the step.
+    pub min_poses_each_side: usize,
+    /// Smallest step reported, degrees (below it, intrinsic-calibration
+    /// residuals and drifts of real sensors can look like one).
+    pub min_angle_deg: f64,
+    /// Smallest F statistic of the step (the drop of the weighted residual
+    /// per added parameter against the residual variance of the two-mounting
+    /// fit). 30 is far beyond the 99.9 % point of F(3, 30) ≈ 7.
+    pub min_f: f64,
+}
+
+impl Default for MovedConfig {
+    fn default() -> Self {
+        MovedConfig { min_poses_each_side: 3, min_angle_deg: 0.5, min_f: 30.0 }
+    }
+}
+
+/// The `units_suspect` test: magnitudes plausible in the protocol's units.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct UnitsConfig {
+    /// Calibrated field magnitudes plausible indoors, µT: the Earth's field
+    /// is 22–67 µT (IGRF), and buildings bend it by tens of percent.
+    pub field_ut: [f64; 2],
+    /// Magnitudes of gravity plausible at rest, m/s² (9.78–9.83 on Earth;
+    /// wide for gain errors).
+    pub gravity: [f64; 2],
+}
+
+impl Default for UnitsConfig {
+    fn default() -> Self {
+        UnitsConfig { field_ut: [12.0, 150.0], gravity: [7.0, 13.0] }
+    }
+}

@@ -1,0 +1,458 @@
+//! Stage 6: each sensor's rotation against the reference. One proper
+//! rotation per quantity (Wahba's problem on the calibrated, aligned pose
+//! vectors; the polar factor of the gyroscope rates' linear fit), the
+//! quantities that cannot be trusted dropped with the reason, the rest
+//! fused by their Fisher information, and a sensor whose mount moved
+//! solved on its latest mounting alone.
+
+use nalgebra::{Matrix3, Vector3};
+
+use crate::report::{ByQuantity, LeastSquaresPair, Moved, QuantityRotation, Rotation, SensorReport, Warning, WarningCode};
+use crate::solve::wahba::WahbaSums;
+use crate::solve::{angle_between_deg, arr, polar, rotation_angle_deg, rotation_axis, to_rows, v3};
+use crate::sorted_map::SortedMap;
+
+use super::health::SensorHealth;
+use super::homogeneity::HomogeneityResult;
+use super::intrinsic::Intrinsics;
+use super::moved::{self, PosePairs};
+use super::{checks, fmt_list, warn, Inputs, Quantity, SolveConfig};
+
+/// What the stage returns.
+pub(crate) struct Solved {
+    pub sensors: Vec<SensorReport>,
+    /// A failed eq. 7 magnetometer matrix was explained by the sensors' own errors.
+    pub raw_fail_explained_by_sensor: bool,
+}
+
+/// One quantity's rotation for one sensor pair.
+struct QRot {
+    q: Quantity,
+    sums: WahbaSums,
+    rotation: Matrix3<f64>,
+    residual_rms: f64,
+    pairs: u64,
+    vectors: &'static str,
+    excitation: Vector3<f64>,
+    /// Fisher information, 1/rad².
+    info: Matrix3<f64>,
+}
+
+impl QRot {
+    fn uncertainty_deg(&self) -> f64 {
+        uncertainty_deg(&self.info)
+    }
+}
+
+/// At most 180°, the largest angle error there is: an information matrix
+/// that cannot be inverted (or whose inverse overflows) means "anything".
+fn uncertainty_deg(info: &Matrix3<f64>) -> f64 {
+    match info.try_inverse() {
+        Some(p) if p.trace() >= 0.0 => p.trace().sqrt().to_degrees().min(180.0),
+        _ => 180.0,
+    }
+}
+
+/// Rotation from paired vectors with uniform weights; the noise estimated
+/// from the residual (floored).
+///
+/// `directions`: the reference-frame vectors before any centring, whose
+/// spread of directions decides the excitation (centred vectors of poses
+/// that all point one way are noise, not directions).
+fn vector_rotation(q: Quantity, r: &[Vector3<f64>], k: &[Vector3<f64>], directions: &[Vector3<f64>], vectors: &'static str, floor: f64) -> Option<QRot> {
+    if r.len() < 2 {
+        return None;
+    }
+    let mut s = WahbaSums::default();
+    for (a, b) in r.iter().zip(k) {
+        s.add(a, b, 1.0);
+    }
+    let fit = s.solve().ok()?;
+    let n = r.len() as f64;
+    let dof = (3.0 * n - 3.0).max(1.0);
+    let sigma2 = (fit.weighted_sse / dof).max(floor * floor);
+    Some(QRot {
+        q,
+        sums: s.scaled(1.0 / sigma2),
+        rotation: fit.rotation,
+        residual_rms: (fit.weighted_sse / (3.0 * n)).sqrt(),
+        pairs: r.len() as u64,
+        vectors,
+        excitation: crate::diagnose::excitation(directions),
+        info: fit.information / sigma2,
+    })
+}
+
+/// Rotation from the gyroscope pair sums. The polar factor of the linear
+/// fit `A = Σ r k' (Σ k k')⁻¹` is used when the rates span three directions:
+/// it is insensitive to per-axis scale errors (their symmetric part goes into
+/// the stretch), unlike the plain Procrustes solution.
+fn gyro_rotation(rr: &Matrix3<f64>, rk: &Matrix3<f64>, kk: &Matrix3<f64>, n: u64, segments: u64, cfg: &SolveConfig) -> Option<QRot> {
+    if n < cfg.min_gyro_pairs {
+        return None;
+    }
+    let nf = n as f64;
+    let e = kk.symmetric_eigenvalues();
+    let cond = e.max() / e.min().max(1e-300);
+    let rotation = if cond < cfg.gyro_polar_max_cond {
+        let a = rk * kk.try_inverse()?;
+        let p = polar::polar(&a).ok()?;
+        if !p.proper {
+            return None;
+        }
+        p.rotation
+    } else {
+        crate::solve::wahba::rotation_from_b(rk).ok()?
+    };
+    let floor = cfg.gyro_floor_dps;
+    let sse = (rr.trace() + kk.trace() - 2.0 * (rotation.transpose() * rk).trace()).max(0.0);
+    let sigma2 = (sse / (3.0 * nf - 3.0).max(1.0)).max(floor * floor);
+    // Consecutive rate samples are not independent (a scale error repeats
+    // in every sample of one turn): count one piece of evidence per turn.
+    let eff = (segments.max(1) as f64 / nf).min(1.0);
+    let w = eff / sigma2;
+    let info_unit = Matrix3::identity() * rr.trace() - rr;
+    let sums = WahbaSums { b: rk * w, norms: (rr.trace() + kk.trace()) * w, information: info_unit * w, n: n as usize };
+    let ex = crate::solve::desc3((rr / rr.trace().max(1e-300)).symmetric_eigenvalues());
+    Some(QRot {
+        q: Quantity::Gyroscope,
+        sums,
+        rotation,
+        residual_rms: (sse / (3.0 * nf)).sqrt(),
+        pairs: n,
+        vectors: "bias_removed",
+        excitation: ex,
+        info: info_unit * w,
+    })
+}
+
+/// The pose vectors of one quantity for the reference and sensor `k`, in
+/// the poses where both have it: `(pose index, raw ref, raw k)`.
+fn paired(inp: &Inputs, reference: usize, k: usize, get: impl Fn(&crate::pose::SensorPose) -> Option<[f64; 3]>) -> Vec<(usize, Vector3<f64>, Vector3<f64>)> {
+    inp.poses
+        .iter()
+        .enumerate()
+        .filter_map(|(i, p)| Some((i, v3(get(p.sensor(reference)?)?), v3(get(p.sensor(k)?)?))))
+        .collect()
+}
+
+/// Calibrated (and, for the magnetometer, aligned) vectors of the pairs, or
+/// centred raw ones when a calibration is missing.
+fn prepare(
+    q: Quantity,
+    pairs: &[(usize, Vector3<f64>, Vector3<f64>)],
+    reference: usize,
+    k: usize,
+    intr: &Intrinsics,
+) -> Option<(Vec<Vector3<f64>>, Vec<Vector3<f64>>, &'static str)> {
+    if pairs.len() < 2 {
+        return None;
+    }
+    let cal = |s: usize, x: &Vector3<f64>| -> Option<Vector3<f64>> {
+        match q {
+            Quantity::Magnetometer => intr.mag_in_acc_frame(s, x),
+            _ => intr.acc[s].as_ref().map(|f| f.apply(x)),
+        }
+    };
+    let calibrated: Option<(Vec<_>, Vec<_>)> = pairs.iter().map(|(_, r, kk)| Some((cal(reference, r)?, cal(k, kk)?))).collect();
+    match calibrated {
+        Some((r, kk)) => Some((r, kk, "calibrated")),
+        None if pairs.len() >= 3 => {
+            let n = pairs.len() as f64;
+            let cr = pairs.iter().fold(Vector3::zeros(), |a, x| a + x.1) / n;
+            let ck = pairs.iter().fold(Vector3::zeros(), |a, x| a + x.2) / n;
+            Some((pairs.iter().map(|x| x.1 - cr).collect(), pairs.iter().map(|x| x.2 - ck).collect(), "centred"))
+        }
+        None => None,
+    }
+}
+
+pub(crate) fn solve_all(
+    inp: &Inputs,
+    reference: usize,
+    health: &SensorHealth,
+    intr: &Intrinsics,
+    homog: &HomogeneityResult,
+    cfg: &SolveConfig,
+    warnings: &mut Vec<Warning>,
+) -> Solved {
+    let mut sensors = Vec::new();
+    let mut raw_fail_explained_by_sensor = false;
+    let inhomogeneous = &homog.inhomogeneous;
+    let mut steps: Vec<(usize, moved::Step)> = Vec::new();
+    for &k in health.present.iter().filter(|&&k| k != reference) {
+        let both = |qi: usize| health.usable[reference][qi] && health.usable[k][qi];
+        let mp = if both(0) { paired(inp, reference, k, |s| s.mag) } else { Vec::new() };
+        let ap = if both(1) { paired(inp, reference, k, |s| s.acc) } else { Vec::new() };
+        let poses_used = mp.len().max(ap.len());
+
+        // The paper's eq. 7, raw and calibrated.
+        let raw = |p: &[(usize, Vector3<f64>, Vector3<f64>)]| -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) { p.iter().map(|x| (x.1, x.2)).unzip() };
+        let (mr, mk) = raw(&mp);
+        let (ar, ak) = raw(&ap);
+        let mag_prep = prepare(Quantity::Magnetometer, &mp, reference, k, intr);
+        let acc_prep = prepare(Quantity::Accelerometer, &ap, reference, k, intr);
+        let cal_of = |p: &Option<(Vec<Vector3<f64>>, Vec<Vector3<f64>>, &'static str)>| -> Option<(Vec<Vector3<f64>>, Vec<Vector3<f64>>)> {
+            p.as_ref().filter(|p| p.2 == "calibrated").map(|p| (p.0.clone(), p.1.clone()))
+        };
+        let (cm, ca) = (cal_of(&mag_prep), cal_of(&acc_prep));
+        let ls_mag = checks::eq7_check(&mr, &mk, cm.as_ref().map(|c| (&c.0[..], &c.1[..])), cfg);
+        let ls_acc = checks::eq7_check(&ar, &ak, ca.as_ref().map(|c| (&c.0[..], &c.1[..])), cfg);
+
+        // Per-quantity rotations.
+        let mut qrots: Vec<QRot> = Vec::new();
+        // Likewise the magnetometer calibration's own error, from its
+        // parameters' standard errors.
+        let mag_floor = {
+            let field = intr.mag[reference].as_ref().map_or(0.0, |f| f.fit.radius);
+            let model = (intr.mag_calibration_error(reference).powi(2) + intr.mag_calibration_error(k).powi(2)).sqrt() * field;
+            cfg.mag_floor_ut.max(model)
+        };
+        if let Some((r, kk, how)) = &mag_prep {
+            let dirs = if *how == "calibrated" { r } else { &mr };
+            qrots.extend(vector_rotation(Quantity::Magnetometer, r, kk, dirs, how, mag_floor));
+        }
+        // Gravity is the same in every pose: what the calibrated |g| still
+        // varies by is the accelerometer model's own error (a sphere of a
+        // few poses leaves the scale errors in), a floor on its per-component
+        // error.
+        let acc_floor = {
+            let spread = |s: usize| intr.reports.iter().find(|i| i.sensor == s).and_then(|i| i.accelerometer.as_ref()).map_or(0.0, |a| a.magnitude_spread_pct / 100.0);
+            let model = (spread(reference).powi(2) + spread(k).powi(2)).sqrt() * cfg.gravity;
+            cfg.acc_floor.max(model)
+        };
+        if let Some((r, kk, how)) = &acc_prep {
+            let dirs = if *how == "calibrated" { r } else { &ar };
+            qrots.extend(vector_rotation(Quantity::Accelerometer, r, kk, dirs, how, acc_floor));
+        }
+        if both(2) {
+            if let (Some((br, _)), Some((bk, _))) = (intr.gyro_bias[reference], intr.gyro_bias[k]) {
+                if let Some((rr, rk, kk, n)) = inp.gyro.for_pair(reference, k, &br, &bk) {
+                    qrots.extend(gyro_rotation(&rr, &rk, &kk, n, inp.gyro_segments, cfg));
+                }
+            }
+        }
+
+        // Which go into the recommended rotation.
+        let mut dropped: SortedMap<&'static str, String> = SortedMap::new();
+        for qr in &qrots {
+            if qr.excitation[1] < cfg.min_excitation {
+                warnings.push(warn(
+                    WarningCode::PoorExcitation,
+                    Some(k),
+                    Some(qr.q),
+                    format!(
+                        "The {} directions of sensor {k} are nearly all the same in these poses, so they cannot fix its rotation. Turn the rod through more directions (tilt it, lay it on its side), not only about the vertical.",
+                        qr.q.name()
+                    ),
+                ));
+            }
+        }
+        let good_exc = |q: &QRot| q.excitation[1] >= cfg.min_excitation;
+        let mag_disturbed = inhomogeneous.contains(&reference) || inhomogeneous.contains(&k);
+        for qr in &qrots {
+            let any_good_other = qrots.iter().any(|o| o.q != qr.q && good_exc(o));
+            if qr.q == Quantity::Magnetometer && mag_disturbed {
+                let at: Vec<usize> = [reference, k].into_iter().filter(|s| inhomogeneous.contains(s)).collect();
+                dropped.insert(qr.q.name(), format!("the field is not homogeneous at sensor {}", fmt_list(&at)));
+            } else if !good_exc(qr) && any_good_other {
+                dropped.insert(qr.q.name(), "its directions barely vary in these poses".into());
+            }
+        }
+
+        // A mount that moved: a step in the calibrated pose vectors' rotation.
+        let mut moved_rep = None;
+        let step = {
+            let mut by_pose: Vec<PosePairs> = Vec::new();
+            let mut add = |q: Quantity, pairs: &[(usize, Vector3<f64>, Vector3<f64>)], prep: &Option<(Vec<Vector3<f64>>, Vec<Vector3<f64>>, &'static str)>, floor: f64| {
+                let Some((r, kk, "calibrated")) = prep else { return };
+                if dropped.contains_key(q.name()) {
+                    return;
+                }
+                let Some(qr) = qrots.iter().find(|x| x.q == q) else { return };
+                let w = 1.0 / qr.residual_rms.max(floor).powi(2);
+                for ((i, _, _), (a, b)) in pairs.iter().zip(r.iter().zip(kk)) {
+                    match by_pose.iter_mut().find(|p| p.pose == *i) {
+                        Some(p) => p.pairs.push((*a, *b, w)),
+                        None => by_pose.push(PosePairs { pose: *i, pairs: vec![(*a, *b, w)] }),
+                    }
+                }
+            };
+            add(Quantity::Accelerometer, &ap, &acc_prep, acc_floor);
+            add(Quantity::Magnetometer, &mp, &mag_prep, mag_floor);
+            by_pose.sort_by_key(|p| p.pose);
+            moved::detect(&by_pose, &cfg.moved)
+        };
+        if let Some(step) = &step {
+            // Solve on the latest mounting alone; the gyroscope pairs span both.
+            let first_after = step.between[1];
+            let mut after = Vec::new();
+            for (q, pairs, prep, floor) in [
+                (Quantity::Magnetometer, &mp, &mag_prep, mag_floor),
+                (Quantity::Accelerometer, &ap, &acc_prep, acc_floor),
+            ] {
+                let Some((r, kk, how)) = prep else { continue };
+                let (r2, k2): (Vec<_>, Vec<_>) =
+                    pairs.iter().zip(r.iter().zip(kk)).filter(|(p, _)| p.0 >= first_after).map(|(_, (a, b))| (*a, *b)).unzip();
+                after.extend(vector_rotation(q, &r2, &k2, &r2, how, floor));
+            }
+            qrots.retain(|q| q.q == Quantity::Gyroscope);
+            dropped.insert(
+                Quantity::Gyroscope.name(),
+                format!("the sensor moved between poses {} and {}; the gyroscope pairs span both mountings", step.between[0], step.between[1]),
+            );
+            qrots.extend(after);
+            steps.push((k, step.clone()));
+        }
+
+        let used: Vec<&QRot> = qrots.iter().filter(|q| !dropped.contains_key(q.q.name())).collect();
+        let mut combined = WahbaSums::default();
+        let mut info = Matrix3::zeros();
+        for q in &used {
+            combined.merge(&q.sums);
+            info += q.info;
+        }
+        let rotation = if used.is_empty() {
+            None
+        } else {
+            combined.solve().ok().map(|fit| Rotation {
+                matrix: to_rows(&fit.rotation),
+                det: fit.rotation.determinant(),
+                angle_deg: rotation_angle_deg(&fit.rotation),
+                axis: arr(&rotation_axis(&fit.rotation)),
+                uncertainty_deg: uncertainty_deg(&info),
+                quantities: used.iter().map(|q| q.q.name().to_string()).collect(),
+            })
+        };
+        if let (Some(step), Some(rot)) = (&step, &rotation) {
+            moved_rep = Some(Moved {
+                between_poses: step.between,
+                angle_deg: step.angle_deg,
+                rotation_before: to_rows(&step.rotation_before),
+                poses_after: inp.poses.len().saturating_sub(step.between[1]),
+            });
+            let mut w = warn(
+                WarningCode::SensorMoved,
+                Some(k),
+                None,
+                format!(
+                    "Sensor {k}'s mount moved by {:.2}° between poses {} and {} (its rotation against sensor {reference} changed in a step there). The rotation given is that of its latest mounting, from the {} poses after the move (±{:.2}°); fix the mount, or recalibrate if it moved again.",
+                    step.angle_deg,
+                    step.between[0],
+                    step.between[1],
+                    inp.poses.len().saturating_sub(step.between[1]),
+                    rot.uncertainty_deg
+                ),
+            );
+            w.poses = Some(step.between);
+            w.angle_deg = Some(step.angle_deg);
+            warnings.push(w);
+        }
+        if let Some(rot) = rotation.as_ref().filter(|r| r.uncertainty_deg > cfg.max_uncertainty_deg) {
+            warnings.push(warn(
+                WarningCode::UncertainRotation,
+                Some(k),
+                None,
+                format!(
+                    "Sensor {k}'s rotation is poorly determined (±{:.1}°): do not use it yet; collect more poses in different directions.",
+                    rot.uncertainty_deg
+                ),
+            ));
+        }
+        if let Some(rot) = &rotation {
+            let centred: Vec<&str> = used.iter().filter(|q| q.vectors == "centred").map(|q| q.q.name()).collect();
+            if !centred.is_empty() && !used.iter().any(|q| q.vectors == "calibrated") {
+                warnings.push(warn(
+                    WarningCode::UncalibratedRotation,
+                    Some(k),
+                    None,
+                    format!(
+                        "Sensor {k}'s rotation rests on {} vectors whose gains could not be calibrated from these poses (offsets are removed). Gain errors of a few % can turn it by up to a degree or two; its ±{:.2}° includes what the residuals show. Add poses in other directions to calibrate the gains.",
+                        centred.join(" and "),
+                        rot.uncertainty_deg
+                    ),
+                ));
+            }
+        }
+        if rotation.is_none() {
+            warnings.push(warn(
+                WarningCode::NoRotation,
+                Some(k),
+                None,
+                format!("No quantity determines sensor {k}'s rotation yet: collect more poses in different directions."),
+            ));
+        }
+
+        // Disagreement between the per-quantity rotations.
+        let mut disagreement = SortedMap::new();
+        for i in 0..qrots.len() {
+            for j in i + 1..qrots.len() {
+                let (a, b) = (&qrots[i], &qrots[j]);
+                let ang = angle_between_deg(&a.rotation, &b.rotation);
+                disagreement.insert(format!("{}_{}", a.q.name(), b.q.name()), ang);
+                let allowed = cfg.disagreement_deg.max(cfg.disagreement_sigma * (a.uncertainty_deg().powi(2) + b.uncertainty_deg().powi(2)).sqrt());
+                // A quantity dropped for a reason already warned about (the
+                // field, the move) disagrees for that reason.
+                let explained = [a, b].iter().any(|q| dropped.contains_key(q.q.name()) && (q.q != Quantity::Gyroscope || step.is_none()) && (q.q != Quantity::Magnetometer || mag_disturbed))
+                    || (step.is_some() && [a, b].iter().any(|q| q.q == Quantity::Gyroscope));
+                if ang > allowed && good_exc(a) && good_exc(b) && !explained {
+                    let why = [a, b]
+                        .iter()
+                        .filter_map(|q| dropped.get(q.q.name()).map(|d| format!("the {} was left out: {d}", q.q.name())))
+                        .collect::<Vec<_>>();
+                    warnings.push(warn(
+                        WarningCode::SensorDisagreement,
+                        Some(k),
+                        None,
+                        format!(
+                            "Sensor {k}'s {} and {} give rotations {:.2}° apart, more than their uncertainties allow (±{:.2}°, ±{:.2}°){}.",
+                            a.q.name(),
+                            b.q.name(),
+                            ang,
+                            a.uncertainty_deg(),
+                            b.uncertainty_deg(),
+                            if why.is_empty() && inp.poses.len() < cfg.min_poses {
+                                format!("; with {} poses the sensors' own calibrations are not complete yet: collect more poses in other directions", inp.poses.len())
+                            } else if why.is_empty() {
+                                "; one of them is disturbed (iron near the rod, or a sensor fault)".to_string()
+                            } else {
+                                format!("; {}", why.join("; "))
+                            }
+                        ),
+                    ));
+                }
+            }
+        }
+
+        raw_fail_explained_by_sensor |= checks::explain(k, reference, &ls_mag, &ls_acc, intr, inhomogeneous, cfg, warnings);
+
+        let mut by = ByQuantity::default();
+        for qr in &qrots {
+            let rep = QuantityRotation {
+                matrix: to_rows(&qr.rotation),
+                angle_deg: rotation_angle_deg(&qr.rotation),
+                uncertainty_deg: qr.uncertainty_deg(),
+                residual_rms: qr.residual_rms,
+                pairs: qr.pairs,
+                vectors: qr.vectors.into(),
+                used: !dropped.contains_key(qr.q.name()),
+                dropped_because: dropped.get(qr.q.name()).cloned(),
+            };
+            match qr.q {
+                Quantity::Magnetometer => by.magnetometer = Some(rep),
+                Quantity::Accelerometer => by.accelerometer = Some(rep),
+                Quantity::Gyroscope => by.gyroscope = Some(rep),
+            }
+        }
+        sensors.push(SensorReport {
+            sensor: k,
+            poses_used,
+            least_squares: LeastSquaresPair { magnetometer: ls_mag, accelerometer: ls_acc },
+            rotation,
+            by_quantity: by,
+            disagreement_deg: disagreement,
+            moved: moved_rep,
+        });
+    }
+    Solved { sensors, raw_fail_explained_by_sensor }
+}

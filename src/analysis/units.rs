@@ -1,0 +1,148 @@
+//! Stage 3: units. The protocol's units are µT and m/s²; firmware that sends
+//! milligauss, gauss or nanotesla, or the accelerometer in g or mg, gives
+//! magnitudes far from any Earth field or gravity that one factor makes
+//! plausible. Rotations do not depend on scale, so the sensor is calibrated
+//! in the units received, never dropped; the warning says the factor.
+
+use crate::report::{Warning, WarningCode};
+use crate::solve::v3;
+
+use super::health::SensorHealth;
+use super::intrinsic::Intrinsics;
+use super::{fmt_list, Inputs, Quantity, SolveConfig};
+
+/// A unit the values may be in: its name and how many of it make one of
+/// the protocol's unit.
+struct Unit {
+    name: &'static str,
+    per_protocol_unit: f64,
+}
+
+const MAG_UNITS: [Unit; 3] = [
+    Unit { name: "milligauss (mG, 10 per µT)", per_protocol_unit: 10.0 },
+    Unit { name: "nanotesla (nT, 1000 per µT)", per_protocol_unit: 1000.0 },
+    Unit { name: "gauss (G, 0.01 per µT)", per_protocol_unit: 0.01 },
+];
+
+const ACC_UNITS: [Unit; 2] = [
+    Unit { name: "g (9.80665 m/s² each)", per_protocol_unit: 1.0 / crate::STANDARD_GRAVITY },
+    Unit { name: "mg (1000 per g)", per_protocol_unit: 1000.0 / crate::STANDARD_GRAVITY },
+];
+
+/// The unit whose factor brings `magnitude` into `range` when it is not
+/// there already.
+fn suspect(magnitude: f64, range: [f64; 2], units: &'static [Unit]) -> Option<&'static Unit> {
+    let inside = |x: f64| x >= range[0] && x <= range[1];
+    if !magnitude.is_finite() || magnitude <= 0.0 || inside(magnitude) {
+        return None;
+    }
+    units.iter().find(|u| inside(magnitude / u.per_protocol_unit))
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    let k = v.len() / 2;
+    crate::solve::nth_smallest(&mut v, k)
+}
+
+pub(crate) fn check(inp: &Inputs, health: &SensorHealth, intr: &Intrinsics, cfg: &SolveConfig, warnings: &mut Vec<Warning>) {
+    // The magnetometer's field magnitude in its raw units: the fitted
+    // ellipsoid's radius (offsets removed), else the median pose length.
+    let mut mag = Vec::new();
+    let mut acc = Vec::new();
+    for &s in &health.present {
+        if health.usable[s][0] {
+            let m = intr.mag[s].as_ref().map(|f| f.fit.radius).or_else(|| {
+                median(inp.poses.iter().filter_map(|p| p.sensor(s)?.mag.map(|m| v3(m).norm())).collect())
+            });
+            if let Some(m) = m {
+                mag.push((s, m));
+            }
+        }
+        if health.usable[s][1] {
+            // At rest the accelerometer measures gravity: the median length
+            // of the still pose means (a bias of a few % does not matter).
+            if let Some(a) = median(inp.poses.iter().filter_map(|p| p.sensor(s)?.acc.map(|a| v3(a).norm())).collect()) {
+                acc.push((s, a));
+            }
+        }
+    }
+    report(Quantity::Magnetometer, &mag, cfg.units.field_ut, &MAG_UNITS, "µT", "an Earth field", warnings);
+    report(Quantity::Accelerometer, &acc, cfg.units.gravity, &ACC_UNITS, "m/s²", "gravity", warnings);
+}
+
+fn report(
+    q: Quantity,
+    values: &[(usize, f64)],
+    range: [f64; 2],
+    units: &'static [Unit],
+    unit: &str,
+    what: &str,
+    warnings: &mut Vec<Warning>,
+) {
+    let hits: Vec<(usize, f64, &Unit)> = values.iter().filter_map(|&(s, m)| suspect(m, range, units).map(|u| (s, m, u))).collect();
+    if hits.is_empty() {
+        return;
+    }
+    let shared = hits.len() == values.len() && hits.iter().all(|h| std::ptr::eq(h.2, hits[0].2));
+    let groups: Vec<Vec<&(usize, f64, &Unit)>> = if shared { vec![hits.iter().collect()] } else { hits.iter().map(|h| vec![h]).collect() };
+    for g in groups {
+        let u = g[0].2;
+        let sensors: Vec<usize> = g.iter().map(|h| h.0).collect();
+        let mean = g.iter().map(|h| h.1).sum::<f64>() / g.len() as f64;
+        let who = if shared && sensors.len() > 1 {
+            format!("every sensor's {}", q.name())
+        } else {
+            format!("sensor {}'s {}", fmt_list(&sensors), q.name())
+        };
+        let mut w = super::warn(
+            WarningCode::UnitsSuspect,
+            (!shared || sensors.len() == 1).then_some(sensors[0]),
+            Some(q),
+            format!(
+                "The {} of {who} reads {mean:.4} in magnitude, far from {what} in {unit} ({:.0}–{:.0}), but {:.3} {unit} if it is in {}: the firmware probably sends that unit (a factor of {}). It is calibrated in the units received (rotations do not depend on scale); convert it, or set the firmware to {unit}, for field values in {unit}.",
+                if q == Quantity::Magnetometer { "field" } else { "gravity at rest" },
+                range[0],
+                range[1],
+                mean / u.per_protocol_unit,
+                u.name,
+                fmt_factor(u.per_protocol_unit),
+            ),
+        );
+        w.factor = Some(u.per_protocol_unit);
+        warnings.push(w);
+    }
+}
+
+fn fmt_factor(f: f64) -> String {
+    if f >= 1.0 && f.fract() == 0.0 {
+        format!("{f:.0}")
+    } else {
+        format!("{f:.5}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_factor_is_named_only_outside_the_plausible_range() {
+        let r = UnitsConfig::default().field_ut;
+        assert!(suspect(49.0, r, &MAG_UNITS).is_none());
+        assert_eq!(suspect(490.0, r, &MAG_UNITS).map(|u| u.per_protocol_unit), Some(10.0));
+        assert_eq!(suspect(49_000.0, r, &MAG_UNITS).map(|u| u.per_protocol_unit), Some(1000.0));
+        assert_eq!(suspect(0.49, r, &MAG_UNITS).map(|u| u.per_protocol_unit), Some(0.01));
+        // Far from everything: no unit explains it, so no claim is made.
+        assert!(suspect(4.0, r, &MAG_UNITS).is_none());
+        assert!(suspect(f64::NAN, r, &MAG_UNITS).is_none());
+        let g = UnitsConfig::default().gravity;
+        assert!(suspect(9.81, g, &ACC_UNITS).is_none());
+        assert!(suspect(1.0, g, &ACC_UNITS).is_some_and(|u| (u.per_protocol_unit * crate::STANDARD_GRAVITY - 1.0).abs() < 1e-12));
+        assert!(suspect(1000.0, g, &ACC_UNITS).is_some_and(|u| (u.per_protocol_unit * crate::STANDARD_GRAVITY - 1000.0).abs() < 1e-9));
+    }
+
+    use super::super::config::UnitsConfig;
+}
