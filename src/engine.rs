@@ -18,8 +18,10 @@ use crate::protocol::{Format, ParseStats, Parser, ParserConfig, PoseRow, Record,
 use crate::report::{InputSummary, Report};
 use crate::MAX_SENSORS;
 
-/// All settings, each part documented where it is defined.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+/// All settings, each part documented where it is defined. `default()` and
+/// `new()` are the same settings (a field missing from a deserialized config
+/// takes its value from them).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct EngineConfig {
     pub parser: ParserConfig,
@@ -32,7 +34,19 @@ pub struct EngineConfig {
 
 impl EngineConfig {
     pub fn new() -> Self {
-        EngineConfig { cycle_tolerance_ms: 2.0, ..Default::default() }
+        EngineConfig {
+            parser: ParserConfig::default(),
+            pose: PoseConfig::default(),
+            motion: MotionConfig::default(),
+            solve: SolveConfig::default(),
+            cycle_tolerance_ms: 2.0,
+        }
+    }
+}
+
+impl Default for EngineConfig {
+    fn default() -> Self {
+        EngineConfig::new()
     }
 }
 
@@ -465,9 +479,9 @@ impl Engine {
         let (sensors, t0, t1) = self
             .detector
             .capture()
-            .ok_or_else(|| Error::new(ErrorKind::NoPoses, "no recent data to capture: connect the rod or start the demo first"))?;
+            .ok_or_else(|| Error::new(ErrorKind::NoRecentData, "connect the rod or start the demo first"))?;
         if self.poses.len() >= MAX_POSES {
-            return Err(Error::new(ErrorKind::TooFewVectors, format!("already {MAX_POSES} poses: remove some first")));
+            return Err(Error::new(ErrorKind::TooManyPoses, format!("already {MAX_POSES} poses: remove some first")));
         }
         Ok(self.add_pose(PoseSource::Manual, sensors, t0, t1))
     }
@@ -860,7 +874,7 @@ mod tests {
     #[test]
     fn capture_and_remove() {
         let mut e = Engine::default();
-        assert!(e.capture_pose().is_err());
+        assert_eq!(e.capture_pose().expect_err("no data yet").kind, ErrorKind::NoRecentData);
         let mut s = String::new();
         for i in 0..20 {
             for k in 0..2 {
@@ -874,6 +888,30 @@ mod tests {
         assert!(e.remove_pose(id));
         assert!(!e.remove_pose(id));
         assert!(e.poses().is_empty());
+    }
+
+    #[test]
+    fn a_capture_past_the_cap_is_too_many_poses() {
+        let mut e = Engine::default();
+        let mut s = String::new();
+        for i in 0..20 {
+            s += &line(i as f64 * 10.0, 0, [0.0, 0.0, 9.8], [0.0; 3], [20.0, 0.0, -44.0]);
+        }
+        e.feed(s.as_bytes());
+        for _ in 0..MAX_POSES {
+            e.capture_pose().expect("room for it");
+        }
+        assert_eq!(e.capture_pose().expect_err("the 501st").kind, ErrorKind::TooManyPoses);
+        assert_eq!(e.poses().len(), MAX_POSES);
+    }
+
+    #[test]
+    fn default_config_is_new() {
+        assert_eq!(EngineConfig::default(), EngineConfig::new());
+        assert_eq!(EngineConfig::default().cycle_tolerance_ms, 2.0);
+        // A config with fields missing takes them from the same defaults.
+        let partial: EngineConfig = serde_json::from_str("{}").expect("empty config");
+        assert_eq!(partial, EngineConfig::new());
     }
 
     #[test]

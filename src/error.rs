@@ -19,12 +19,18 @@ pub enum ErrorKind {
     Singular,
     /// Occurs when there are fewer vectors or poses than the method needs.
     TooFewVectors,
+    /// Occurs when two lists that must pair up one to one (the reference's
+    /// and a sensor's vectors) differ in length.
+    LengthMismatch,
     /// Occurs when the vectors do not span enough directions to fix the
     /// quantity asked for (all parallel, all zero, all in one plane for an
     /// ellipsoid fit, ...).
     Degenerate,
     /// Occurs when an input value is NaN or infinite.
     NotFinite,
+    /// Occurs when an iterative fit or a decomposition of finite input gives
+    /// no finite result (it diverged, or the SVD did not converge).
+    Diverged,
     /// Occurs when a configuration value is out of its documented range.
     BadConfig,
     /// Occurs when a sensor id is outside `0..MAX_SENSORS` or has no data.
@@ -33,6 +39,12 @@ pub enum ErrorKind {
     NoSuchPose,
     /// Occurs when the input holds no usable poses.
     NoPoses,
+    /// Occurs when a pose is captured but no sensor sent the still second of
+    /// samples a pose averages (nothing connected, or it went quiet).
+    NoRecentData,
+    /// Occurs when a pose is added to a session that already holds
+    /// [`crate::engine::MAX_POSES`].
+    TooManyPoses,
     /// Occurs when a saved session or report cannot be read back.
     BadSession,
 }
@@ -48,12 +60,16 @@ impl fmt::Display for Error {
         let what = match self.kind {
             ErrorKind::Singular => "singular matrix",
             ErrorKind::TooFewVectors => "too few vectors",
+            ErrorKind::LengthMismatch => "vector counts differ",
             ErrorKind::Degenerate => "degenerate vectors",
             ErrorKind::NotFinite => "value not finite",
+            ErrorKind::Diverged => "no finite result",
             ErrorKind::BadConfig => "bad configuration",
             ErrorKind::NoSuchSensor => "no such sensor",
             ErrorKind::NoSuchPose => "no such pose",
             ErrorKind::NoPoses => "no usable poses",
+            ErrorKind::NoRecentData => "no recent data",
+            ErrorKind::TooManyPoses => "too many poses",
             ErrorKind::BadSession => "bad session",
         };
         if self.context.is_empty() {

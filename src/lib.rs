@@ -26,7 +26,6 @@ pub mod analysis;
 pub mod diagnose;
 pub mod engine;
 pub mod map;
-pub mod sorted_map;
 pub mod error;
 pub mod motion;
 pub mod pose;
@@ -34,6 +33,12 @@ pub mod protocol;
 pub mod report;
 pub mod sim;
 pub mod solve;
+
+// Crate-private utilities: sorting and selection, and the small sorted map
+// whose type the public documents use.
+mod order;
+mod sorted_map;
+pub use sorted_map::SortedMap;
 
 pub use engine::{Engine, EngineConfig};
 pub use error::{Error, ErrorKind};

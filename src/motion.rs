@@ -138,7 +138,7 @@ impl PartialEq for Cells {
 /// The voxels in key order (keys are unique, so the order is stable).
 fn sorted(c: &Cells) -> Vec<(&Key, &([f64; 3], u32))> {
     let mut v: Vec<_> = c.iter().collect();
-    crate::solve::sort_by_less(&mut v, |a, b| a.0 < b.0);
+    crate::order::sort_by_less(&mut v, |a, b| a.0 < b.0);
     v
 }
 

@@ -118,7 +118,7 @@ impl<'a, K: Ord, V> IntoIterator for &'a SortedMap<K, V> {
 impl<K: Ord, V> FromIterator<(K, V)> for SortedMap<K, V> {
     fn from_iter<I: IntoIterator<Item = (K, V)>>(iter: I) -> Self {
         let mut v: Vec<(usize, (K, V))> = iter.into_iter().enumerate().collect();
-        crate::solve::sort_by_less(&mut v, |a, b| (&a.1 .0, a.0) < (&b.1 .0, b.0));
+        crate::order::sort_by_less(&mut v, |a, b| (&a.1 .0, a.0) < (&b.1 .0, b.0));
         let mut out: Vec<(K, V)> = Vec::with_capacity(v.len());
         for (_, (k, val)) in v {
             match out.last_mut() {

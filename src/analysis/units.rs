@@ -44,7 +44,7 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
         return None;
     }
     let k = v.len() / 2;
-    crate::solve::nth_smallest(&mut v, k)
+    crate::order::nth_smallest(&mut v, k)
 }
 
 pub(crate) fn check(inp: &Inputs, health: &SensorHealth, intr: &Intrinsics, cfg: &SolveConfig, warnings: &mut Vec<Warning>) {

@@ -191,7 +191,7 @@ fn robust_mask(r: &[f64], mask: &[bool], cfg: &EllipsoidConfig) -> Vec<bool> {
         return mask.to_vec();
     }
     let k = abs.len() / 2;
-    let mad = super::nth_smallest(&mut abs, k).unwrap_or(0.0) * 1.4826;
+    let mad = crate::order::nth_smallest(&mut abs, k).unwrap_or(0.0) * 1.4826;
     let thr = (cfg.outlier_sigma * mad).max(cfg.outlier_floor_rel);
     r.iter().map(|v| v.abs() <= thr).collect()
 }
@@ -446,7 +446,7 @@ fn levenberg_marquardt(
     if p.iter().all(|v| v.is_finite()) {
         Ok(p)
     } else {
-        Err(Error::new(ErrorKind::NotFinite, "fit diverged"))
+        Err(Error::new(ErrorKind::Diverged, "fit diverged"))
     }
 }
 
@@ -521,7 +521,7 @@ fn single_sample_sigma(r: &[f64], counts: Option<&[u32]>) -> f64 {
         }
     };
     let k = v.len() / 2;
-    super::nth_smallest(&mut v, k).unwrap_or(0.0) * 1.4826
+    crate::order::nth_smallest(&mut v, k).unwrap_or(0.0) * 1.4826
 }
 
 /// Quality figures of `fit` on `points` (inliers only).

@@ -37,7 +37,7 @@ pub const MAX_CONDITION: f64 = 1e6;
 /// `Xk Xk'` cannot be inverted (the poses span fewer than three directions).
 pub fn eq7(xr: &[Vector3<f64>], xk: &[Vector3<f64>]) -> Result<LeastSquares> {
     if xr.len() != xk.len() {
-        return Err(Error::new(ErrorKind::TooFewVectors, "reference and sensor vector counts differ"));
+        return Err(Error::new(ErrorKind::LengthMismatch, "reference and sensor vector counts differ"));
     }
     at_least_three(xr.len())?;
     let mut s = Eq7Sums::default();

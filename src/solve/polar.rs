@@ -36,13 +36,13 @@ pub fn polar(a: &Matrix3<f64>) -> Result<Polar> {
     let svd = an.svd_unordered(true, true); // order does not matter: U·Vᵀ and Vᵀ·S·V sum over the columns
     let (u, vt) = match (svd.u, svd.v_t) {
         (Some(u), Some(vt)) => (u, vt),
-        _ => return Err(Error::new(ErrorKind::Singular, "SVD failed")),
+        _ => return Err(Error::new(ErrorKind::Diverged, "SVD did not converge")),
     };
     let s = Matrix3::from_diagonal(&svd.singular_values);
     let rotation = u * vt;
     let stretch = vt.transpose() * s * vt * scale;
     if !rotation.iter().chain(stretch.iter()).all(|v| v.is_finite()) {
-        return Err(Error::new(ErrorKind::NotFinite, "polar factors not finite"));
+        return Err(Error::new(ErrorKind::Diverged, "polar factors not finite"));
     }
     // `det A > 0` decides, unless A is so near singular that the factor the
     // SVD found is a reflection all the same.

@@ -142,7 +142,7 @@ pub fn rotation_from_b(b: &Matrix3<f64>) -> Result<Matrix3<f64>> {
     let svd = bn.svd_unordered(true, true); // sorted below where it matters
     let (u, vt) = match (svd.u, svd.v_t) {
         (Some(u), Some(vt)) => (u, vt),
-        _ => return Err(Error::new(ErrorKind::Singular, "SVD failed")),
+        _ => return Err(Error::new(ErrorKind::Diverged, "SVD did not converge")),
     };
     let s = super::desc3(svd.singular_values);
     if !(s[1] > MIN_SPAN * s[0]) {
@@ -161,7 +161,7 @@ pub fn rotation_from_b(b: &Matrix3<f64>) -> Result<Matrix3<f64>> {
     dg[idx_min] = d;
     let r_sorted = u * Matrix3::from_diagonal(&dg) * vt;
     if !r_sorted.iter().all(|v| v.is_finite()) {
-        return Err(Error::new(ErrorKind::NotFinite, "rotation not finite"));
+        return Err(Error::new(ErrorKind::Diverged, "rotation not finite"));
     }
     Ok(r_sorted)
 }
