@@ -14,6 +14,7 @@ import { createHash } from 'node:crypto';
 import fs from 'node:fs';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
+import { parse as parseToml } from 'smol-toml';
 import { SITE_CSP, metaCsp, singleFileCsp } from './csp.mjs';
 
 const ROOT = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '..');
@@ -31,66 +32,18 @@ const kib = (bytes) => `${(bytes / 1024).toFixed(1)} KiB`;
 
 // --- wasm-pack.toml ---------------------------------------------------------
 
-/**
- * Reads the TOML subset wasm-pack.toml uses: [a.b] tables, `key = value` with
- * a "string", true/false, a number or an array of strings (which may span
- * lines), and # comments. Anything else is an error naming the line.
- */
-export function parseTomlSubset(text, file = 'wasm-pack.toml') {
-  const out = {};
-  let table = out;
-  const lines = text.split('\n');
-  const stripComment = (s) => {
-    let inString = false;
-    for (let i = 0; i < s.length; i++) {
-      if (s[i] === '"' && s[i - 1] !== '\\') inString = !inString;
-      else if (s[i] === '#' && !inString) return s.slice(0, i);
-    }
-    return s;
-  };
-  const value = (raw, lineNo) => {
-    const v = raw.trim();
-    if (/^"([^"\\]|\\.)*"$/.test(v)) return JSON.parse(v);
-    if (v === 'true' || v === 'false') return v === 'true';
-    if (/^[+-]?\d+(\.\d+)?$/.test(v)) return Number(v);
-    if (v.startsWith('[') && v.endsWith(']')) {
-      const inner = v.slice(1, -1).trim();
-      if (!inner) return [];
-      return inner
-        .split(/,(?=(?:[^"]*"[^"]*")*[^"]*$)/)
-        .map((s) => s.trim())
-        .filter((s) => s !== '')
-        .map((s) => value(s, lineNo));
-    }
-    fail(`${file}:${lineNo}: unsupported value '${v}' (this reader takes strings, booleans, numbers and arrays)`);
-  };
-  for (let i = 0; i < lines.length; i++) {
-    const lineNo = i + 1;
-    let line = stripComment(lines[i]).trim();
-    if (!line) continue;
-    const header = line.match(/^\[([A-Za-z0-9_.-]+)\]$/);
-    if (header) {
-      table = out;
-      for (const key of header[1].split('.')) table = table[key] ??= {};
-      continue;
-    }
-    const kv = line.match(/^([A-Za-z0-9_-]+)\s*=\s*(.*)$/);
-    if (!kv) fail(`${file}:${lineNo}: cannot read '${line}'`);
-    let raw = kv[2];
-    // An array may continue over the following lines until its closing bracket.
-    while (raw.trim().startsWith('[') && !raw.trim().endsWith(']')) {
-      if (++i >= lines.length) fail(`${file}:${lineNo}: array not closed`);
-      raw += ' ' + stripComment(lines[i]).trim();
-    }
-    if (kv[1] in table) fail(`${file}:${lineNo}: '${kv[1]}' set twice`);
-    table[kv[1]] = value(raw, lineNo);
+/** Reads a TOML file with smol-toml; a syntax error names the file, line and column. */
+function readToml(file) {
+  try {
+    return parseToml(fs.readFileSync(file, 'utf8'));
+  } catch (e) {
+    fail(`${rel(file)}: ${e.message}`);
   }
-  return out;
 }
 
 function readConfig(profileName) {
   const file = path.join(ROOT, 'wasm-pack.toml');
-  const toml = parseTomlSubset(fs.readFileSync(file, 'utf8'));
+  const toml = readToml(file);
   const build = toml.build ?? fail('wasm-pack.toml: no [build] table');
   const profile = toml.profile?.[profileName] ?? fail(`wasm-pack.toml: no [profile.${profileName}] table`);
   const need = (table, key, name, type) => {
