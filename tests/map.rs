@@ -32,8 +32,8 @@ fn held_out_rmse_of_the_total_field_is_within_10_percent_of_the_exact_gp() {
     let b = Building::random(11, 5.0, 4.0).expect("building");
     let train = survey(&b, 1, [0.0, 0.0]);
     let opt = FitOptions::default();
-    let (map, search) = fit_samples(&train, MapKind::Vector, None, &opt).expect("fit");
-    let search = search.expect("searched");
+    let fitted = fit_samples(&train, MapKind::Vector, None, &opt).expect("fit");
+    let (map, search) = (fitted.map, fitted.search.expect("searched"));
     let hyper = map.models[0].hyper;
     let exact = ExactGp::fit(&train, &hyper, &map.config).expect("exact");
     let pts = random_points(&b, (0.2, 1.4), 300, 5);
@@ -60,7 +60,7 @@ fn held_out_rmse_of_the_total_field_is_within_10_percent_of_the_exact_gp() {
 fn change_detection_flags_a_moved_dipole_and_not_a_fresh_survey() {
     let b = Building::random(11, 5.0, 4.0).expect("building");
     let train = survey(&b, 1, [0.0, 0.0]);
-    let (map, _) = fit_samples(&train, MapKind::Vector, None, &FitOptions::default()).expect("fit");
+    let map = fit_samples(&train, MapKind::Vector, None, &FitOptions::default()).expect("fit").map;
     let fresh = survey(&b, 2, [0.25, 0.25]);
     let same = compare(&map, &fresh, ChangeConfig::default()).expect("compare");
     eprintln!("unchanged: {same:?}");

@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use super::basis::{Basis, Domain};
 use super::fit::{prior_sd, FitConfig, Hyper, Map, Model};
-use super::hyper::SearchReport;
+use super::hyper::{Fitted, SearchReport};
 use super::{MapKind, Quantity};
 use crate::error::{Error, ErrorKind, Result};
 
@@ -83,8 +83,6 @@ pub struct Training {
     pub rejected_rows: std::collections::BTreeMap<String, u64>,
     /// The hyperparameter search, when there was one.
     pub search: Option<SearchReport>,
-    /// Wall time of the fit, s.
-    pub seconds: f64,
 }
 
 /// Where the map came from.
@@ -105,16 +103,11 @@ pub fn training_rmse(ne: &super::accumulate::NormalEquations, weights: &DVector<
 }
 
 impl MapDocument {
-    /// The document of a map.
-    pub fn new(
-        map: &Map,
-        data_min_m: [f64; 3],
-        data_max_m: [f64; 3],
-        rmse: &[f64],
-        fitted: bool,
-        training: Training,
-        provenance: Provenance,
-    ) -> MapDocument {
+    /// The document of a fitted map; `rejected_rows` names the input rows
+    /// that were not used, by reason.
+    pub fn new(fitted: &Fitted, rejected_rows: std::collections::BTreeMap<String, u64>, provenance: Provenance) -> MapDocument {
+        let map = &fitted.map;
+        let fitted_hyper = fitted.search.is_some();
         let note = match map.kind {
             MapKind::Vector => "the field vector in the world frame".to_string(),
             MapKind::HeadingFree => "heading unknown: only |B|, the vertical component and the horizontal magnitude are mapped, each by a scalar GP (not curl-free); the horizontal direction is not known".to_string(),
@@ -134,11 +127,11 @@ impl MapDocument {
                 ModelDoc {
                     quantities: m.quantities.clone(),
                     hyperparameters: m.hyper,
-                    hyperparameters_fitted: fitted,
+                    hyperparameters_fitted: fitted_hyper,
                     log_likelihood: m.log_likelihood,
                     weights: m.weights.iter().copied().collect(),
                     covariance_factor: packed,
-                    training_rmse_ut: rmse.get(k).copied().unwrap_or(f64::NAN),
+                    training_rmse_ut: fitted.training_rmse_ut.get(k).copied().unwrap_or(0.0),
                 }
             })
             .collect();
@@ -149,15 +142,12 @@ impl MapDocument {
             note,
             frame: "world: x, y on the floor and z up, in m; fields in µT".into(),
             domain: map.basis.domain,
-            data_min_m,
-            data_max_m,
-            basis: BasisDoc {
-                size: map.basis.len(),
-                indices: map.basis.indices.clone(),
-            },
+            data_min_m: fitted.data_min_m,
+            data_max_m: fitted.data_max_m,
+            basis: BasisDoc { size: map.basis.len(), indices: map.basis.indices.clone() },
             linear_prior_ut: map.config.linear_prior_ut,
             models,
-            training,
+            training: Training { samples: fitted.samples, rejected_rows, search: fitted.search.clone() },
             provenance,
         }
     }
@@ -278,21 +268,11 @@ mod tests {
             },
             ..Default::default()
         };
-        let (map, search) = fit_samples(&data, MapKind::Vector, None, &opt).expect("fit");
-        let training = Training {
-            samples: 30,
-            search,
-            ..Training::default()
-        };
-        let doc = MapDocument::new(
-            &map,
-            [0.0; 3],
-            [2.9, 1.2, 0.5],
-            &[0.1],
-            true,
-            training,
-            Provenance::default(),
-        );
+        let fitted = fit_samples(&data, MapKind::Vector, None, &opt).expect("fit");
+        let map = fitted.map.clone();
+        let doc = MapDocument::new(&fitted, Default::default(), Provenance::default());
+        assert_eq!(doc.training.samples, 30);
+        assert!(doc.models[0].training_rmse_ut > 0.0 && doc.models[0].training_rmse_ut < 1.0);
         let text = doc.to_json();
         let back = MapDocument::from_json(&text).expect("parse");
         assert_eq!(back, doc);

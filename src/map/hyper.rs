@@ -255,44 +255,119 @@ pub fn search(
     })
 }
 
-/// A map of samples held in memory: the hyperparameters (searched, or the
-/// `fixed` ones), then one pass over all samples.
-pub fn fit_samples(
-    samples: &[Sample],
+/// A fitted map with what the document says of its training.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Fitted {
+    pub map: Map,
+    /// The hyperparameter search (None when they were given).
+    pub search: Option<SearchReport>,
+    /// RMSE of the training residuals of each model, µT.
+    pub training_rmse_ut: Vec<f64>,
+    /// Samples the map was conditioned on.
+    pub samples: usize,
+    /// Smallest coordinates of the samples, m.
+    pub data_min_m: [f64; 3],
+    /// Largest coordinates of the samples, m.
+    pub data_max_m: [f64; 3],
+}
+
+/// One pass of a fit over samples streamed in: the sums for the map's basis
+/// and an even subsample (every k-th sample, `k = ⌈n / subsample⌉`, given the
+/// total `n` in advance) for the hyperparameter search. Memory: `O(m²)` plus
+/// the subsample.
+pub struct FitPass {
     kind: MapKind,
-    fixed: Option<&[Hyper]>,
-    opt: &FitOptions,
-) -> Result<(Map, Option<SearchReport>)> {
+    opt: FitOptions,
+    domain: Domain,
+    acc: Accumulator,
+    stride: usize,
+    seen: usize,
+    sub: Vec<Sample>,
+    lo: [f64; 3],
+    hi: [f64; 3],
+}
+
+impl FitPass {
+    /// A pass over `n_total` samples on `domain`.
+    pub fn new(domain: Domain, n_total: usize, kind: MapKind, opt: &FitOptions) -> Result<FitPass> {
+        let basis = Basis::new(domain, opt.basis)?;
+        Ok(FitPass {
+            kind,
+            opt: *opt,
+            domain,
+            acc: Accumulator::new(basis, kind),
+            stride: n_total.div_ceil(opt.search.subsample.max(1)).max(1),
+            seen: 0,
+            sub: Vec::new(),
+            lo: [f64::INFINITY; 3],
+            hi: [f64::NEG_INFINITY; 3],
+        })
+    }
+
+    /// Adds one sample (refused when not finite or outside the domain).
+    pub fn add(&mut self, s: &Sample) -> Result<()> {
+        self.acc.add(s)?;
+        if self.seen % self.stride == 0 {
+            self.sub.push(*s);
+        }
+        self.seen += 1;
+        for d in 0..3 {
+            self.lo[d] = self.lo[d].min(s.position_m[d]);
+            self.hi[d] = self.hi[d].max(s.position_m[d]);
+        }
+        Ok(())
+    }
+
+    /// The map: hyperparameters searched on the subsample (or the `fixed`
+    /// ones, one set per model), then conditioned on every sample.
+    pub fn finish(mut self, fixed: Option<&[Hyper]>) -> Result<Fitted> {
+        if self.seen == 0 {
+            return Err(Error::new(ErrorKind::TooFewVectors, "a map needs at least one sample"));
+        }
+        let (hyper, search) = match fixed {
+            Some(h) => (h.to_vec(), None),
+            None => {
+                let r = search(&self.sub, self.kind, &self.domain, &self.opt)?;
+                (r.hyper.clone(), Some(r))
+            }
+        };
+        let normals = self.acc.normal_equations();
+        let basis = self.acc.basis().clone();
+        let map = fit_map(self.kind, &basis, &normals, &hyper, &self.opt.fit)?;
+        let training_rmse_ut = normals.iter().zip(&map.models).map(|(ne, m)| super::document::training_rmse(ne, &m.weights)).collect();
+        Ok(Fitted { map, search, training_rmse_ut, samples: self.seen, data_min_m: self.lo, data_max_m: self.hi })
+    }
+}
+
+/// The bounding box of positions, m: `(min, max)`.
+pub fn bounds<'a>(positions: impl IntoIterator<Item = &'a [f64; 3]>) -> ([f64; 3], [f64; 3]) {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in positions {
+        for d in 0..3 {
+            lo[d] = lo[d].min(p[d]);
+            hi[d] = hi[d].max(p[d]);
+        }
+    }
+    (lo, hi)
+}
+
+/// A map of samples held in memory: the hyperparameters (searched, or the
+/// `fixed` ones), then one pass over all samples. The same arithmetic, in the
+/// same order, as a [`FitPass`] over the same samples streamed from a file.
+pub fn fit_samples(samples: &[Sample], kind: MapKind, fixed: Option<&[Hyper]>, opt: &FitOptions) -> Result<Fitted> {
     if samples.is_empty() {
-        return Err(Error::new(
-            ErrorKind::TooFewVectors,
-            "a map needs at least one sample",
-        ));
+        return Err(Error::new(ErrorKind::TooFewVectors, "a map needs at least one sample"));
     }
     let domain = Domain::around(samples.iter().map(|s| &s.position_m), &opt.domain)?;
     fit_on_domain(samples, kind, &domain, fixed, opt)
 }
 
 /// As [`fit_samples`], on a given domain (the page's survey area).
-pub fn fit_on_domain(
-    samples: &[Sample],
-    kind: MapKind,
-    domain: &Domain,
-    fixed: Option<&[Hyper]>,
-    opt: &FitOptions,
-) -> Result<(Map, Option<SearchReport>)> {
-    let (hyper, report) = match fixed {
-        Some(h) => (h.to_vec(), None),
-        None => {
-            let r = search(samples, kind, domain, opt)?;
-            (r.hyper.clone(), Some(r))
-        }
-    };
-    let basis = Basis::new(*domain, opt.basis)?;
-    let mut acc = Accumulator::new(basis.clone(), kind);
+pub fn fit_on_domain(samples: &[Sample], kind: MapKind, domain: &Domain, fixed: Option<&[Hyper]>, opt: &FitOptions) -> Result<Fitted> {
+    let mut pass = FitPass::new(*domain, samples.len(), kind, opt)?;
     for s in samples {
-        acc.add(s)?;
+        pass.add(s)?;
     }
-    let map = fit_map(kind, &basis, &acc.normal_equations(), &hyper, &opt.fit)?;
-    Ok((map, report))
+    pass.finish(fixed)
 }

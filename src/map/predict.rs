@@ -241,7 +241,7 @@ mod tests {
             .into_iter()
             .map(|t| t.sample)
             .collect();
-        let (map, _) = fit_samples(&data, MapKind::Vector, None, &opts()).expect("planar fit");
+        let map = fit_samples(&data, MapKind::Vector, None, &opts()).expect("planar fit").map;
         let near = map.predict(&[2.0, 1.5, 1.0]).expect("near");
         let far = map.predict(&[2.0, 1.5, 1.9]).expect("off the plane");
         assert!(
@@ -267,8 +267,7 @@ mod tests {
                 ..*s
             })
             .collect();
-        let (m2, _) =
-            fit_samples(&hf, MapKind::HeadingFree, None, &opts()).expect("heading-free fit");
+        let m2 = fit_samples(&hf, MapKind::HeadingFree, None, &opts()).expect("heading-free fit").map;
         assert_eq!(m2.models.len(), 3);
         let p = m2.predict(&[2.0, 1.5, 1.0]).expect("predict");
         assert!((p.total_ut - truth).abs() < 0.5);
@@ -281,7 +280,7 @@ mod tests {
             position_m: [1.0, 1.0, 1.0],
             value_ut: [20.0, 0.0, -40.0],
         }];
-        let (map, _) = fit_samples(&one, MapKind::Vector, None, &opts()).expect("one sample");
+        let map = fit_samples(&one, MapKind::Vector, None, &opts()).expect("one sample").map;
         let p = map.predict(&[1.0, 1.0, 1.0]).expect("predict");
         assert!(p.value_ut.iter().all(|v| v.is_finite()) && p.sd_total_ut.is_finite());
         let same: Vec<Sample> = (0..50)
@@ -290,7 +289,7 @@ mod tests {
                 ..one[0]
             })
             .collect();
-        let (map, _) = fit_samples(&same, MapKind::Vector, None, &opts()).expect("one place");
+        let map = fit_samples(&same, MapKind::Vector, None, &opts()).expect("one place").map;
         assert!((map.predict(&[1.0, 1.0, 1.0]).expect("predict").value_ut[0] - 20.01).abs() < 0.1);
     }
 }

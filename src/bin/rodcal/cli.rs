@@ -16,6 +16,14 @@ Usage:
   rodcal simulate [--seed N] [--poses N] [--motion random|yaw_only|sweep] [--iron]
                   [--turned K] [--sensors N] [--format long|wide|motioncal_raw]
                   [--set FIELD=JSON]... [--truth FILE]  > stream.csv
+  rodcal simulate building [--seed N] [--width M] [--depth M] [--spacing M] [--offset X,Y]
+                  [--heights Z,Z,...] [--noise UT] [--move-dipole DX,DY] [--heading-free]
+                  [--points N]  > samples.csv
+  rodcal map fit SAMPLES.csv... --out MAP.json [--basis M] [--heading-free]
+                 [--hyper MAG,LEN,NOISE | --hyper-from MAP.json] [--subsample N] [--search-basis M]
+  rodcal map predict MAP.json POINTS.csv      > predictions.csv
+  rodcal map compare MAP.json SAMPLES.csv [--json]
+  rodcal map grid MAP.json --step M [--z M]   > grid.csv
   rodcal paper [--json]
   rodcal --version | --help
 
@@ -26,11 +34,15 @@ solve     reads a recording (rod protocol v1 long or wide form, a pose table, or
 simulate  writes a simulated rod stream; --truth writes the true rotations and
           errors as JSON. --set sets any simulator field (docs/simulator.md).
 paper     checks the paper's published eq. 10 matrices.
+map       the field map of a survey (docs/map.md): fit a curl-free GP to survey
+          samples (CSV with x_m,y_m[,z_m] and bx,by,bz in µT), predict from it,
+          compare new samples with it, or write a grid; 'simulate building'
+          writes the samples of a simulated survey of a simulated building.
 
 Exit codes: 0 ok, 1 unreadable input or no usable poses, 2 usage error, 3 output error.
 ";
 
-enum Fail {
+pub(crate) enum Fail {
     Usage(String),
     Input(String),
     Output(String),
@@ -70,20 +82,22 @@ fn run(args: &[String]) -> Result<(), Fail> {
         None | Some("-h") | Some("--help") | Some("help") => out(USAGE),
         Some("-V") | Some("--version") => out(&format!("rodcal {}\n", rodcal::VERSION)),
         Some("solve") => solve(&args[1..]),
+        Some("simulate") if args.get(1).map(String::as_str) == Some("building") => crate::map::simulate_building(&args[2..]),
         Some("simulate") => simulate(&args[1..]),
+        Some("map") => crate::map::run(&args[1..]),
         Some("paper") => paper(&args[1..]),
         Some(other) => Err(Fail::Usage(format!("unknown command '{other}'"))),
     }
 }
 
-fn out(s: &str) -> Result<(), Fail> {
+pub(crate) fn out(s: &str) -> Result<(), Fail> {
     let mut o = io::stdout().lock();
     o.write_all(s.as_bytes())
         .and_then(|_| o.flush())
         .map_err(|e| Fail::Output(format!("cannot write output: {e}")))
 }
 
-fn value(parser: &mut lexopt::Parser, flag: &str) -> Result<String, Fail> {
+pub(crate) fn value(parser: &mut lexopt::Parser, flag: &str) -> Result<String, Fail> {
     parser
         .value()
         .map_err(|_| Fail::Usage(format!("{flag} needs a value")))?
@@ -175,7 +189,7 @@ fn read_into(file: &str, engine: &mut Engine) -> Result<(), Fail> {
     Ok(())
 }
 
-fn io_reason(e: &io::Error) -> String {
+pub(crate) fn io_reason(e: &io::Error) -> String {
     match e.kind() {
         io::ErrorKind::NotFound => "no such file".into(),
         io::ErrorKind::PermissionDenied => "permission denied".into(),

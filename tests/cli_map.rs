@@ -1,0 +1,245 @@
+//! `rodcal map ...` and `rodcal simulate building` on good and hostile files
+//! (docs/map.md). Every test works in a temporary directory of its own.
+
+use std::fs;
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::{Command, Output, Stdio};
+
+const BIN: &str = env!("CARGO_BIN_EXE_rodcal");
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("rodcal-map-{}-{name}", std::process::id()));
+    let _ = fs::remove_dir_all(&d);
+    fs::create_dir_all(&d).expect("temp dir");
+    d
+}
+
+fn run(args: &[&str]) -> Output {
+    Command::new(BIN).args(args).output().expect("run rodcal")
+}
+
+fn text(o: &[u8]) -> String {
+    String::from_utf8_lossy(o).into_owned()
+}
+
+fn ok(args: &[&str]) -> String {
+    let o = run(args);
+    assert!(o.status.success(), "{args:?} failed: {}", text(&o.stderr));
+    text(&o.stdout)
+}
+
+/// A small simulated survey (5 × 4 m, 4 heights) written to `d/name`.
+fn survey(d: &PathBuf, name: &str, extra: &[&str]) -> String {
+    let mut args = vec!["simulate", "building", "--width", "5", "--depth", "4", "--heights", "0.2,0.6,1.0,1.4"];
+    args.extend_from_slice(extra);
+    let csv = ok(&args);
+    let p = d.join(name);
+    fs::write(&p, csv).expect("write");
+    p.to_string_lossy().into_owned()
+}
+
+const SMALL: [&str; 4] = ["--basis", "200", "--search-basis", "120"];
+
+fn fit(d: &PathBuf, samples: &str) -> String {
+    let m = d.join("map.json").to_string_lossy().into_owned();
+    let mut args = vec!["map", "fit", samples, "--out", &m];
+    args.extend_from_slice(&SMALL);
+    ok(&args);
+    m
+}
+
+#[test]
+fn fit_predict_grid_and_compare_a_simulated_building() {
+    let d = dir("flow");
+    let s = survey(&d, "s.csv", &[]);
+    let m = d.join("map.json").to_string_lossy().into_owned();
+    let summary = ok(&["map", "fit", &s, "--out", &m, "--basis", "200", "--search-basis", "120"]);
+    assert!(summary.contains("396 samples"), "{summary}");
+    assert!(summary.contains("length scale"), "{summary}");
+    let doc: serde_json::Value = serde_json::from_str(&fs::read_to_string(&m).expect("map")).expect("json");
+    assert_eq!(doc["schema"], "rodcal.map/1");
+    assert_eq!(doc["kind"], "vector");
+    assert_eq!(doc["basis"]["size"], 200);
+    assert_eq!(doc["training"]["samples"], 396);
+    assert_eq!(doc["models"][0]["weights"].as_array().map(|a| a.len()), Some(203));
+    // Predictions at held-out points with the true field: close, with a small sd.
+    let truth = survey(&d, "truth.csv", &["--points", "40"]);
+    let pred = ok(&["map", "predict", &m, &truth]);
+    let mut lines = pred.lines();
+    assert_eq!(lines.next(), Some("x_m,y_m,z_m,bx,by,bz,b_total,sd_bx,sd_by,sd_bz,sd_total"));
+    let want: Vec<Vec<f64>> = fs::read_to_string(&truth).expect("truth").lines().skip(1).map(|l| l.split(',').map(|v| v.parse().expect("num")).collect()).collect();
+    let got: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|v| v.parse().expect("num")).collect()).collect();
+    assert_eq!(got.len(), 40);
+    for (g, w) in got.iter().zip(&want) {
+        assert_eq!(&g[..3], &w[1..4]);
+        for c in 0..3 {
+            assert!((g[3 + c] - w[4 + c]).abs() < 1.0, "{g:?} vs {w:?}");
+            assert!(g[7 + c] > 0.0 && g[7 + c] < 1.0);
+        }
+    }
+    // The grid.
+    let grid = ok(&["map", "grid", &m, "--step", "0.5", "--z", "1.0"]);
+    assert_eq!(grid.lines().count(), 1 + 11 * 9);
+    assert!(grid.lines().nth(1).is_some_and(|l| l.starts_with("0,0,1,")));
+    // Compare: an unchanged building, then a moved dipole.
+    let again = survey(&d, "again.csv", &["--survey-seed", "7", "--offset", "0.25,0.25"]);
+    let same: serde_json::Value = serde_json::from_str(&ok(&["map", "compare", &m, &again, "--json"])).expect("json");
+    assert_eq!(same["changed"], false, "{same}");
+    for k in ["samples", "beyond_3sigma_fraction", "mean_z2", "changed", "regions"] {
+        assert!(same.get(k).is_some(), "{k} missing");
+    }
+    let moved = survey(&d, "moved.csv", &["--survey-seed", "8", "--offset", "0.25,0.25", "--move-dipole", "1,0"]);
+    let o = run(&["map", "compare", &m, &moved]);
+    assert!(o.status.success(), "compare exits 0 either way");
+    assert!(text(&o.stdout).contains("verdict: CHANGED"), "{}", text(&o.stdout));
+    // Fixed hyperparameters from the map: a refit without the search.
+    let m2 = d.join("map2.json").to_string_lossy().into_owned();
+    let s2 = ok(&["map", "fit", &s, "--out", &m2, "--basis", "200", "--hyper-from", &m]);
+    assert!(s2.contains("fixed"), "{s2}");
+    fs::remove_dir_all(&d).ok();
+}
+
+#[test]
+fn heading_free_maps_say_so() {
+    let d = dir("hf");
+    let s = survey(&d, "s.csv", &["--heading-free"]);
+    let m = fit(&d, &s);
+    let doc: serde_json::Value = serde_json::from_str(&fs::read_to_string(&m).expect("map")).expect("json");
+    assert_eq!(doc["kind"], "heading_free");
+    assert!(doc["note"].as_str().is_some_and(|n| n.contains("heading unknown")));
+    assert_eq!(doc["models"].as_array().map(|a| a.len()), Some(3));
+    let pts = survey(&d, "p.csv", &["--points", "3"]);
+    let pred = ok(&["map", "predict", &m, &pts]);
+    assert!(pred.starts_with("x_m,y_m,z_m,b_total,b_vertical,b_horizontal,sd_total"));
+    // Vector samples can be compared with a heading-free map; the reverse is refused.
+    let v = survey(&d, "v.csv", &[]);
+    assert!(run(&["map", "compare", &m, &v]).status.success());
+    let vm = d.join("vm.json").to_string_lossy().into_owned();
+    ok(&["map", "fit", &v, "--out", &vm, "--basis", "100", "--search-basis", "60"]);
+    let o = run(&["map", "compare", &vm, &s]);
+    assert_eq!(o.status.code(), Some(1));
+    fs::remove_dir_all(&d).ok();
+}
+
+#[test]
+fn hostile_sample_files_get_clear_errors_or_warnings() {
+    let d = dir("hostile");
+    let m = d.join("m.json").to_string_lossy().into_owned();
+    let write = |name: &str, body: &str| -> String {
+        let p = d.join(name);
+        fs::write(&p, body).expect("write");
+        p.to_string_lossy().into_owned()
+    };
+    let fit_err = |f: &str| -> String {
+        let o = run(&["map", "fit", f, "--out", &m, "--basis", "50"]);
+        assert_eq!(o.status.code(), Some(1), "{f}: {}", text(&o.stderr));
+        let e = text(&o.stderr);
+        assert!(e.contains(f), "the error names the file: {e}");
+        assert!(!e.contains("panicked") && !e.contains("internal error"), "{e}");
+        e
+    };
+    let empty = write("empty.csv", "");
+    assert!(fit_err(&empty).contains("empty"));
+    let nopos = write("nopos.csv", "t_s,bx,by,bz\n0,1,2,3\n");
+    assert!(fit_err(&nopos).contains("x_m and y_m"));
+    let nofield = write("nofield.csv", "x_m,y_m,z_m\n0,1,2\n");
+    assert!(fit_err(&nofield).contains("bx,by,bz"));
+    let header_only = write("header.csv", "x_m,y_m,bx,by,bz\n");
+    assert!(fit_err(&header_only).contains("no data rows"));
+    let all_nan = write("nan.csv", "x_m,y_m,bx,by,bz\nnan,1,2,3,4\n1,2,NaN,3,4\n1,2,inf,3,4\n1,2,abc,3,4\n");
+    let e = fit_err(&all_nan);
+    assert!(e.contains("3 not_finite (first at row 2)") && e.contains("1 not_a_number (first at row 5)"), "{e}");
+    // Some bad rows among good ones: counted, reported, not fatal.
+    let mixed = write("mixed.csv", "x_m,y_m,z_m,bx,by,bz\n0,0,1,20,0,-40\n1,0,1,nan,0,-40\n1,1,1,20.5,0.2,-40.1\n2,2\n0,1,1,20.1,0.1,-40\n");
+    let s = ok(&["map", "fit", &mixed, "--out", &m, "--basis", "50"]);
+    assert!(s.contains("skipped 1 missing_field (first at row 5), 1 not_finite (first at row 3)"), "{s}");
+    let doc: serde_json::Value = serde_json::from_str(&fs::read_to_string(&m).expect("map")).expect("json");
+    assert_eq!(doc["training"]["rejected_rows"]["not_finite"], 1);
+    // A single point, and many samples at one position.
+    let one = write("one.csv", "x_m,y_m,bx,by,bz\n3,4,20,1,-40\n");
+    ok(&["map", "fit", &one, "--out", &m, "--basis", "50"]);
+    let p = ok(&["map", "predict", &m, &one]);
+    assert_eq!(p.lines().count(), 2);
+    let same: String = std::iter::once("x_m,y_m,z_m,bx,by,bz\n".to_string()).chain((0..200).map(|k| format!("1,1,1,{},0,-40\n", 20.0 + 0.01 * (k % 5) as f64))).collect();
+    let same = write("same.csv", &same);
+    ok(&["map", "fit", &same, "--out", &m, "--basis", "50"]);
+    // Points outside the domain: a warning, not a failure.
+    let far = write("far.csv", "x_m,y_m,z_m\n1,1,1\n500,1,1\n");
+    let o = run(&["map", "predict", &m, &far]);
+    assert!(o.status.success());
+    assert!(text(&o.stderr).contains("1 point(s) outside the map's domain"), "{}", text(&o.stderr));
+    // A damaged map document.
+    let bad = write("bad.json", "{\"schema\":\"rodcal.map/1\"}");
+    let o = run(&["map", "predict", &bad, &far]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o.stderr).contains("bad.json"));
+    let o = run(&["map", "predict", &empty, &far]);
+    assert!(text(&o.stderr).contains("empty"));
+    // Usage errors.
+    assert_eq!(run(&["map", "fit", &one]).status.code(), Some(2));
+    assert_eq!(run(&["map", "fit", "-", "--out", &m]).status.code(), Some(2));
+    assert_eq!(run(&["map", "grid", &m]).status.code(), Some(2));
+    assert_eq!(run(&["map", "grid", &m, "--step", "0"]).status.code(), Some(2));
+    assert_eq!(run(&["map", "frobnicate"]).status.code(), Some(2));
+    assert_eq!(run(&["map", "fit", &one, "--out", &m, "--hyper", "1,-1,0.1"]).status.code(), Some(2));
+    fs::remove_dir_all(&d).ok();
+}
+
+/// A 1 GiB sample file that is mostly a hole (a sparse file: one line of
+/// NUL bytes, longer than any line the reader keeps) between good rows: the
+/// fit streams it twice with bounded memory and skips the giant line.
+#[test]
+fn a_1_gib_file_is_streamed_not_loaded() {
+    let d = dir("big");
+    let p = d.join("big.csv");
+    {
+        let mut f = fs::File::create(&p).expect("create");
+        f.write_all(b"x_m,y_m,z_m,bx,by,bz\n0,0,1,20,0,-40\n1,1,1,20.2,0.1,-40.1\n").expect("write");
+        f.set_len(1 << 30).expect("sparse length");
+        use std::io::Seek;
+        f.seek(std::io::SeekFrom::End(0)).expect("seek");
+        f.write_all(b"\n2,1,1,20.3,0.2,-40.2\n").expect("write");
+    }
+    let m = d.join("m.json").to_string_lossy().into_owned();
+    let f = p.to_string_lossy().into_owned();
+    let o = run(&["map", "fit", &f, "--out", &m, "--basis", "30"]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let s = text(&o.stdout);
+    assert!(s.contains("3 samples") && s.contains("1 line_too_long"), "{s}");
+    fs::remove_dir_all(&d).ok();
+}
+
+/// 1 GiB of good rows through a pipe into `map compare`: run by `make bench`
+/// (it takes about a minute in a debug build), ignored by `cargo test`.
+#[test]
+#[ignore]
+fn a_1_gib_stream_of_rows_is_compared_through_a_pipe() {
+    let d = dir("pipe");
+    let m = d.join("m.json").to_string_lossy().into_owned();
+    let seed = d.join("seed.csv");
+    fs::write(&seed, "x_m,y_m,z_m,bx,by,bz\n0,0,1,20,0,-40\n3,2,1,20.2,0.1,-40.1\n1,2,0.5,20.1,0.2,-40.0\n").expect("write");
+    ok(&["map", "fit", &seed.to_string_lossy(), "--out", &m, "--basis", "20"]);
+    let mut child = Command::new(BIN).args(["map", "compare", &m, "-", "--json"]).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("spawn");
+    let mut stdin = child.stdin.take().expect("stdin");
+    let writer = std::thread::spawn(move || {
+        let mut block = String::new();
+        for k in 0..20_000 {
+            block += &format!("{:.3},{:.3},1.0,20.05,0.1,-40.05\n", (k % 300) as f64 / 100.0, (k % 200) as f64 / 100.0);
+        }
+        stdin.write_all(b"x_m,y_m,z_m,bx,by,bz\n").expect("header");
+        let mut sent = 0usize;
+        while sent < 1 << 30 {
+            stdin.write_all(block.as_bytes()).expect("pipe");
+            sent += block.len();
+        }
+        sent
+    });
+    let o = child.wait_with_output().expect("wait");
+    let sent = writer.join().expect("writer");
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let rep: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
+    let rows = (sent / 33) as u64; // every row is 33 bytes or so
+    assert!(rep["samples"].as_u64().is_some_and(|n| n > rows / 2), "{rep}");
+    fs::remove_dir_all(&d).ok();
+}
