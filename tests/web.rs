@@ -132,3 +132,45 @@ fn the_paper_example() {
     let w = Array::from(&get(&ex, "warnings"));
     assert!(w.iter().any(|w| get(&w, "code").as_string().as_deref() == Some("sensor_disagreement")));
 }
+
+/// The field map's surface: a fit of the simulated building, its document,
+/// a fixed-hyperparameter refit, predictions and change detection.
+#[wasm_bindgen_test]
+fn field_map_fit_predict_compare() {
+    use rodcal_wasm::{simulate_building, WasmFieldMap};
+    let opts = js_sys::JSON::parse(r#"{"seed": 11, "width_m": 5, "depth_m": 4, "survey": {"spacing_m": 0.5, "offset_m": [0, 0], "heights_m": [0.2, 0.6, 1.0, 1.4], "noise_ut": 0.1, "seed": 1, "seconds_per_point": 2}}"#).expect("json");
+    let samples = simulate_building(opts, None).map_err(JsValue::from).expect("survey").to_vec();
+    assert_eq!(samples.len(), 396 * 6);
+    let fit_opts = js_sys::JSON::parse(r#"{"basis": 200, "search_basis": 120}"#).expect("json");
+    let map = WasmFieldMap::fit(&samples, fit_opts.clone()).map_err(JsValue::from).expect("fit");
+    let doc = map.document_json().map_err(JsValue::from).expect("doc");
+    assert!(doc.starts_with("{\"schema\":\"rodcal.map/1\""));
+    let back = WasmFieldMap::from_json(&doc).map_err(JsValue::from).expect("from json");
+    assert_eq!(back.document_json().map_err(JsValue::from).expect("doc"), doc);
+    let summary = map.summary().map_err(JsValue::from).expect("summary");
+    let model = Array::from(&get(&summary, "models")).get(0);
+    let hyper = get(&model, "hyperparameters");
+    assert!(num(&hyper, "length_scale_m") > 0.0);
+    // A refit with those hyperparameters gives the same map.
+    let again = WasmFieldMap::fit_fixed(&samples, hyper, fit_opts).map_err(JsValue::from).expect("fixed");
+    let pts = [2.0, 1.5, 1.0, 4.0, 3.0, 0.5, 500.0, 0.0, 0.0];
+    let p = map.predict(&pts).map_err(JsValue::from).expect("predict").to_vec();
+    let q = again.predict(&pts).map_err(JsValue::from).expect("predict").to_vec();
+    assert_eq!(p.len(), 24);
+    assert!((0..16).all(|k| (p[k] - q[k]).abs() < 1e-9));
+    assert!(p[16].is_nan(), "outside the domain");
+    let truth = simulate_building(js_sys::JSON::parse(r#"{"seed": 11, "width_m": 5, "depth_m": 4}"#).expect("json"), Some(pts[..6].to_vec()))
+        .map_err(JsValue::from)
+        .expect("truth")
+        .to_vec();
+    for c in 0..3 {
+        assert!((p[c] - truth[c]).abs() < 1.0, "{} vs {}", p[c], truth[c]);
+    }
+    let mean = map.predict_mean(&pts[..3]).map_err(JsValue::from).expect("mean").to_vec();
+    assert!((mean[0] - p[0]).abs() < 1e-9);
+    assert_eq!(map.grid_points(1.0, 1.0).map_err(JsValue::from).expect("grid").length(), 6 * 5 * 3);
+    let rep = map.compare(&samples).map_err(JsValue::from).expect("compare");
+    assert_eq!(get(&rep, "changed").as_bool(), Some(false));
+    assert!(WasmFieldMap::fit(&samples[..5], JsValue::UNDEFINED).is_err());
+    assert!(WasmFieldMap::from_json("{}").is_err());
+}

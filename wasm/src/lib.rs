@@ -206,3 +206,224 @@ impl WasmSimulator {
 pub fn paper_example() -> Result<JsValue, JsError> {
     to_js(&rodcal::analysis::paper_example(&rodcal::analysis::SolveConfig::default()))
 }
+
+// ---------------------------------------------------------------------------
+// The field map (docs/map.md): the survey mode's fits, predictions and
+// comparisons. Samples cross as one Float64Array of rows
+// `x_m, y_m, z_m, v0, v1, v2` (µT; `bx, by, bz` for a vector map,
+// `b_total, b_vertical, b_horizontal` for a heading-free one), points as rows
+// `x_m, y_m, z_m`.
+
+use rodcal::map::basis::Domain;
+use rodcal::map::change::ChangeConfig;
+use rodcal::map::document::{MapDocument, Provenance};
+use rodcal::map::fit::{Hyper, Map};
+use rodcal::map::hyper::{fit_on_domain, fit_samples, FitOptions};
+use rodcal::map::predict::Predictor;
+use rodcal::map::{MapKind, Sample};
+
+/// Options of a fit, all optional.
+#[derive(serde::Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+struct MapFitOptions {
+    /// `"vector"` (default) or `"heading_free"`.
+    kind: Option<MapKind>,
+    /// Basis size `m` (default 1024).
+    basis: Option<usize>,
+    /// Basis size of the hyperparameter search (default 512).
+    search_basis: Option<usize>,
+    /// Most samples of the search (default 5000).
+    subsample: Option<usize>,
+    /// The box of the eigenfunctions (default: around the samples with a margin).
+    domain: Option<Domain>,
+    /// Provenance written into the document.
+    inputs: Vec<String>,
+    calibration: Option<String>,
+    positions: Option<String>,
+    /// Input rows not used, by reason (written into the document).
+    rejected_rows: std::collections::BTreeMap<String, u64>,
+}
+
+fn samples_from(rows: &[f64]) -> Result<Vec<Sample>, JsError> {
+    if rows.len() % 6 != 0 {
+        return Err(JsError::new("samples: the array's length must be a multiple of 6 (x_m, y_m, z_m, v0, v1, v2)"));
+    }
+    Ok(rows.chunks_exact(6).map(|r| Sample { position_m: [r[0], r[1], r[2]], value_ut: [r[3], r[4], r[5]] }).collect())
+}
+
+/// A fitted field map, exported to JavaScript as `FieldMap`.
+#[wasm_bindgen(js_name = FieldMap)]
+pub struct WasmFieldMap {
+    doc: MapDocument,
+    map: Map,
+}
+
+fn fit_js(samples: &[f64], options: JsValue, fixed: Option<Vec<Hyper>>) -> Result<WasmFieldMap, JsError> {
+    let o: MapFitOptions = if options.is_undefined() || options.is_null() {
+        MapFitOptions::default()
+    } else {
+        serde_wasm_bindgen::from_value(options).map_err(|e| JsError::new(&format!("map options: {e}")))?
+    };
+    let s = samples_from(samples)?;
+    let kind = o.kind.unwrap_or(MapKind::Vector);
+    let mut opt = FitOptions::default();
+    opt.basis = o.basis.unwrap_or(opt.basis);
+    opt.search.search_basis = o.search_basis.unwrap_or(opt.search.search_basis);
+    opt.search.subsample = o.subsample.unwrap_or(opt.search.subsample);
+    let fixed = fixed.map(|h| if kind == MapKind::HeadingFree && h.len() == 1 { vec![h[0]; 3] } else { h });
+    let fitted = match &o.domain {
+        Some(d) => fit_on_domain(&s, kind, d, fixed.as_deref(), &opt),
+        None => fit_samples(&s, kind, fixed.as_deref(), &opt),
+    }
+    .map_err(err)?;
+    let prov = Provenance { inputs: o.inputs, calibration: o.calibration, positions: o.positions };
+    let doc = MapDocument::new(&fitted, o.rejected_rows, prov);
+    Ok(WasmFieldMap { doc, map: fitted.map })
+}
+
+/// Public methods, exported to JavaScript.
+#[wasm_bindgen(js_class = FieldMap)]
+impl WasmFieldMap {
+    /// Fits a map, hyperparameters included, to `samples` (rows of 6).
+    pub fn fit(samples: &[f64], options: JsValue) -> Result<WasmFieldMap, JsError> {
+        fit_js(samples, options, None)
+    }
+
+    /// Refits with fixed hyperparameters: `hyper` is one
+    /// `{magnitude_ut, length_scale_m, noise_ut}` or an array of one per model
+    /// (what the page does as points arrive).
+    #[wasm_bindgen(js_name = fitFixed)]
+    pub fn fit_fixed(samples: &[f64], hyper: JsValue, options: JsValue) -> Result<WasmFieldMap, JsError> {
+        let h: Vec<Hyper> = if js_sys::Array::is_array(&hyper) {
+            serde_wasm_bindgen::from_value(hyper)
+        } else {
+            serde_wasm_bindgen::from_value(hyper).map(|h: Hyper| vec![h])
+        }
+        .map_err(|e| JsError::new(&format!("hyperparameters: {e}")))?;
+        fit_js(samples, options, Some(h))
+    }
+
+    /// A map from its `rodcal.map/1` text; throws on a damaged document.
+    #[wasm_bindgen(js_name = fromJson)]
+    pub fn from_json(text: &str) -> Result<WasmFieldMap, JsError> {
+        let doc = MapDocument::from_json(text).map_err(err)?;
+        let map = doc.to_map().map_err(err)?;
+        Ok(WasmFieldMap { doc, map })
+    }
+
+    /// The `rodcal.map/1` document, the text `rodcal map fit` writes.
+    #[wasm_bindgen(js_name = documentJson)]
+    pub fn document_json(&self) -> Result<String, JsError> {
+        Ok(json(&self.doc)? + "\n")
+    }
+
+    /// The document without its weights and covariance factor (for display):
+    /// kind, note, domain, data bounds, hyperparameters, training, provenance.
+    pub fn summary(&self) -> Result<JsValue, JsError> {
+        let mut d = self.doc.clone();
+        for m in &mut d.models {
+            m.weights.clear();
+            m.covariance_factor.clear();
+        }
+        d.basis.indices.clear();
+        to_js(&d)
+    }
+
+    /// Mean and standard deviation at `points` (rows of 3): rows of 8,
+    /// `v0, v1, v2, b_total, sd0, sd1, sd2, sd_total` (µT); NaN outside the domain.
+    pub fn predict(&self, points: &[f64]) -> Result<Float64Array, JsError> {
+        if points.len() % 3 != 0 {
+            return Err(JsError::new("points: the array's length must be a multiple of 3"));
+        }
+        let mut p = Predictor::new(&self.map);
+        let mut out = Vec::with_capacity(points.len() / 3 * 8);
+        for x in points.chunks_exact(3) {
+            match p.predict(&[x[0], x[1], x[2]]) {
+                Ok(r) => {
+                    out.extend(r.value_ut);
+                    out.push(r.total_ut);
+                    out.extend(r.sd_ut);
+                    out.push(r.sd_total_ut);
+                }
+                Err(_) => out.extend([f64::NAN; 8]),
+            }
+        }
+        Ok(Float64Array::from(out.as_slice()))
+    }
+
+    /// The mean only (O(m) a point, for heat maps): rows of 3; NaN outside the domain.
+    #[wasm_bindgen(js_name = predictMean)]
+    pub fn predict_mean(&self, points: &[f64]) -> Result<Float64Array, JsError> {
+        if points.len() % 3 != 0 {
+            return Err(JsError::new("points: the array's length must be a multiple of 3"));
+        }
+        let mut p = Predictor::new(&self.map);
+        let mut out = Vec::with_capacity(points.len());
+        for x in points.chunks_exact(3) {
+            out.extend(p.mean(&[x[0], x[1], x[2]]).unwrap_or([f64::NAN; 3]));
+        }
+        Ok(Float64Array::from(out.as_slice()))
+    }
+
+    /// The points of a grid over the data's floor area, `step` m apart, at
+    /// height `z` (m): rows of 3, x fastest, as `rodcal map grid` writes them.
+    #[wasm_bindgen(js_name = gridPoints)]
+    pub fn grid_points(&self, step: f64, z: f64) -> Result<Float64Array, JsError> {
+        let (lo, hi) = (self.doc.data_min_m, self.doc.data_max_m);
+        let pts = rodcal::map::predict::grid_points([lo[0], lo[1]], [hi[0], hi[1]], step, z).map_err(err)?;
+        Ok(Float64Array::from(pts.concat().as_slice()))
+    }
+
+    /// Change detection of `samples` (rows of 6) against this map:
+    /// `{samples, outside_domain, beyond_3sigma_fraction, mean_z2, changed, regions}`.
+    pub fn compare(&self, samples: &[f64]) -> Result<JsValue, JsError> {
+        let s = samples_from(samples)?;
+        to_js(&rodcal::map::change::compare(&self.map, &s, ChangeConfig::default()).map_err(err)?)
+    }
+}
+
+/// Options of the simulated building's survey, all optional.
+#[derive(serde::Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+struct BuildingOptions {
+    seed: Option<u64>,
+    width_m: Option<f64>,
+    depth_m: Option<f64>,
+    /// Move the strongest dipole under the floor by this much (m).
+    moved_dipole_m: Option<[f64; 2]>,
+    survey: Option<rodcal::map::building::Survey>,
+}
+
+/// The simulated building of `rodcal simulate building`: its survey samples
+/// (rows of 6, `x_m, y_m, z_m, bx, by, bz`) or, with `points` (rows of 3),
+/// its true field there.
+#[wasm_bindgen(js_name = simulateBuilding)]
+pub fn simulate_building(options: JsValue, points: Option<Vec<f64>>) -> Result<Float64Array, JsError> {
+    let o: BuildingOptions = if options.is_undefined() || options.is_null() {
+        BuildingOptions::default()
+    } else {
+        serde_wasm_bindgen::from_value(options).map_err(|e| JsError::new(&format!("building options: {e}")))?
+    };
+    let seed = o.seed.unwrap_or(1);
+    let mut b = rodcal::map::building::Building::random(seed, o.width_m.unwrap_or(20.0), o.depth_m.unwrap_or(10.0)).map_err(err)?;
+    if let Some(d) = o.moved_dipole_m {
+        let k = b.strongest_floor_dipole().ok_or_else(|| JsError::new("the building has no dipole under the floor"))?;
+        b = b.with_moved_dipole(k, [d[0], d[1], 0.0]).map_err(err)?;
+    }
+    let mut out = Vec::new();
+    match points {
+        Some(p) => {
+            for x in p.chunks_exact(3) {
+                out.extend(b.field(&[x[0], x[1], x[2]]));
+            }
+        }
+        None => {
+            let survey = o.survey.unwrap_or_else(|| rodcal::map::building::Survey { seed, ..Default::default() });
+            for s in survey.run(&b).map_err(err)? {
+                out.extend(s.sample.position_m);
+                out.extend(s.sample.value_ut);
+            }
+        }
+    }
+    Ok(Float64Array::from(out.as_slice()))
+}
