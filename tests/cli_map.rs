@@ -3,7 +3,7 @@
 
 use std::fs;
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 
 const BIN: &str = env!("CARGO_BIN_EXE_rodcal");
@@ -30,7 +30,7 @@ fn ok(args: &[&str]) -> String {
 }
 
 /// A small simulated survey (5 × 4 m, 4 heights) written to `d/name`.
-fn survey(d: &PathBuf, name: &str, extra: &[&str]) -> String {
+fn survey(d: &Path, name: &str, extra: &[&str]) -> String {
     let mut args = vec!["simulate", "building", "--width", "5", "--depth", "4", "--heights", "0.2,0.6,1.0,1.4"];
     args.extend_from_slice(extra);
     let csv = ok(&args);
@@ -41,7 +41,7 @@ fn survey(d: &PathBuf, name: &str, extra: &[&str]) -> String {
 
 const SMALL: [&str; 4] = ["--basis", "200", "--search-basis", "120"];
 
-fn fit(d: &PathBuf, samples: &str) -> String {
+fn fit(d: &Path, samples: &str) -> String {
     let m = d.join("map.json").to_string_lossy().into_owned();
     let mut args = vec!["map", "fit", samples, "--out", &m];
     args.extend_from_slice(&SMALL);

@@ -137,9 +137,11 @@ fn the_paper_example() {
 /// a fixed-hyperparameter refit, predictions and change detection.
 #[wasm_bindgen_test]
 fn field_map_fit_predict_compare() {
-    use rodcal_wasm::{simulate_building, WasmFieldMap};
-    let opts = js_sys::JSON::parse(r#"{"seed": 11, "width_m": 5, "depth_m": 4, "survey": {"spacing_m": 0.5, "offset_m": [0, 0], "heights_m": [0.2, 0.6, 1.0, 1.4], "noise_ut": 0.1, "seed": 1, "seconds_per_point": 2}}"#).expect("json");
-    let samples = simulate_building(opts, None).map_err(JsValue::from).expect("survey").to_vec();
+    use rodcal::map::building::{Building, Survey};
+    use rodcal_wasm::WasmFieldMap;
+    let b = Building::random(11, 5.0, 4.0).expect("building");
+    let survey = Survey { heights_m: vec![0.2, 0.6, 1.0, 1.4], ..Survey::default() };
+    let samples: Vec<f64> = survey.run(&b).expect("survey").iter().flat_map(|s| s.sample.position_m.into_iter().chain(s.sample.value_ut)).collect();
     assert_eq!(samples.len(), 396 * 6);
     let fit_opts = js_sys::JSON::parse(r#"{"basis": 200, "search_basis": 120}"#).expect("json");
     let map = WasmFieldMap::fit(&samples, fit_opts.clone()).map_err(JsValue::from).expect("fit");
@@ -159,10 +161,7 @@ fn field_map_fit_predict_compare() {
     assert_eq!(p.len(), 24);
     assert!((0..16).all(|k| (p[k] - q[k]).abs() < 1e-9));
     assert!(p[16].is_nan(), "outside the domain");
-    let truth = simulate_building(js_sys::JSON::parse(r#"{"seed": 11, "width_m": 5, "depth_m": 4}"#).expect("json"), Some(pts[..6].to_vec()))
-        .map_err(JsValue::from)
-        .expect("truth")
-        .to_vec();
+    let truth = b.field(&[2.0, 1.5, 1.0]);
     for c in 0..3 {
         assert!((p[c] - truth[c]).abs() < 1.0, "{} vs {}", p[c], truth[c]);
     }

@@ -120,6 +120,18 @@ fn start(samples: &[Sample], q: Option<usize>, domain: &Domain, l_min: f64) -> H
     }
 }
 
+/// Orders the simplex' points by value (insertion; four points, and one
+/// sort routine fewer in the wasm module).
+fn order(pts: &mut [([f64; 3], f64)]) {
+    for i in 1..pts.len() {
+        let mut j = i;
+        while j > 0 && pts[j].1 < pts[j - 1].1 {
+            pts.swap(j, j - 1);
+            j -= 1;
+        }
+    }
+}
+
 /// Nelder–Mead minimisation of `f` from `x0` with initial steps `step`.
 fn nelder_mead(
     f: &mut dyn FnMut(&[f64; 3]) -> f64,
@@ -141,7 +153,7 @@ fn nelder_mead(
         pts.push(eval(x, &mut evals));
     }
     while evals < max_eval {
-        pts.sort_by(|a, b| a.1.total_cmp(&b.1));
+        order(&mut pts);
         if (pts[3].1 - pts[0].1).abs() < tol {
             break;
         }
@@ -175,7 +187,7 @@ fn nelder_mead(
             }
         }
     }
-    pts.sort_by(|a, b| a.1.total_cmp(&b.1));
+    order(&mut pts);
     (pts[0].0, evals)
 }
 

@@ -306,7 +306,11 @@ impl WasmFieldMap {
     /// A map from its `rodcal.map/1` text; throws on a damaged document.
     #[wasm_bindgen(js_name = fromJson)]
     pub fn from_json(text: &str) -> Result<WasmFieldMap, JsError> {
-        let doc = MapDocument::from_json(text).map_err(err)?;
+        // The browser's JSON.parse, then serde-wasm-bindgen: serde_json's
+        // parser stays out of the module (it weighs about 15 kB of gzip).
+        let v = js_sys::JSON::parse(text).map_err(|_| JsError::new("not a rodcal.map/1 document: not JSON"))?;
+        let doc: MapDocument =
+            serde_wasm_bindgen::from_value(v).map_err(|e| JsError::new(&format!("not a rodcal.map/1 document: {e}")))?;
         let map = doc.to_map().map_err(err)?;
         Ok(WasmFieldMap { doc, map })
     }
@@ -380,50 +384,4 @@ impl WasmFieldMap {
         let s = samples_from(samples)?;
         to_js(&rodcal::map::change::compare(&self.map, &s, ChangeConfig::default()).map_err(err)?)
     }
-}
-
-/// Options of the simulated building's survey, all optional.
-#[derive(serde::Deserialize, Default)]
-#[serde(default, deny_unknown_fields)]
-struct BuildingOptions {
-    seed: Option<u64>,
-    width_m: Option<f64>,
-    depth_m: Option<f64>,
-    /// Move the strongest dipole under the floor by this much (m).
-    moved_dipole_m: Option<[f64; 2]>,
-    survey: Option<rodcal::map::building::Survey>,
-}
-
-/// The simulated building of `rodcal simulate building`: its survey samples
-/// (rows of 6, `x_m, y_m, z_m, bx, by, bz`) or, with `points` (rows of 3),
-/// its true field there.
-#[wasm_bindgen(js_name = simulateBuilding)]
-pub fn simulate_building(options: JsValue, points: Option<Vec<f64>>) -> Result<Float64Array, JsError> {
-    let o: BuildingOptions = if options.is_undefined() || options.is_null() {
-        BuildingOptions::default()
-    } else {
-        serde_wasm_bindgen::from_value(options).map_err(|e| JsError::new(&format!("building options: {e}")))?
-    };
-    let seed = o.seed.unwrap_or(1);
-    let mut b = rodcal::map::building::Building::random(seed, o.width_m.unwrap_or(20.0), o.depth_m.unwrap_or(10.0)).map_err(err)?;
-    if let Some(d) = o.moved_dipole_m {
-        let k = b.strongest_floor_dipole().ok_or_else(|| JsError::new("the building has no dipole under the floor"))?;
-        b = b.with_moved_dipole(k, [d[0], d[1], 0.0]).map_err(err)?;
-    }
-    let mut out = Vec::new();
-    match points {
-        Some(p) => {
-            for x in p.chunks_exact(3) {
-                out.extend(b.field(&[x[0], x[1], x[2]]));
-            }
-        }
-        None => {
-            let survey = o.survey.unwrap_or_else(|| rodcal::map::building::Survey { seed, ..Default::default() });
-            for s in survey.run(&b).map_err(err)? {
-                out.extend(s.sample.position_m);
-                out.extend(s.sample.value_ut);
-            }
-        }
-    }
-    Ok(Float64Array::from(out.as_slice()))
 }
