@@ -178,6 +178,7 @@ export function intrinsic(entry) {
         ]),
         el('p', { class: 'matrix-label', text: 'soft-iron matrix' }),
         matrix(m.soft_iron, 'Magnetometer soft-iron matrix'),
+        alignment(m.alignment),
       ),
     );
   } else parts.push(notIdentified('Magnetometer'));
@@ -211,6 +212,24 @@ export function intrinsic(entry) {
       : notIdentified('Gyroscope'),
   );
   return el('div', { class: 'intrinsic' }, parts);
+}
+
+/** The magnetometer's axes against its accelerometer's (`x_acc = A x_mag`). */
+function alignment(al) {
+  if (!al) return el('p', { class: 'muted small', 'data-testid': 'alignment-none', text: 'Alignment to the accelerometer: not determined (6 poses or more are needed).' });
+  return el(
+    'div',
+    { class: 'alignment', 'data-testid': 'alignment', 'data-applied': String(Boolean(al.applied)), 'data-proper': String(Boolean(al.proper)) },
+    el('p', { class: 'matrix-label', text: 'axes → accelerometer axes (x_acc = A x_mag)' }),
+    facts([
+      ['turned', el('span', { class: 'num', 'data-testid': 'alignment-angle', text: `${angle(al.angle_deg, 3)}${uncertainty(al.uncertainty_deg)}` })],
+      al.convention ? ['convention', el('span', { 'data-testid': 'alignment-convention', text: al.convention })] : null,
+      ['handedness', al.proper ? 'proper (a rotation)' : 'a reflection (left-handed)'],
+      ['dip residual', num(al.residual_deg, 3, '°')],
+      ['used', al.applied ? 'yes: the field vectors are put into the accelerometer frame' : 'no: too uncertain to improve on the identity'],
+    ]),
+    matrix(al.matrix, 'Magnetometer-to-accelerometer alignment matrix'),
+  );
 }
 
 function notIdentified(what) {
@@ -259,6 +278,22 @@ function sensorCard(s, report, intrinsicEntry, open) {
     recommended.append(el('p', { class: 'muted', text: 'No rotation yet: more poses needed (see the warnings).' }));
   }
   card.append(recommended);
+
+  // A mount that moved during the session.
+  const mv = s?.moved;
+  if (mv) {
+    card.append(
+      el(
+        'section',
+        { class: 'moved', 'data-testid': `moved-${k}`, 'aria-label': `Sensor ${k} moved` },
+        el('h4', { text: 'Mount moved' }),
+        el('p', {
+          text: `Moved by ${fmt(mv.angle_deg, 2)}° between poses ${mv.between_poses?.[0]} and ${mv.between_poses?.[1]}. The rotation above is the latest mounting’s, from its ${mv.poses_after} poses; the first mounting’s was:`,
+        }),
+        matrix(mv.rotation_before, `Sensor ${k} rotation before it moved`, 5),
+      ),
+    );
+  }
 
   // The paper's eq. 7, both quantities side by side.
   const ls = s?.least_squares ?? {};

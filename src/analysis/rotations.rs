@@ -454,5 +454,29 @@ pub(crate) fn solve_all(
             moved: moved_rep,
         });
     }
+    // Every other sensor moved at the same poses by about the same turn:
+    // the reference moved, not they.
+    let others = sensors.len();
+    if others >= 2 && steps.len() == others && steps.iter().all(|(_, s)| s.between == steps[0].1.between) {
+        let angles: Vec<f64> = steps.iter().map(|(_, s)| s.angle_deg).collect();
+        let (lo, hi) = angles.iter().fold((f64::INFINITY, 0.0f64), |(l, h), a| (l.min(*a), h.max(*a)));
+        if hi - lo <= 0.5 * hi {
+            warnings.retain(|w| w.code != WarningCode::SensorMoved);
+            let between = steps[0].1.between;
+            let mean = angles.iter().sum::<f64>() / angles.len() as f64;
+            let mut w = warn(
+                WarningCode::SensorMoved,
+                Some(reference),
+                None,
+                format!(
+                    "Sensor {reference}, the reference, moved by about {mean:.2}° between poses {} and {}: every other sensor's rotation against it changed there alike. The rotations given are against its latest mounting; fix its mount, or recalibrate.",
+                    between[0], between[1]
+                ),
+            );
+            w.poses = Some(between);
+            w.angle_deg = Some(mean);
+            warnings.push(w);
+        }
+    }
     Solved { sensors, raw_fail_explained_by_sensor }
 }

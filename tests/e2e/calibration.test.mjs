@@ -14,6 +14,7 @@ import { DIST, assertNoErrors, openPage, serveDist, waitForText } from './harnes
 import {
   VIEWPORTS,
   accessibleControls,
+  assertSameReport,
   checkLayouts,
   count,
   download,
@@ -60,17 +61,6 @@ function assertMatchesTruth(report, truth, tol, what) {
 }
 
 /** Same rotations to 1e-9, the same warning codes, the same number of poses. */
-function assertSameReport(page, cli) {
-  assert.equal(cli.schema, 'rodcal.report/1');
-  assert.equal(page.poses, cli.poses, 'poses: page vs CLI');
-  assert.deepEqual(page.warnings.map((w) => `${w.code}/${w.sensor}/${w.quantity}`), cli.warnings.map((w) => `${w.code}/${w.sensor}/${w.quantity}`), 'warnings: page vs CLI');
-  assert.deepEqual(page.sensors.map((s) => s.sensor), cli.sensors.map((s) => s.sensor));
-  for (let i = 0; i < cli.sensors.length; i++) {
-    const a = page.sensors[i].rotation.matrix;
-    const b = cli.sensors[i].rotation.matrix;
-    for (let r = 0; r < 3; r++) for (let c = 0; c < 3; c++) assert.ok(Math.abs(a[r][c] - b[r][c]) <= 1e-9, `sensor ${cli.sensors[i].sensor} R[${r}][${c}]: page ${a[r][c]}, CLI ${b[r][c]}`);
-  }
-}
 
 test('the rod through the fake port: garbage, a stream error, unplug and reconnect; the report matches the truth and `rodcal solve` on the saved recording', { timeout: 120_000 }, async (t) => {
   await openPage(
@@ -126,7 +116,7 @@ test('the rod through the fake port: garbage, a stream error, unplug and reconne
       // The report the page exports matches the truth.
       const exported = await download(page, 'Export report');
       assert.equal(exported.name, 'rodcal-report.json');
-      const report = JSON.parse(exported.text);
+      const report = JSON.parse(exported.utf8);
       assert.equal(report.schema, 'rodcal.report/1');
       assert.equal(report.poses, 13);
       const errs = assertMatchesTruth(report, rod.truth, 0.1, 'page');

@@ -141,7 +141,8 @@ export async function download(page, buttonName, { keyboard = false } = {}) {
   } else await button.click();
   const dl = await waiting;
   const file = await dl.path();
-  return { name: dl.suggestedFilename(), file, text: fs.readFileSync(file, 'latin1') };
+  // `text` byte for byte (recordings), `utf8` decoded (reports: their messages carry µ, °, −).
+  return { name: dl.suggestedFilename(), file, text: fs.readFileSync(file, 'latin1'), utf8: fs.readFileSync(file, 'utf8') };
 }
 
 /** The angle of the rotation A Bᵀ, degrees. */
@@ -271,4 +272,43 @@ export async function tabThrough(page, max = 200) {
   const hidden = seen.filter((s) => !s.visible).map((s) => `${s.tag} ${s.name}`);
   assert.deepEqual(hidden, [], 'focused without a visible focus indicator');
   return seen.map((s) => s.name);
+}
+
+const near = (a, b, tol, what) => assert.ok(Math.abs(a - b) <= tol, `${what}: page ${a}, CLI ${b}`);
+const nearMatrix = (a, b, tol, what) => {
+  for (let r = 0; r < 3; r++) for (let c = 0; c < 3; c++) near(a[r][c], b[r][c], tol, `${what}[${r}][${c}]`);
+};
+
+/**
+ * The page's exported report and `rodcal solve`'s agree: the same poses and
+ * warnings (codes, sensors, quantities and their `poses`/`factor`), the same
+ * rotations to 1e-9, the same magnetometer alignments, moved sensors and
+ * homogeneity verdict.
+ */
+export function assertSameReport(page, cli) {
+  assert.equal(cli.schema, 'rodcal.report/1');
+  assert.equal(page.poses, cli.poses, 'poses: page vs CLI');
+  const key = (w) => `${w.code}/${w.sensor}/${w.quantity}/${JSON.stringify(w.poses ?? null)}/${w.factor ?? ''}`;
+  assert.deepEqual(page.warnings.map(key), cli.warnings.map(key), 'warnings: page vs CLI');
+  assert.deepEqual(page.sensors.map((s) => s.sensor), cli.sensors.map((s) => s.sensor));
+  for (let i = 0; i < cli.sensors.length; i++) {
+    const [a, b] = [page.sensors[i], cli.sensors[i]];
+    nearMatrix(a.rotation.matrix, b.rotation.matrix, 1e-9, `sensor ${b.sensor} R`);
+    assert.equal(Boolean(a.moved), Boolean(b.moved), `sensor ${b.sensor} moved: page vs CLI`);
+    if (b.moved) {
+      assert.deepEqual(a.moved.between_poses, b.moved.between_poses);
+      near(a.moved.angle_deg, b.moved.angle_deg, 1e-9, `sensor ${b.sensor} moved angle`);
+    }
+  }
+  assert.equal(page.homogeneity.verdict, cli.homogeneity.verdict, 'homogeneity: page vs CLI');
+  assert.deepEqual(page.intrinsic.map((i) => i.sensor), cli.intrinsic.map((i) => i.sensor));
+  for (let i = 0; i < cli.intrinsic.length; i++) {
+    const [a, b] = [page.intrinsic[i].magnetometer?.alignment ?? null, cli.intrinsic[i].magnetometer?.alignment ?? null];
+    assert.equal(Boolean(a), Boolean(b), `sensor ${cli.intrinsic[i].sensor} alignment: page vs CLI`);
+    if (!b) continue;
+    nearMatrix(a.matrix, b.matrix, 1e-9, `sensor ${cli.intrinsic[i].sensor} alignment`);
+    assert.equal(a.proper, b.proper);
+    assert.equal(a.applied, b.applied);
+    assert.equal(a.convention, b.convention);
+  }
 }
