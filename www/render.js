@@ -220,7 +220,7 @@ function alignment(al) {
   return el(
     'div',
     { class: 'alignment', 'data-testid': 'alignment', 'data-applied': String(Boolean(al.applied)), 'data-proper': String(Boolean(al.proper)) },
-    el('p', { class: 'matrix-label', text: 'axes → accelerometer axes (x_acc = A x_mag)' }),
+    el('p', { class: 'matrix-label', text: 'alignment: magnetometer axes → accelerometer axes (x_acc = A x_mag)' }),
     facts([
       ['turned', el('span', { class: 'num', 'data-testid': 'alignment-angle', text: `${angle(al.angle_deg, 3)}${uncertainty(al.uncertainty_deg)}` })],
       al.convention ? ['convention', el('span', { 'data-testid': 'alignment-convention', text: al.convention })] : null,
