@@ -8,7 +8,7 @@ use serde::Serialize;
 use wasm_bindgen::prelude::*;
 
 use rodcal::engine::{Engine, EngineConfig};
-use rodcal::sim::{SimConfig, Simulator};
+use rodcal::sim::{DemoForm, SimConfig, Simulator};
 
 /// Rust value → JS object. Written as JSON text by serde_json and read by
 /// the browser's JSON.parse: smaller and faster than building the object
@@ -199,6 +199,33 @@ impl WasmSimulator {
     pub fn truth(&self) -> Result<JsValue, JsError> {
         to_js(self.inner.truth())
     }
+}
+
+/// The demo form's starting values (`DemoForm`: `rod`, `misalignment_deg`,
+/// `mag_noise_ut`, `hard_iron_ut`, `gain_error_pct`, `poses`, `seed`, `iron`,
+/// `yaw_only`, `auto`, `speed`).
+#[wasm_bindgen(js_name = demoDefaults)]
+pub fn demo_defaults() -> Result<JsValue, JsError> {
+    to_js(&DemoForm::default())
+}
+
+/// What a filled-in demo form stands for: `{ options, speed }`, the
+/// `Simulator` options and the playback speed. Missing fields take their
+/// `demoDefaults()` values.
+#[wasm_bindgen(js_name = demoConfig)]
+pub fn demo_config(form: JsValue) -> Result<JsValue, JsError> {
+    let form: DemoForm = if form.is_undefined() || form.is_null() {
+        DemoForm::default()
+    } else {
+        serde_wasm_bindgen::from_value(form).map_err(|e| JsError::new(&format!("demo form: {e}")))?
+    };
+    #[derive(Serialize)]
+    struct Demo {
+        options: SimConfig,
+        speed: f64,
+    }
+    let (options, speed) = form.config();
+    to_js(&Demo { options, speed })
 }
 
 /// The checks on the paper's published eq. 10 matrices.
