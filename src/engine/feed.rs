@@ -1,0 +1,223 @@
+//! Feeding: bytes to the parser, records to cycles, cycles to the pose
+//! detector and the motion accumulators; pose rows to poses; captured and
+//! removed poses.
+
+#[allow(unused_imports)]
+use super::*;
+
+/// Pose-table pose number → index in `poses` (a later pose wins).
+pub(super) fn table_index(poses: &[Pose]) -> SortedMap<u32, usize> {
+    poses.iter().enumerate().filter(|(_, p)| p.source == PoseSource::Table).map(|(i, p)| (p.t_start_ms as u32, i)).collect()
+}
+
+impl Engine {
+    /// Feeds bytes as they arrive. Never fails: bad lines are counted.
+    pub fn feed(&mut self, bytes: &[u8]) {
+        let mut recs = std::mem::take(&mut self.records);
+        recs.clear();
+        self.parser.feed(bytes, &mut recs);
+        self.consume(&recs);
+        self.records = recs;
+        self.track_input();
+    }
+
+    /// End of input: parses a last unterminated line and closes the open
+    /// cycle and still run (a recording that ends in a pose keeps it).
+    pub fn finish(&mut self) {
+        let mut recs = Vec::new();
+        self.parser.finish(&mut recs);
+        self.consume(&recs);
+        if let Some(c) = self.cycles.flush() {
+            self.on_cycle(c);
+        }
+        if let Some((sensors, t0, t1)) = self.detector.end_run() {
+            self.close_run(sensors, t0, t1);
+        }
+        self.open_pose = None;
+    }
+
+    /// A break in the stream (port unplugged or closed): a partial line is
+    /// dropped, not parsed. The still run goes on when data comes back.
+    pub fn break_line(&mut self) -> bool {
+        self.parser.break_line()
+    }
+
+    /// A still run ended: its final averages replace the provisional pose.
+    pub(super) fn close_run(&mut self, sensors: Vec<SensorPose>, t0: f64, t1: f64) {
+        match self.open_pose.take() {
+            Some(0) => {} // removed by the user while it was held
+            Some(id) => self.set_pose(id, sensors, t0, t1),
+            None => {
+                self.add_pose(PoseSource::Auto, sensors, t0, t1);
+            }
+        }
+    }
+
+    /// Replaces a pose's averages (the pose of the still run in progress).
+    pub(super) fn set_pose(&mut self, id: u32, sensors: Vec<SensorPose>, t0: f64, t1: f64) {
+        if let Some(p) = self.poses.iter_mut().find(|p| p.id == id) {
+            p.sensors = sensors;
+            p.t_start_ms = t0;
+            p.t_end_ms = t1;
+            self.revision += 1;
+        }
+    }
+
+    /// Shows a still run as a pose once it is long enough, and refreshes it
+    /// now and then (every 32 cycles) while the rod stays still.
+    pub(super) fn update_open_pose(&mut self) {
+        match self.open_pose {
+            Some(0) => {}
+            Some(id) => {
+                if self.n_cycles % 32 == 0 {
+                    if let Some((sensors, t0, t1)) = self.detector.provisional() {
+                        self.set_pose(id, sensors, t0, t1);
+                    }
+                }
+            }
+            None => {
+                if let Some((sensors, t0, t1)) = self.detector.provisional() {
+                    let id = self.add_pose(PoseSource::Auto, sensors, t0, t1);
+                    self.open_pose = Some(id);
+                }
+            }
+        }
+    }
+
+    pub(super) fn consume(&mut self, recs: &[Record]) {
+        for r in recs {
+            match r {
+                Record::Sample(s) => {
+                    if let Some(slot) = self.last.get_mut(s.sensor as usize) {
+                        *slot = Some(*s);
+                    }
+                    if let Some(c) = self.cycles.push(*s) {
+                        self.on_cycle(c);
+                    }
+                }
+                Record::PoseRow(row) => self.on_pose_row(row),
+            }
+        }
+    }
+
+    pub(super) fn on_cycle(&mut self, c: Cycle) {
+        self.n_cycles += 1;
+        let mut turning = false;
+        for (k, s) in c.samples.iter().enumerate() {
+            let Some(s) = s else { continue };
+            if let Some(m) = &s.mag {
+                self.health[k][0].add(m);
+                self.mag_thin[k].add(m);
+            }
+            if let Some(a) = &s.acc {
+                self.health[k][1].add(a);
+            }
+            if let Some(g) = &s.gyro {
+                self.health[k][2].add(g);
+                turning |= (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt() >= self.cfg.motion.min_rate_dps;
+            }
+            if let Some(a) = &s.acc {
+                if self.detector.sensor_still(&c, k) {
+                    self.acc_thin[k].add(a);
+                }
+            }
+        }
+        if turning && !self.gyro_turning {
+            self.gyro_segments += 1;
+        }
+        self.gyro_turning = turning;
+        self.gyro.add_cycle(&c, self.cfg.motion.min_rate_dps);
+        self.trace_t.push_back(c.t_ms);
+        for k in 0..MAX_SENSORS {
+            let f = c.samples[k].and_then(|s| s.mag).map(|m| (m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt());
+            self.trace_f[k].push_back(f.unwrap_or(f64::NAN));
+            if self.trace_f[k].len() > TRACE_LEN {
+                self.trace_f[k].pop_front();
+            }
+        }
+        if self.trace_t.len() > TRACE_LEN {
+            self.trace_t.pop_front();
+        }
+        if let Some((sensors, t0, t1)) = self.detector.push(&c) {
+            self.close_run(sensors, t0, t1);
+        } else if self.detector.is_still() {
+            self.update_open_pose();
+        } else {
+            self.open_pose = None;
+        }
+        self.last_cycle = Some(c);
+    }
+
+    pub(super) fn on_pose_row(&mut self, row: &PoseRow) {
+        let sp = SensorPose {
+            sensor: row.sensor,
+            n: 1,
+            acc: row.acc,
+            acc_std: None,
+            mag: row.mag,
+            mag_std: None,
+            gyro: None,
+            gyro_std: None,
+        };
+        if let Some(m) = &row.mag {
+            self.health[row.sensor as usize % MAX_SENSORS][0].add(m);
+        }
+        if let Some(a) = &row.acc {
+            self.health[row.sensor as usize % MAX_SENSORS][1].add(a);
+        }
+        match self.table.get(&row.pose).and_then(|&i| self.poses.get_mut(i)) {
+            Some(p) => {
+                p.sensors.retain(|s| s.sensor != row.sensor);
+                p.sensors.push(sp);
+                // At most six: an insertion step keeps them in sensor order.
+                let mut j = p.sensors.len() - 1;
+                while j > 0 && p.sensors[j - 1].sensor > p.sensors[j].sensor {
+                    p.sensors.swap(j - 1, j);
+                    j -= 1;
+                }
+            }
+            None => {
+                let t = row.pose as f64;
+                if self.add_pose(PoseSource::Table, vec![sp], t, t) != 0 {
+                    self.table.insert(row.pose, self.poses.len() - 1);
+                }
+            }
+        }
+    }
+
+    pub(super) fn add_pose(&mut self, source: PoseSource, sensors: Vec<SensorPose>, t0: f64, t1: f64) -> u32 {
+        if self.poses.len() >= MAX_POSES {
+            self.poses_not_kept += 1;
+            return 0;
+        }
+        let id = self.next_id;
+        self.next_id += 1;
+        self.poses.push(Pose { id, source, t_start_ms: t0, t_end_ms: t1, sensors });
+        self.revision += 1;
+        id
+    }
+
+    /// Averages the last second of data into a pose ("Capture pose").
+    pub fn capture_pose(&mut self) -> Result<u32> {
+        let (sensors, t0, t1) = self
+            .detector
+            .capture()
+            .ok_or_else(|| Error::new(ErrorKind::NoRecentData, "connect the rod or start the demo first"))?;
+        if self.poses.len() >= MAX_POSES {
+            return Err(Error::new(ErrorKind::TooManyPoses, format!("already {MAX_POSES} poses: remove some first")));
+        }
+        Ok(self.add_pose(PoseSource::Manual, sensors, t0, t1))
+    }
+
+    /// Removes a pose; `false` if there is none with that id.
+    pub fn remove_pose(&mut self, id: u32) -> bool {
+        let before = self.poses.len();
+        self.poses.retain(|p| p.id != id);
+        if self.open_pose == Some(id) {
+            self.open_pose = Some(0);
+        }
+        self.revision += 1;
+        self.table = table_index(&self.poses);
+        self.poses.len() != before
+    }
+}

@@ -1,0 +1,86 @@
+//! The live view (the latest reading of each sensor, its stillness and
+//! status) and the trace of the field magnitudes.
+
+#[allow(unused_imports)]
+use super::*;
+
+/// The latest state of one sensor, for the live view.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LiveSensor {
+    pub sensor: usize,
+    pub seen: bool,
+    pub mag: Option<[f64; 3]>,
+    pub acc: Option<[f64; 3]>,
+    pub gyro: Option<[f64; 3]>,
+    /// |mag|, µT.
+    pub field_ut: Option<f64>,
+    /// Angle between gravity and the sensor's z axis, degrees.
+    pub tilt_deg: Option<f64>,
+    /// |gyro|, deg/s.
+    pub rate_dps: Option<f64>,
+    pub still: bool,
+    /// Worst of the three quantities: "ok", "missing", "dead", "saturated".
+    pub status: Status,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Live {
+    pub t_ms: Option<f64>,
+    pub still: bool,
+    pub still_for_ms: f64,
+    pub sensors: Vec<LiveSensor>,
+}
+
+/// Points kept for the live plot per sensor.
+pub(super) const TRACE_LEN: usize = 600;
+
+impl Engine {
+    pub fn live(&self) -> Live {
+        let sensors = (0..MAX_SENSORS)
+            .map(|k| {
+                let s = self.last[k];
+                // hypot: no overflow to infinity for huge (still finite) readings.
+                let norm = |v: &[f64; 3]| Some(v[0].hypot(v[1]).hypot(v[2])).filter(|n| n.is_finite());
+                let h = &self.health[k];
+                let lim = self.cfg.solve.limits.as_array();
+                let statuses = [h[0].status(lim[0]), h[1].status(lim[1]), h[2].status(lim[2])];
+                let status = if s.is_none() {
+                    Status::Missing
+                } else if statuses.contains(&Status::Dead) {
+                    Status::Dead
+                } else if statuses.contains(&Status::Saturated) {
+                    Status::Saturated
+                } else {
+                    Status::Ok
+                };
+                LiveSensor {
+                    sensor: k,
+                    seen: s.is_some(),
+                    mag: s.and_then(|s| s.mag),
+                    acc: s.and_then(|s| s.acc),
+                    gyro: s.and_then(|s| s.gyro),
+                    field_ut: s.and_then(|s| s.mag).and_then(|m| norm(&m)),
+                    tilt_deg: s.and_then(|s| s.acc).and_then(|a| {
+                        let n = norm(&a)?;
+                        (n > 0.0).then(|| (a[2] / n).clamp(-1.0, 1.0).acos().to_degrees())
+                    }),
+                    rate_dps: s.and_then(|s| s.gyro).and_then(|g| norm(&g)),
+                    still: self.last_cycle.as_ref().is_some_and(|c| c.samples[k].is_some() && self.detector.sensor_still(c, k)),
+                    status,
+                }
+            })
+            .collect();
+        Live {
+            t_ms: self.last_cycle.map(|c| c.t_ms),
+            still: self.detector.is_still(),
+            still_for_ms: self.detector.still_for_ms(),
+            sensors,
+        }
+    }
+
+    /// The recent field magnitudes per sensor (µT, NaN where absent) and
+    /// their timestamps, oldest first.
+    pub fn trace(&self) -> (Vec<f64>, Vec<Vec<f64>>) {
+        (self.trace_t.iter().copied().collect(), self.trace_f.iter().map(|d| d.iter().copied().collect()).collect())
+    }
+}

@@ -1,0 +1,87 @@
+//! The session: poses and settings saved as `rodcal.session/1` JSON and
+//! restored from it.
+
+#[allow(unused_imports)]
+use super::*;
+
+/// The whole state of a session that survives a reload: what
+/// [`Engine::session`] gives and [`Engine::from_session`] takes back.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Session {
+    schema: String,
+    config: EngineConfig,
+    poses: Vec<Pose>,
+    next_id: u32,
+    mag_thin: Vec<Thinned>,
+    acc_thin: Vec<Thinned>,
+    gyro: GyroPairs,
+    gyro_segments: u64,
+    health: Vec<[Health; 3]>,
+    stats: ParseStats,
+    format: Option<Format>,
+    cycles: u64,
+}
+
+pub(super) const SESSION_SCHEMA: &str = "rodcal.session/1";
+
+impl Engine {
+    /// The session as JSON text (poses, thinned motion data, counters).
+    #[cfg(not(target_arch = "wasm32"))]
+    pub fn session_json(&self) -> String {
+        serde_json::to_string(&self.session()).unwrap_or_default()
+    }
+
+    /// A new engine from [`Engine::session_json`] text.
+    #[cfg(not(target_arch = "wasm32"))]
+    pub fn restore(json: &str) -> Result<Engine> {
+        let s: Session = serde_json::from_str(json).map_err(|e| Error::new(ErrorKind::BadSession, e.to_string()))?;
+        Engine::from_session(s)
+    }
+
+    /// The session state (poses, thinned motion data, counters).
+    pub fn session(&self) -> Session {
+        Session {
+            schema: SESSION_SCHEMA.into(),
+            config: self.cfg,
+            poses: self.poses.clone(),
+            next_id: self.next_id,
+            mag_thin: self.mag_thin.clone(),
+            acc_thin: self.acc_thin.clone(),
+            gyro: self.gyro.clone(),
+            gyro_segments: self.gyro_segments,
+            health: self.health.clone(),
+            stats: self.parse_stats(),
+            format: self.parser.format().or(self.base_format),
+            cycles: self.n_cycles,
+        }
+    }
+
+    /// A new engine from a [`Session`]; fails on a damaged one.
+    pub fn from_session(s: Session) -> Result<Engine> {
+        if s.schema != SESSION_SCHEMA {
+            return Err(Error::new(ErrorKind::BadSession, format!("unknown session schema {:?}", s.schema)));
+        }
+        if s.mag_thin.len() != MAX_SENSORS || s.acc_thin.len() != MAX_SENSORS || s.health.len() != MAX_SENSORS {
+            return Err(Error::new(ErrorKind::BadSession, "session holds the wrong number of sensors"));
+        }
+        if s.poses.len() > MAX_POSES {
+            return Err(Error::new(ErrorKind::BadSession, format!("session holds more than {MAX_POSES} poses")));
+        }
+        if s.poses.iter().any(|p| p.sensors.iter().any(|sp| sp.sensor as usize >= MAX_SENSORS)) {
+            return Err(Error::new(ErrorKind::BadSession, "session holds a sensor id out of range"));
+        }
+        let mut e = Engine::new(s.config);
+        e.poses = s.poses;
+        e.next_id = s.next_id.max(e.poses.iter().map(|p| p.id + 1).max().unwrap_or(1));
+        e.mag_thin = s.mag_thin;
+        e.acc_thin = s.acc_thin;
+        e.gyro = s.gyro;
+        e.gyro_segments = s.gyro_segments;
+        e.health = s.health;
+        e.base_stats = s.stats;
+        e.base_format = s.format;
+        e.n_cycles = s.cycles;
+        e.table = table_index(&e.poses);
+        Ok(e)
+    }
+}

@@ -1,0 +1,196 @@
+//! Tests of the engine through its public methods.
+
+use super::*;
+
+fn line(t: f64, k: usize, acc: [f64; 3], gyro: [f64; 3], mag: [f64; 3]) -> String {
+    format!(
+        "{t},{k},{},{},{},{},{},{},{},{},{}\n",
+        acc[0], acc[1], acc[2], gyro[0], gyro[1], gyro[2], mag[0], mag[1], mag[2]
+    )
+}
+
+#[test]
+fn counts_and_live_view() {
+    let mut e = Engine::default();
+    let mut s = String::from("t_ms,sensor,ax,ay,az,gx,gy,gz,mx,my,mz\n");
+    for i in 0..50 {
+        for k in 0..6 {
+            s += &line(i as f64 * 10.0, k, [0.0, 0.0, 9.8], [0.1, 0.0, 0.0], [20.0, 0.0, -44.0]);
+        }
+    }
+    s += "garbage\n";
+    e.feed(s.as_bytes());
+    e.finish();
+    let st = e.stats();
+    assert_eq!(st.samples_per_sensor, [50; 6]);
+    assert_eq!(st.rejected_lines, 1);
+    let live = e.live();
+    assert!(live.sensors.iter().all(|s| s.seen));
+    assert!((live.sensors[0].field_ut.expect("field") - 48.34).abs() < 0.01);
+    assert!(live.sensors[0].tilt_deg.expect("tilt") < 1e-9);
+    let (t, f) = e.trace();
+    assert_eq!(t.len(), 50);
+    assert_eq!(f[3].len(), 50);
+}
+
+#[test]
+fn capture_and_remove() {
+    let mut e = Engine::default();
+    assert_eq!(e.capture_pose().expect_err("no data yet").kind, ErrorKind::NoRecentData);
+    let mut s = String::new();
+    for i in 0..20 {
+        for k in 0..2 {
+            s += &line(i as f64 * 10.0, k, [0.0, 0.0, 9.8], [0.0; 3], [20.0, 0.0, -44.0]);
+        }
+    }
+    e.feed(s.as_bytes());
+    let id = e.capture_pose().expect("captured");
+    assert_eq!(e.poses().len(), 1);
+    assert_eq!(e.poses()[0].source, PoseSource::Manual);
+    assert!(e.remove_pose(id));
+    assert!(!e.remove_pose(id));
+    assert!(e.poses().is_empty());
+}
+
+#[test]
+fn a_capture_past_the_cap_is_too_many_poses() {
+    let mut e = Engine::default();
+    let mut s = String::new();
+    for i in 0..20 {
+        s += &line(i as f64 * 10.0, 0, [0.0, 0.0, 9.8], [0.0; 3], [20.0, 0.0, -44.0]);
+    }
+    e.feed(s.as_bytes());
+    for _ in 0..MAX_POSES {
+        e.capture_pose().expect("room for it");
+    }
+    assert_eq!(e.capture_pose().expect_err("the 501st").kind, ErrorKind::TooManyPoses);
+    assert_eq!(e.poses().len(), MAX_POSES);
+}
+
+#[test]
+fn default_config_is_new() {
+    assert_eq!(EngineConfig::default(), EngineConfig::new());
+    assert_eq!(EngineConfig::default().cycle_tolerance_ms, 2.0);
+    // A config with fields missing takes them from the same defaults.
+    let partial: EngineConfig = serde_json::from_str("{}").expect("empty config");
+    assert_eq!(partial, EngineConfig::new());
+}
+
+#[test]
+fn session_round_trip() {
+    let mut e = Engine::default();
+    let mut s = String::new();
+    for i in 0..300 {
+        for k in 0..3 {
+            s += &line(i as f64 * 10.0, k, [0.0, 0.0, 9.8], [0.0; 3], [20.0, 0.0, -44.0]);
+        }
+    }
+    e.feed(s.as_bytes());
+    e.finish();
+    assert_eq!(e.poses().len(), 1);
+    let j = e.session_json();
+    let r = Engine::restore(&j).expect("restores");
+    assert_eq!(r.poses(), e.poses());
+    assert_eq!(r.stats().samples_per_sensor, e.stats().samples_per_sensor);
+    assert!(Engine::restore("{").is_err());
+    assert!(Engine::restore("{\"schema\": 3}").is_err());
+}
+
+#[test]
+fn a_restored_pose_table_is_indexed_and_too_many_poses_are_refused() {
+    let mut e = Engine::default();
+    e.feed(b"pose,sensor,mx,my,mz,ax,ay,az\n4,0,34.5,14.3,25.9,2.0,-9.0,-2.6\n2,0,18.0,19.6,30.3,6.2,-5.7,-4.7\n");
+    let r = Engine::restore(&e.session_json()).expect("restores");
+    // More rows of the same poses after the restore (a second file of
+    // the table, say) go to those poses.
+    let mut r2 = r;
+    r2.feed(b"pose,sensor,mx,my,mz,ax,ay,az\n4,1,34.0,14.0,26.0,2.0,-9.0,-2.6\n2,1,18.0,19.0,30.0,6.0,-5.0,-4.0\n");
+    r2.finish();
+    assert_eq!(r2.poses().len(), 2);
+    assert!(r2.poses().iter().all(|p| p.sensors.len() == 2));
+
+    let mut v: serde_json::Value = serde_json::from_str(&e.session_json()).expect("json");
+    let pose = v["poses"][0].clone();
+    v["poses"] = serde_json::Value::Array(vec![pose; MAX_POSES + 1]);
+    let err = Engine::restore(&v.to_string()).err().expect("refused");
+    assert_eq!(err.kind, ErrorKind::BadSession);
+    assert!(err.to_string().contains("more than 500 poses"), "{err}");
+}
+
+#[test]
+fn pose_table_rows_make_poses() {
+    let mut e = Engine::default();
+    e.feed(b"pose,sensor,mx,my,mz,ax,ay,az\n1,0,34.55,14.39,25.91,2.04,-9.03,-2.63\n1,1,34.0,14.0,26.0,2.0,-9.0,-2.6\n2,0,18.06,19.63,30.36,6.29,-5.77,-4.78\n");
+    e.finish();
+    assert_eq!(e.poses().len(), 2);
+    assert_eq!(e.poses()[0].sensors.len(), 2);
+    assert_eq!(e.poses()[0].source, PoseSource::Table);
+}
+
+#[test]
+fn poses_are_capped_and_counted() {
+    let mut e = Engine::default();
+    let mut t = String::from("pose,sensor,mx,my,mz,ax,ay,az\n");
+    for i in 0..(MAX_POSES + 5) {
+        let a = i as f64 * 0.7;
+        for k in 0..2 {
+            t += &format!("{i},{k},{},{},{},{},{},9.0\n", 40.0 * a.cos(), 40.0 * a.sin(), 10.0 + k as f64, a.sin(), a.cos());
+        }
+    }
+    e.feed(t.as_bytes());
+    e.finish();
+    assert_eq!(e.poses().len(), MAX_POSES);
+    // Two rows per pose beyond the cap, none merged into kept poses.
+    assert_eq!(e.stats().poses_not_kept, 10);
+    assert!(e.poses().iter().all(|p| p.sensors.len() == 2));
+    let r = e.report(0).expect("report");
+    assert!(r.warnings.iter().any(|w| w.code == "pose_limit"));
+}
+
+#[test]
+fn noise_says_check_the_baud_rate() {
+    let mut e = Engine::default();
+    let mut x: u32 = 12345;
+    let noise: Vec<u8> = (0..60_000)
+        .map(|_| {
+            x = x.wrapping_mul(1_103_515_245).wrapping_add(12_345);
+            (x >> 16) as u8
+        })
+        .collect();
+    e.feed(&noise);
+    let w = e.stats().input_warning.expect("a warning");
+    assert!(w.contains("check the baud rate"), "{w}");
+    let mut ok = Engine::default();
+    ok.feed(b"0,0,0,0,9.8,0,0,0,20,0,-44\n");
+    assert!(ok.stats().input_warning.is_none());
+    // Noise after a long run of good data (the baud rate changed) is seen too.
+    let good: String = (0..6000).map(|i| format!("{},0,0,0,9.8,0,0,0,20,0,-44\n", i * 10)).collect();
+    ok.feed(good.as_bytes());
+    assert!(ok.stats().input_warning.is_none());
+    for chunk in noise.chunks(512) {
+        ok.feed(chunk);
+    }
+    assert!(ok.stats().input_warning.is_some(), "noise after good data");
+}
+
+#[test]
+fn missing_sensors_are_named() {
+    let mut e = Engine::default();
+    let mut t = String::from("pose,sensor,mx,my,mz,ax,ay,az\n");
+    for i in 0..13 {
+        let a = i as f64 * 0.9;
+        for k in [0usize, 1, 3] {
+            if k == 1 && i == 4 {
+                continue; // sensor 1 missing from one pose
+            }
+            t += &format!("{i},{k},{},{},{},{},{},{}\n", 40.0 * a.cos(), 40.0 * a.sin(), 20.0 * (a * 0.3).sin(), 9.0 * (a * 0.5).cos(), 3.0, 9.0 * (a * 0.5).sin());
+        }
+    }
+    e.feed(t.as_bytes());
+    e.finish();
+    let r = e.report(0).expect("report");
+    let missing: Vec<Option<usize>> = r.warnings.iter().filter(|w| w.code == "sensor_missing").map(|w| w.sensor).collect();
+    assert!(missing.contains(&Some(2)), "{missing:?}");
+    assert!(missing.contains(&Some(1)), "{missing:?}");
+    assert!(!missing.contains(&Some(3)));
+}
