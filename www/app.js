@@ -517,7 +517,6 @@ function computeReport(exact = false) {
   const poses = value('stats')?.poses ?? 0;
   const r = poses === 0 ? null : reportNow(exact);
   renderMotionCal($('#motioncal-figures'), r?.ok ? r.value : null, 0);
-  liveView.setWarnings(r?.ok ? r.value?.warnings : null);
   if (resultsMode !== 'report') return;
   const body = $('#results-body');
   if (!r) {

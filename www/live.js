@@ -11,9 +11,13 @@ const QUANTITY_SHORT = { magnetometer: 'mag', accelerometer: 'acc', gyroscope: '
 const STATUS_TEXT = {
   ok: 'ok',
   missing: 'missing',
+  idle: 'no live data',
   dead: 'dead',
   saturated: 'saturated',
+  'no-gyro': 'no gyro data',
 };
+/** The order of live().sensors[k].quantities. */
+const QUANTITIES = ['magnetometer', 'accelerometer', 'gyroscope'];
 
 export class LiveView {
   /**
@@ -25,7 +29,6 @@ export class LiveView {
     this.history = [];
     this.lastRateAt = 0;
     /** sensor -> {dead: [quantity], saturated: [quantity]}, from the report's warnings. */
-    this.notes = new Map();
     this.cards = [];
     for (let k = 0; k < SENSORS; k++) {
       const status = el('span', { class: 'status status-missing', 'data-testid': `status-${k}`, text: 'missing' });
@@ -57,19 +60,6 @@ export class LiveView {
   reset() {
     this.history = [];
     this.lastRateAt = 0;
-    this.notes = new Map();
-  }
-
-  /** The report's sensor_dead / sensor_saturated warnings, to say which instrument the status is about. */
-  setWarnings(warnings) {
-    this.notes = new Map();
-    for (const w of warnings ?? []) {
-      const kind = w?.code === 'sensor_dead' ? 'dead' : w?.code === 'sensor_saturated' ? 'saturated' : null;
-      if (!kind || !Number.isInteger(w.sensor) || !w.quantity) continue;
-      const n = this.notes.get(w.sensor) ?? { dead: [], saturated: [] };
-      n[kind].push(w.quantity);
-      this.notes.set(w.sensor, n);
-    }
   }
 
   /** One IMU: only sensor 0's card is shown (the others would only say "missing"). */
@@ -102,22 +92,15 @@ export class LiveView {
     const sensors = live?.sensors ?? [];
     this.cards.forEach((c, k) => {
       const s = sensors.find((x) => x?.sensor === k) ?? sensors[k] ?? null;
-      let status = s?.status ?? 'missing';
+      // The engine decides the status (live(): idle for a restored session,
+      // no_gyro for a stream without a gyroscope); the card names the
+      // quantities it is about.
+      const status = s?.status === 'no_gyro' ? 'no-gyro' : s?.status ?? 'missing';
       let text = STATUS_TEXT[status] ?? humanize(status);
-      // The report says which instrument is dead or saturated. A gyroscope
-      // sending only zeros (a MotionCal sketch without one) is not the
-      // magnetometer's problem: said as such, not as a dead sensor.
-      const which = this.notes.get(k)?.[status];
-      if (status === 'missing' && (stats?.samples_per_sensor?.[k] ?? 0) > 0) {
-        // A restored session: samples counted, but nothing live since the reload.
-        status = 'idle';
-        text = 'no live data';
-      } else if (status === 'dead' && which?.length === 1 && which[0] === 'gyroscope') {
-        status = 'no-gyro';
-        text = 'no gyro data';
-      } else if (which?.length) text = `${text}: ${which.map((q) => QUANTITY_SHORT[q] ?? q).join(', ')}`;
+      const which = QUANTITIES.filter((q, i) => s?.quantities?.[i] === status);
+      if (which.length) text = `${text}: ${which.map((q) => QUANTITY_SHORT[q]).join(', ')}`;
       setText(c.status, text);
-      const cls = `status status-${STATUS_TEXT[status] || status === 'no-gyro' || status === 'idle' ? status : 'other'}`;
+      const cls = `status status-${STATUS_TEXT[status] ? status : 'other'}`;
       setClass(c.status, cls);
       setData(c.card, 'status', status);
       setText(c.field, fmt(s?.field_ut, 1));

@@ -19,8 +19,32 @@ pub struct LiveSensor {
     /// |gyro|, deg/s.
     pub rate_dps: Option<f64>,
     pub still: bool,
-    /// Worst of the three quantities: "ok", "missing", "dead", "saturated".
-    pub status: Status,
+    /// What the sensor's card says (see [`LiveStatus`]).
+    pub status: LiveStatus,
+    /// Each quantity's own status, in the order magnetometer,
+    /// accelerometer, gyroscope: which of them a dead or saturated sensor's
+    /// status is about.
+    pub quantities: [Status; 3],
+}
+
+/// A sensor's live status: the worst of its quantities, with the two cases
+/// that are not the sensor's fault told apart.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LiveStatus {
+    Ok,
+    /// No sample of it yet.
+    Missing,
+    /// Samples were counted but none arrived since the engine was made (a
+    /// restored session, before its source is connected again).
+    Idle,
+    /// A quantity that reads only zeros, or one stuck value.
+    Dead,
+    /// A quantity held at its range limit.
+    Saturated,
+    /// Only the gyroscope is dead: the stream has none (a MotionCal sketch
+    /// without one sends zeros); the magnetometer and accelerometer are fine.
+    NoGyro,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -36,6 +60,7 @@ pub(super) const TRACE_LEN: usize = 600;
 
 impl Engine {
     pub fn live(&self) -> Live {
+        let counted = self.parse_stats().samples_per_sensor;
         let sensors = (0..MAX_SENSORS)
             .map(|k| {
                 let s = self.last[k];
@@ -44,14 +69,21 @@ impl Engine {
                 let h = &self.health[k];
                 let lim = self.cfg.solve.limits.as_array();
                 let statuses = [h[0].status(lim[0]), h[1].status(lim[1]), h[2].status(lim[2])];
+                let counted = counted[k] > 0;
                 let status = if s.is_none() {
-                    Status::Missing
+                    if counted {
+                        LiveStatus::Idle
+                    } else {
+                        LiveStatus::Missing
+                    }
+                } else if statuses[2] == Status::Dead && !statuses[..2].contains(&Status::Dead) {
+                    LiveStatus::NoGyro
                 } else if statuses.contains(&Status::Dead) {
-                    Status::Dead
+                    LiveStatus::Dead
                 } else if statuses.contains(&Status::Saturated) {
-                    Status::Saturated
+                    LiveStatus::Saturated
                 } else {
-                    Status::Ok
+                    LiveStatus::Ok
                 };
                 LiveSensor {
                     sensor: k,
@@ -67,6 +99,7 @@ impl Engine {
                     rate_dps: s.and_then(|s| s.gyro).and_then(|g| norm(&g)),
                     still: self.last_cycle.as_ref().is_some_and(|c| c.samples[k].is_some() && self.detector.sensor_still(c, k)),
                     status,
+                    quantities: statuses,
                 }
             })
             .collect();

@@ -194,3 +194,24 @@ fn missing_sensors_are_named() {
     assert!(missing.contains(&Some(1)), "{missing:?}");
     assert!(!missing.contains(&Some(3)));
 }
+
+#[test]
+fn live_status_tells_no_gyroscope_and_idle_apart() {
+    let mut e = Engine::default();
+    let mut s = String::new();
+    for i in 0..40 {
+        let a = i as f64 * 0.05;
+        s += &line(i as f64 * 10.0, 0, [a.sin(), 0.1, 9.8], [0.0; 3], [20.0 + a, 1.0, -44.0]);
+        s += &line(i as f64 * 10.0, 1, [a.sin(), 0.1, 9.8], [0.5 + a, 0.1, 0.0], [20.0 + a, 1.0, -44.0]);
+    }
+    e.feed(s.as_bytes());
+    let live = e.live();
+    assert_eq!(live.sensors[0].status, LiveStatus::NoGyro);
+    assert_eq!(live.sensors[0].quantities, [Status::Ok, Status::Ok, Status::Dead]);
+    assert_eq!(live.sensors[1].status, LiveStatus::Ok);
+    assert_eq!(live.sensors[2].status, LiveStatus::Missing);
+    let restored = Engine::restore(&e.session_json()).expect("restored");
+    let live = restored.live();
+    assert_eq!(live.sensors[0].status, LiveStatus::Idle);
+    assert_eq!(live.sensors[2].status, LiveStatus::Missing);
+}
