@@ -15,10 +15,12 @@
 //! - [`pose`]: stillness detection and pose averaging.
 //! - [`motion`]: what the motion between poses contributes (thinned samples, gyroscope pairs).
 //! - [`solve`]: one algorithm per file (eq. 7, Wahba/Kabsch, polar decomposition, ellipsoid fits).
-//! - [`diagnose`]: excitation, field homogeneity, sensor health, and the solve settings.
-//! - [`analysis`]: from poses to the report: intrinsic fits, checks, rotations, warnings.
+//! - [`diagnose`]: excitation, the plain dip spread and sensor health, shared by the analysis and the engine.
+//! - [`analysis`]: from poses to the report, as stages (health, intrinsic fits, units, magnetometer
+//!   alignment, homogeneity, rotations with moved sensors and the eq. 7 checks); every threshold in
+//!   [`analysis::SolveConfig`].
 //! - [`engine`]: ties the above into one incremental object fed with bytes.
-//! - [`report`]: the `rodcal.report/1` document and its CSV / C header exports.
+//! - [`report`]: the `rodcal.report/1` document and its CSV / C header exports; [`text`]: its text view.
 //! - [`sim`]: the virtual rod.
 //! - [`map`]: the field map (curl-free GP, reduced-rank), its `rodcal.map/1` document and change detection.
 
@@ -33,6 +35,7 @@ pub mod protocol;
 pub mod report;
 pub mod sim;
 pub mod solve;
+pub mod text;
 
 // Crate-private utilities: sorting and selection, and the small sorted map
 // whose type the public documents use.

@@ -43,7 +43,7 @@ fuzz_target!(|data: &[u8]| {
             }
             let _ = r.to_csv();
             let _ = r.to_c_header();
-            let _ = rodcal::report::text::render(&r);
+            let _ = rodcal::text::render(&r);
         }
         let _ = e.coverage(k);
     }

@@ -160,7 +160,7 @@ fn solve(args: &[String]) -> Result<(), Fail> {
         "csv" => report.to_csv(),
         "c" => report.to_c_header(),
         "motioncal" => report.to_motioncal_text(reference),
-        _ => crate::text::render(&report),
+        _ => rodcal::text::render(&report),
     };
     out(&text)
 }
@@ -259,5 +259,5 @@ fn paper(args: &[String]) -> Result<(), Fail> {
     if json {
         return out(&(serde_json::to_string_pretty(&ex).map_err(|e| Fail::Output(e.to_string()))? + "\n"));
     }
-    out(&crate::text::render_paper(&ex))
+    out(&rodcal::text::render_paper(&ex))
 }

@@ -11,8 +11,6 @@
 mod cli;
 #[cfg(not(target_arch = "wasm32"))]
 mod map;
-#[cfg(not(target_arch = "wasm32"))]
-mod text;
 
 #[cfg(not(target_arch = "wasm32"))]
 fn main() -> std::process::ExitCode {

@@ -1,10 +1,12 @@
 //! The text rendering of a report and of the paper example (`rodcal solve`
-//! without `--json`, `rodcal paper`): the CLI's own view, not part of the
-//! report schema.
+//! without `--json`, `rodcal paper`): the CLI's view, kept out of the report
+//! schema module (and in the library so that the fuzz target renders it).
+//!
+//! May import: `report`, `analysis` (the paper example's type).
 
 use std::fmt::Write as _;
 
-use rodcal::report::*;
+use crate::report::*;
 
 fn mat(s: &mut String, m: &Mat, indent: &str) {
     for r in m {
@@ -177,7 +179,7 @@ pub fn render(r: &Report) -> String {
     s
 }
 
-pub fn render_paper(p: &rodcal::analysis::PaperExample) -> String {
+pub fn render_paper(p: &crate::analysis::PaperExample) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "{}\n", p.source);
     let tol = Tolerance { det: 0.02, orthogonality: 0.02 };
