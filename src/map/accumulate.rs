@@ -11,8 +11,11 @@
 //!
 //! by `sin a sin b = (cos(a−b) − cos(a+b))/2` and
 //! `cos a cos b = (cos(a−b) + cos(a+b))/2`; the table costs
-//! `O(n J1 J2 J3)` (accumulated in blocks as a matrix product) and the
-//! matrix then `O(m²)`. `Φ'y` is `O(n m)`. Neither keeps `Φ`.
+//! `O(n J1 J2 J3)` (accumulated in blocks of samples as a matrix product,
+//! `(cos q θ2 cos r θ3)_i ⊗ (cos p θ1)_i` summed over the block) and the
+//! matrix then `O(m²)`. `Φ'y` and the sums of the features take the same
+//! route: `Σ_i y_i u(j1 θ1_i) v(j2 θ2_i) w(j3 θ3_i)` (u, v, w sines or
+//! cosines) is a table of `O(J1 J2 J3)` entries. Nothing keeps `Φ`.
 //!
 //! The two models:
 //! - [`MapKind::Vector`]: `θ = (w_1..w_m, B0)`, `B(x) = −Σ_j w_j ∇ϕ_j(x) + B0`
@@ -29,6 +32,8 @@ use crate::error::{Error, ErrorKind, Result};
 
 /// Samples per block of the table's matrix product.
 const BLOCK: usize = 128;
+
+
 
 /// The normal equations of one model: `Φ'Φ θ = Φ'y` before the prior.
 #[derive(Debug, Clone)]
@@ -52,17 +57,19 @@ pub struct Accumulator {
     /// The cosine table as a `(Q R) × P` matrix (column-major: flat index
     /// `(p Q + q) R + r`).
     table: DMatrix<f64>,
-    /// `m × 4`: vector: `[Σ h·y, Σ h_x, Σ h_y, Σ h_z]` with `h_c = −∂ϕ/∂x_c`;
-    /// heading-free: `[Σ ϕ y_0, Σ ϕ y_1, Σ ϕ y_2, Σ ϕ]`.
-    g: DMatrix<f64>,
+    /// The right-hand sides by the same product structure: for each factor
+    /// pattern `t`, `gt[t] = Σ_i R_t,i L_t,i'`, a `(J2' J3') × (K J1')` matrix
+    /// (`J' = J + 1`) of sums of `u(j1) v(j2) w(j3)` times a value or 1
+    /// (see [`Accumulator::g`]).
+    gt: Vec<DMatrix<f64>>,
     ysum: [f64; 3],
     yy: [f64; 3],
     n: usize,
     // Block buffers.
     c1: DMatrix<f64>,
     c23t: DMatrix<f64>,
-    feat: DMatrix<f64>,
-    yblk: DMatrix<f64>,
+    lf: Vec<DMatrix<f64>>,
+    rf: Vec<DMatrix<f64>>,
     filled: usize,
     s: [Vec<f64>; 3],
     c: [Vec<f64>; 3],
@@ -71,18 +78,20 @@ pub struct Accumulator {
 impl Accumulator {
     pub fn new(basis: Basis, kind: MapKind) -> Accumulator {
         let dims = basis.max_index.map(|j| 2 * j + 1);
-        let m = basis.len();
-        let rows = if kind == MapKind::Vector { 3 } else { 1 };
+        let jp = basis.max_index.map(|j| j + 1);
+        // Vector: three patterns (one a component), each [y_c·u, u] (K = 2);
+        // heading-free: one, [y0·s0, y1·s0, y2·s0, s0] (K = 4).
+        let (patterns, k) = if kind == MapKind::Vector { (3, 2) } else { (1, 4) };
         Accumulator {
             table: DMatrix::zeros(dims[1] * dims[2], dims[0]),
-            g: DMatrix::zeros(m, 4),
+            gt: (0..patterns).map(|_| DMatrix::zeros(jp[1] * jp[2], k * jp[0])).collect(),
             ysum: [0.0; 3],
             yy: [0.0; 3],
             n: 0,
             c1: DMatrix::zeros(BLOCK, dims[0]),
             c23t: DMatrix::zeros(dims[1] * dims[2], BLOCK),
-            feat: DMatrix::zeros(m, rows * BLOCK),
-            yblk: DMatrix::zeros(rows * BLOCK, 4),
+            lf: (0..patterns).map(|_| DMatrix::zeros(BLOCK, k * jp[0])).collect(),
+            rf: (0..patterns).map(|_| DMatrix::zeros(jp[1] * jp[2], BLOCK)).collect(),
             filled: 0,
             s: Default::default(),
             c: Default::default(),
@@ -145,36 +154,31 @@ impl Accumulator {
                 }
             }
         }
-        let norm = self.basis.norm();
-        match self.kind {
-            MapKind::Vector => {
-                for comp in 0..3 {
-                    let col = 3 * b + comp;
-                    let mut fc = self.feat.column_mut(col);
-                    for (k, j) in self.basis.indices.iter().enumerate() {
-                        let (a, bb, e) = (j[0] as usize, j[1] as usize, j[2] as usize);
-                        let v = match comp {
-                            0 => c[0][a] * s[1][bb] * s[2][e],
-                            1 => s[0][a] * c[1][bb] * s[2][e],
-                            _ => s[0][a] * s[1][bb] * c[2][e],
-                        };
-                        fc[k] = -norm * self.basis.omega[k][comp] * v;
-                    }
-                    self.yblk[(col, 0)] = y[comp];
-                    for d in 0..3 {
-                        self.yblk[(col, 1 + d)] = if d == comp { 1.0 } else { 0.0 };
-                    }
+        let jp = self.basis.max_index.map(|j| j + 1);
+        // (first-axis factor, second, third) of each pattern: cos for the
+        // differentiated axis, sin for the others.
+        let fill = |lf: &mut DMatrix<f64>, rf: &mut DMatrix<f64>, u: &[f64], v: &[f64], w: &[f64], ys: &[f64]| {
+            for (kk, yv) in ys.iter().enumerate() {
+                for a in 0..jp[0] {
+                    lf[(b, kk * jp[0] + a)] = yv * u[a];
                 }
             }
+            let mut col = rf.column_mut(b);
+            for q in 0..jp[1] {
+                for r in 0..jp[2] {
+                    col[q * jp[2] + r] = v[q] * w[r];
+                }
+            }
+        };
+        match self.kind {
+            MapKind::Vector => {
+                let (lf, rf) = (&mut self.lf, &mut self.rf);
+                fill(&mut lf[0], &mut rf[0], &c[0], &s[1], &s[2], &[y[0], 1.0]);
+                fill(&mut lf[1], &mut rf[1], &s[0], &c[1], &s[2], &[y[1], 1.0]);
+                fill(&mut lf[2], &mut rf[2], &s[0], &s[1], &c[2], &[y[2], 1.0]);
+            }
             MapKind::HeadingFree => {
-                let mut fc = self.feat.column_mut(b);
-                for (k, j) in self.basis.indices.iter().enumerate() {
-                    fc[k] = norm * s[0][j[0] as usize] * s[1][j[1] as usize] * s[2][j[2] as usize];
-                }
-                for q in 0..3 {
-                    self.yblk[(b, q)] = y[q];
-                }
-                self.yblk[(b, 3)] = 1.0;
+                fill(&mut self.lf[0], &mut self.rf[0], &s[0], &s[1], &s[2], &[y[0], y[1], y[2], 1.0]);
             }
         }
         for q in 0..3 {
@@ -195,14 +199,15 @@ impl Accumulator {
         if b == 0 {
             return;
         }
-        let rows = if self.kind == MapKind::Vector { 3 } else { 1 };
         // table (QR × P) += c23t[:, ..b] · c1[..b, :]
         let c23 = self.c23t.columns(0, b);
         let c1 = self.c1.rows(0, b);
         self.table.gemm(1.0, &c23, &c1, 1.0);
-        let f = self.feat.columns(0, rows * b);
-        let yb = self.yblk.rows(0, rows * b);
-        self.g.gemm(1.0, &f, &yb, 1.0);
+        for t in 0..self.gt.len() {
+            let r = self.rf[t].columns(0, b);
+            let l = self.lf[t].rows(0, b);
+            self.gt[t].gemm(1.0, &r, &l, 1.0);
+        }
         self.filled = 0;
     }
 
@@ -218,13 +223,43 @@ impl Accumulator {
         self.flush();
         other.flush();
         self.table += &other.table;
-        self.g += &other.g;
+        for (a, b) in self.gt.iter_mut().zip(&other.gt) {
+            *a += b;
+        }
         for q in 0..3 {
             self.ysum[q] += other.ysum[q];
             self.yy[q] += other.yy[q];
         }
         self.n += other.n;
         Ok(())
+    }
+
+    /// `m × 4`: vector: `[Σ h·y, Σ h_x, Σ h_y, Σ h_z]` with `h_c = −∂ϕ/∂x_c`;
+    /// heading-free: `[Σ ϕ y_0, Σ ϕ y_1, Σ ϕ y_2, Σ ϕ]`, each basis function's
+    /// entry read from the product tables `gt`.
+    fn g(&self) -> DMatrix<f64> {
+        let m = self.basis.len();
+        let jp = self.basis.max_index.map(|j| j + 1);
+        let norm = self.basis.norm();
+        let mut g = DMatrix::zeros(m, 4);
+        for (k, j) in self.basis.indices.iter().enumerate() {
+            let (a, row) = (j[0] as usize, j[1] as usize * jp[2] + j[2] as usize);
+            match self.kind {
+                MapKind::Vector => {
+                    for c in 0..3 {
+                        let f = -norm * self.basis.omega[k][c];
+                        g[(k, 0)] += f * self.gt[c][(row, a)];
+                        g[(k, 1 + c)] = f * self.gt[c][(row, jp[0] + a)];
+                    }
+                }
+                MapKind::HeadingFree => {
+                    for q in 0..4 {
+                        g[(k, q)] = norm * self.gt[0][(row, q * jp[0] + a)];
+                    }
+                }
+            }
+        }
+        g
     }
 
     /// `T[p, q, r]`.
@@ -282,6 +317,7 @@ impl Accumulator {
         self.flush();
         let m = self.basis.len();
         let n = self.n as f64;
+        let g = self.g();
         match self.kind {
             MapKind::Vector => {
                 let big = m + 3;
@@ -289,14 +325,14 @@ impl Accumulator {
                 ata.view_mut((0, 0), (m, m)).copy_from(&self.gram(false));
                 for c in 0..3 {
                     for j in 0..m {
-                        ata[(j, m + c)] = self.g[(j, 1 + c)];
-                        ata[(m + c, j)] = self.g[(j, 1 + c)];
+                        ata[(j, m + c)] = g[(j, 1 + c)];
+                        ata[(m + c, j)] = g[(j, 1 + c)];
                     }
                     ata[(m + c, m + c)] = n;
                 }
                 let mut aty = DVector::zeros(big);
                 for j in 0..m {
-                    aty[j] = self.g[(j, 0)];
+                    aty[j] = g[(j, 0)];
                 }
                 for c in 0..3 {
                     aty[m + c] = self.ysum[c];
@@ -315,13 +351,13 @@ impl Accumulator {
                         let mut ata = DMatrix::zeros(m + 1, m + 1);
                         ata.view_mut((0, 0), (m, m)).copy_from(&gram);
                         for j in 0..m {
-                            ata[(j, m)] = self.g[(j, 3)];
-                            ata[(m, j)] = self.g[(j, 3)];
+                            ata[(j, m)] = g[(j, 3)];
+                            ata[(m, j)] = g[(j, 3)];
                         }
                         ata[(m, m)] = n;
                         let mut aty = DVector::zeros(m + 1);
                         for j in 0..m {
-                            aty[j] = self.g[(j, q)];
+                            aty[j] = g[(j, q)];
                         }
                         aty[m] = self.ysum[q];
                         NormalEquations {

@@ -116,17 +116,54 @@ pub fn prior_sd(basis: &Basis, kind: MapKind, hyper: &Hyper, cfg: &FitConfig) ->
     sd
 }
 
+/// Columns per block of [`cholesky`].
+const CHOL_BLOCK: usize = 64;
+
 /// Lower Cholesky factor of a symmetric positive definite matrix (the one
-/// place the dense factorisation is chosen; see docs/map.md for why nalgebra).
-pub fn cholesky(z: DMatrix<f64>) -> Result<DMatrix<f64>> {
-    nalgebra::Cholesky::new(z)
-        .map(|c| c.unpack())
-        .ok_or_else(|| {
-            Error::new(
-                ErrorKind::Singular,
-                "the map's normal matrix is not positive definite",
-            )
-        })
+/// place the dense factorisation is chosen; docs/map.md says why).
+///
+/// Blocked, right-looking, as LAPACK's `dpotrf` (E. Anderson et al., "LAPACK
+/// Users' Guide", 3rd ed., SIAM 1999, Sec. 3.4.1): for each block column,
+/// factor the diagonal block (nalgebra's Cholesky), solve the panel below it
+/// (`L21 = A21 L11'⁻¹`) and update the trailing matrix
+/// (`A22 −= L21 L21'`) with one matrix product, which nalgebra hands to
+/// matrixmultiply's blocked kernels. At `m = 1024` this is several times
+/// faster than nalgebra's unblocked factorisation (bench/RESULTS.md).
+pub fn cholesky(mut a: DMatrix<f64>) -> Result<DMatrix<f64>> {
+    let n = a.nrows();
+    let singular = || Error::new(ErrorKind::Singular, "the map's normal matrix is not positive definite");
+    if a.ncols() != n {
+        return Err(singular());
+    }
+    let mut k = 0;
+    while k < n {
+        let b = CHOL_BLOCK.min(n - k);
+        let l11 = nalgebra::Cholesky::new(a.view((k, k), (b, b)).clone_owned()).ok_or_else(singular)?.unpack();
+        a.view_mut((k, k), (b, b)).copy_from(&l11);
+        let rest = n - k - b;
+        if rest > 0 {
+            // L21 = A21 L11'⁻¹, i.e. L11 L21' = A21'.
+            let mut l21t = a.view((k + b, k), (rest, b)).transpose();
+            if !l11.solve_lower_triangular_mut(&mut l21t) {
+                return Err(singular());
+            }
+            let l21 = l21t.transpose();
+            a.view_mut((k + b, k), (rest, b)).copy_from(&l21);
+            let mut a22 = a.view_mut((k + b, k + b), (rest, rest));
+            a22.gemm(-1.0, &l21, &l21t, 1.0);
+        }
+        k += b;
+    }
+    // Zero the strict upper triangle: only L is returned.
+    for j in 1..n {
+        for i in 0..j {
+            a[(i, j)] = 0.0;
+        }
+    }
+    if !a.iter().all(|v| v.is_finite()) {
+        return Err(singular());
+    }
+    Ok(a)
 }
 
 /// The scaled system of one model: `L`, `b = Λ^½ Φ'y` and `Z̃⁻¹ b`.
@@ -334,6 +371,20 @@ mod tests {
             "{ll} vs {}",
             model.log_likelihood
         );
+    }
+
+    #[test]
+    fn the_blocked_cholesky_equals_the_unblocked_one() {
+        for n in [1usize, 5, 64, 65, 150] {
+            let a = DMatrix::from_fn(n, n, |i, j| ((i * 7 + j * 3) % 11) as f64 - 5.0);
+            let spd = &a * a.transpose() + DMatrix::identity(n, n) * n as f64;
+            let l = cholesky(spd.clone()).expect("spd");
+            let want = nalgebra::Cholesky::new(spd.clone()).expect("spd").unpack();
+            assert!((&l - &want).amax() < 1e-10 * want.amax(), "n = {n}");
+        }
+        let mut bad = DMatrix::identity(70, 70);
+        bad[(68, 68)] = -1.0;
+        assert!(cholesky(bad).is_err());
     }
 
     #[test]

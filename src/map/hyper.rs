@@ -154,7 +154,11 @@ fn nelder_mead(
     }
     while evals < max_eval {
         order(&mut pts);
-        if (pts[3].1 - pts[0].1).abs() < tol {
+        // Converged when the values agree to `tol` nats or the simplex has
+        // shrunk below 0.2 % in every (log) parameter.
+        let best = pts[0].0;
+        let size = pts[1..].iter().flat_map(|p| (0..3).map(move |d| (p.0[d] - best[d]).abs())).fold(0.0, f64::max);
+        if (pts[3].1 - pts[0].1).abs() < tol || size < 2e-3 {
             break;
         }
         let mut c = [0.0; 3];
