@@ -235,6 +235,9 @@ pub struct PoseDetector {
     acc_mean: [Option<[f64; 3]>; MAX_SENSORS],
     /// Running mean of each magnetometer.
     mag_mean: [Option<[f64; 3]>; MAX_SENSORS],
+    /// Running per-axis variance of each magnetometer's samples about its
+    /// running mean while still (its noise), input units².
+    mag_var: [Option<f64>; MAX_SENSORS],
     /// The running means when the current run passed its settling time.
     run_ref: Option<[(Option<[f64; 3]>, Option<[f64; 3]>); MAX_SENSORS]>,
     last_t: Option<f64>,
@@ -262,6 +265,7 @@ impl PoseDetector {
             cfg,
             acc_mean: [None; MAX_SENSORS],
             mag_mean: [None; MAX_SENSORS],
+            mag_var: [None; MAX_SENSORS],
             run_ref: None,
             last_t: None,
             gyro_alive: [false; MAX_SENSORS],
@@ -356,6 +360,13 @@ impl PoseDetector {
             // A reading no magnetometer can give (a glitch) must not drag the
             // running mean away for seconds.
             if let Some(m) = s.as_ref().and_then(|s| s.mag).filter(|m| m.iter().all(|x| x.abs() < 1e5)) {
+                if let (true, Some(mean)) = (still, self.mag_mean[k]) {
+                    let d2 = ((m[0] - mean[0]).powi(2) + (m[1] - mean[1]).powi(2) + (m[2] - mean[2]).powi(2)) / 3.0;
+                    self.mag_var[k] = Some(match self.mag_var[k] {
+                        Some(v) => v + alpha * (d2 - v),
+                        None => d2,
+                    });
+                }
                 self.mag_mean[k] = Some(ema(self.mag_mean[k], m));
             }
         }
@@ -366,8 +377,14 @@ impl PoseDetector {
                 (0..MAX_SENSORS).any(|k| {
                     let acc = matches!((&r[k].0, &self.acc_mean[k]), (Some(a), Some(b))
                         if dist(a, b) > self.cfg.acc_drift * unit_factor(len3(a), crate::STANDARD_GRAVITY, &ACC_UNITS));
+                    // The drift must also stand out of the running mean's own
+                    // noise: two values of an exponential mean of weight α differ
+                    // by σ·√(2α/(2 − α)) per axis, and 5 of that is beyond its
+                    // 99.99th percentile (a noisy magnetometer would otherwise
+                    // end every hold early).
+                    let noise = self.mag_var[k].map_or(0.0, |v| 5.0 * (v * 2.0 * alpha / (2.0 - alpha).max(1.0)).sqrt());
                     let mag = matches!((&r[k].1, &self.mag_mean[k]), (Some(a), Some(b))
-                        if dist(a, b) > self.cfg.mag_drift_ut * unit_factor(len3(a), TYPICAL_FIELD_UT, &MAG_UNITS));
+                        if dist(a, b) > (self.cfg.mag_drift_ut * unit_factor(len3(a), TYPICAL_FIELD_UT, &MAG_UNITS)).max(noise));
                     acc || mag
                 })
             });

@@ -63,8 +63,8 @@ const FAULTS: &[Fault] = &[
     Fault { name: "clean_seed_3", what: "the same, another rod (seed 3)", set: &[POSES, "seed=3"], expect: &[], also: &[], no_rotation: &[], tol_deg: 0.1, align_judged: true },
     Fault {
         name: "noisy",
-        what: "nothing wrong, noisier sensors (0.6 µT, 0.05 m/s², 0.2 °/s)",
-        set: &[POSES, "seed=4", "mag_noise_ut=0.6", "acc_noise=0.05", "gyro_noise_dps=0.2"],
+        what: "nothing wrong, noisier sensors (1 µT, 0.05 m/s², 0.2 °/s)",
+        set: &[POSES, "seed=4", "mag_noise_ut=1", "acc_noise=0.05", "gyro_noise_dps=0.2"],
         expect: &[],
         also: &[],
         no_rotation: &[],
