@@ -98,7 +98,9 @@ export class LiveView {
       const status = s?.status === 'no_gyro' ? 'no-gyro' : s?.status ?? 'missing';
       let text = STATUS_TEXT[status] ?? humanize(status);
       const which = QUANTITIES.filter((q, i) => s?.quantities?.[i] === status);
-      if (which.length) text = `${text}: ${which.map((q) => QUANTITY_SHORT[q]).join(', ')}`;
+      // Only a fault names its quantities ("dead: mag"); "ok" for all three
+      // stays one word, so the card's header fits a phone.
+      if (status !== 'ok' && which.length && which.length < QUANTITIES.length) text = `${text}: ${which.map((q) => QUANTITY_SHORT[q]).join(', ')}`;
       setText(c.status, text);
       const cls = `status status-${STATUS_TEXT[status] ? status : 'other'}`;
       setClass(c.status, cls);

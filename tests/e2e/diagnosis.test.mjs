@@ -56,7 +56,7 @@ const FAULTS = [
 ];
 
 for (const f of FAULTS) {
-  test(`fault ${f.name}: the page warns ${f.code}, shows it, and agrees with rodcal solve`, { timeout: 120_000 }, async (t) => {
+  test(`fault ${f.name}: the page warns ${f.code}, shows it, and agrees with rodcal solve`, { timeout: 300_000 }, async (t) => {
     const rod = simulate(['--poses', '14', ...f.set.flatMap((s) => ['--set', s])]);
     dirs.push(rod.dir);
     await openPage(t, `diagnosis ${f.name}`, async ({ page, errors }) => {

@@ -205,9 +205,14 @@ export async function checkLayouts(page, name, { full = false, scrollTo = null }
         .filter((n) => n.offsetParent !== null && !n.closest('.table-scroll, [hidden], dialog:not([open])'))
         .filter((n) => n.getBoundingClientRect().right > width + 1)
         .map((n) => `${n.tagName.toLowerCase()}#${n.id || ''}.${n.className || ''} "${(n.textContent || '').trim().slice(0, 30)}" right=${Math.round(n.getBoundingClientRect().right)}`);
-      return { scrollWidth: document.documentElement.scrollWidth, width, wide: wide.slice(0, 10) };
+      // The innermost elements that stick out: what makes the page scroll.
+      const out = [...document.body.querySelectorAll('*')].filter((n) => n.offsetParent !== null && n.getBoundingClientRect().right > width + 1 && !n.closest('.table-scroll'));
+      const leaves = out
+        .filter((n) => !out.some((m) => m !== n && n.contains(m)))
+        .map((n) => `${n.tagName.toLowerCase()}.${n.className || ''} "${(n.textContent || '').trim().slice(0, 40)}" right=${Math.round(n.getBoundingClientRect().right)}`);
+      return { scrollWidth: document.documentElement.scrollWidth, width, wide: wide.slice(0, 10), leaves: leaves.slice(0, 6) };
     });
-    assert.ok(overflow.scrollWidth <= overflow.width + 1, `${label}: the page scrolls sideways (${overflow.scrollWidth} > ${overflow.width})`);
+    assert.ok(overflow.scrollWidth <= overflow.width + 1, `${label}: the page scrolls sideways (${overflow.scrollWidth} > ${overflow.width}): ${overflow.leaves.join('; ')}`);
     assert.deepEqual(overflow.wide, [], `${label}: elements stick out on the right`);
     await page.evaluate(() => window.scrollTo(0, 0));
     await shot(page, `${name}-${label}-top`);
