@@ -1,4 +1,6 @@
 //! The one error type of the core.
+//!
+//! May import: nothing of the crate.
 
 use std::fmt;
 
@@ -43,7 +45,7 @@ pub enum ErrorKind {
     /// samples a pose averages (nothing connected, or it went quiet).
     NoRecentData,
     /// Occurs when a pose is added to a session that already holds
-    /// [`crate::engine::MAX_POSES`].
+    /// `engine::MAX_POSES` (500) poses.
     TooManyPoses,
     /// Occurs when a saved session or report cannot be read back.
     BadSession,

@@ -8,6 +8,8 @@
 //! - [`GyroPairs`]: for every pair of sensors, the sufficient statistics of
 //!   their simultaneous gyroscope rates (`w_a = R w_b`), from which the
 //!   rotation is solved after each gyroscope's bias is known.
+//!
+//! May import: `pose` (cycles), `solve`, `order`, the crate's constants.
 
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};

@@ -6,6 +6,8 @@
 //! is its own copy of core's sort in the wasm (35 KiB for the eleven call
 //! sites before these helpers), and core's sort and selection alone were
 //! 17 KiB of the module, where these two are under 1 KiB.
+//!
+//! May import: nothing of the crate.
 
 /// Sorts `v` so that no element is `less` than one before it (heapsort:
 /// in place, at most about `2 n log2 n` comparisons whatever the input, not stable).

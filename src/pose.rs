@@ -10,6 +10,8 @@
 //! both ends (where the rod is settling). Motion never yields a pose; a long
 //! still run yields exactly one. Times come from `t_ms`, never from the
 //! clock, so a live rod, a recording and an accelerated replay agree.
+//!
+//! May import: `protocol` (the sample type) and the crate's constants.
 
 use std::collections::VecDeque;
 

@@ -1,6 +1,8 @@
 //! The `rodcal.report/1` document (docs/report.md), and its CSV and C
 //! header exports. Matrices are row-major and map sensor k's vectors into
 //! the reference frame, `x_ref = R x_k` (eq. 1). Units: µT, m/s², deg/s.
+//!
+//! May import: `protocol` (formats, reject reasons), `solve`, `sorted_map`.
 
 use crate::sorted_map::SortedMap;
 use std::fmt::Write as _;

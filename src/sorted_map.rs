@@ -4,6 +4,8 @@
 //! table), looked up by binary search and iterated in key order, as
 //! `BTreeMap` would. A vector instead of a B-tree keeps the wasm module
 //! smaller: the B-tree's node code was 10 KiB of it, for five key types.
+//!
+//! May import: `order` only.
 
 use std::borrow::Borrow;
 use std::fmt;

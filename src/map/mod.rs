@@ -30,6 +30,9 @@
 //! Frames and units everywhere in this module: positions in metres in one
 //! world frame with `z` up (x, y on the floor, z the height); fields in µT in
 //! the same frame.
+//!
+//! May import: `error` and nalgebra only; nothing else of the crate
+//! imports it.
 
 pub mod accumulate;
 pub mod basis;

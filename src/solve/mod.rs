@@ -4,6 +4,9 @@
 //! - [`wahba`]: the proper rotation (weighted orthogonal Procrustes / Kabsch, Wahba's problem) with its Fisher information.
 //! - [`polar`]: polar decomposition `A = Q P` of a general matrix into rotation and symmetric stretch.
 //! - [`ellipsoid`]: hard/soft-iron and accelerometer bias/scale by ellipsoid fit.
+//!
+//! May import: nalgebra, `error`, `order`. Imported by the analysis, the
+//! diagnosis, the motion accumulators and the engine.
 
 pub mod ellipsoid;
 pub mod eq7;

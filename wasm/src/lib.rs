@@ -2,6 +2,9 @@
 //!
 //! Each export adapts the core to "bytes in, one object out". Errors cross
 //! the boundary as `Error` objects with a readable message, never a trap.
+//!
+//! May import: the `rodcal` library's public API only; it is the one place
+//! that names wasm_bindgen, js_sys or web_sys.
 
 use js_sys::{Array, Float64Array, Uint8Array};
 use serde::Serialize;

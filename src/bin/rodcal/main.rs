@@ -6,6 +6,9 @@
 //! The CLI and its native-only dependencies are compiled for native targets
 //! only; on wasm32 (where `cargo test --target wasm32-unknown-unknown` still
 //! builds every binary) this is an empty program.
+//!
+//! May import: the `rodcal` library's public API (engine, sim, report,
+//! text, analysis::paper) and lexopt.
 
 #[cfg(not(target_arch = "wasm32"))]
 mod cli;
