@@ -1,10 +1,13 @@
 //! The engine against the simulator's truth: the targets of the engine
 //! issue, across seeds. Modules by scenario.
 
+mod common;
+
+use common::Chunks;
 use nalgebra::Matrix3;
-use rodcal::engine::{Engine, EngineConfig};
+use rodcal::engine::Engine;
 use rodcal::report::Report;
-use rodcal::sim::{Motion, SimConfig, Simulator, Truth};
+use rodcal::sim::{Motion, SimConfig, Truth};
 use rodcal::solve::{angle_between_deg, from_rows};
 
 /// The engine issue's scenario: 13 poses held 3 s at 100 Hz, misalignment
@@ -32,26 +35,9 @@ fn scenario(seed: u64) -> SimConfig {
     }
 }
 
-/// Streams the simulation into the engine in pseudo-random chunk sizes, as
-/// Web Serial delivers them.
+/// The scenario streamed into a fresh engine (tests/common).
 fn run(cfg: SimConfig) -> (Engine, Truth) {
-    let mut sim = Simulator::new(cfg).expect("valid config");
-    let truth = sim.truth().clone();
-    let bytes = sim.generate_all();
-    let mut e = Engine::new(EngineConfig::new());
-    let mut i = 0;
-    let mut x: u64 = 0x9e37_79b9_7f4a_7c15;
-    while i < bytes.len() {
-        x ^= x << 13;
-        x ^= x >> 7;
-        x ^= x << 17;
-        let n = 1 + (x % 4096) as usize;
-        let end = (i + n).min(bytes.len());
-        e.feed(&bytes[i..end]);
-        i = end;
-    }
-    e.finish();
-    (e, truth)
+    common::simulate(cfg, Chunks::WebSerial)
 }
 
 fn err_deg(r: &Report, truth: &Truth, k: usize) -> f64 {

@@ -1,25 +1,19 @@
 //! What the motion contributes: intrinsic fits from continuous rotation,
 //! gyroscope alignment, and the one-IMU (MotionCal) calibration.
 
+mod common;
+
+use common::Chunks;
 use nalgebra::Matrix3;
-use rodcal::engine::{Engine, EngineConfig};
+use rodcal::engine::Engine;
 use rodcal::analysis::SolveConfig;
 use rodcal::report::Report;
 use rodcal::sim::{Motion, SimConfig, SimFormat, Simulator, Truth};
 use rodcal::solve::{angle_between_deg, from_rows, polar::polar};
 
+/// The scenario streamed into a fresh engine (tests/common).
 fn run(cfg: SimConfig) -> (Engine, Truth) {
-    let mut sim = Simulator::new(cfg).expect("valid config");
-    let truth = sim.truth().clone();
-    let mut e = Engine::new(EngineConfig::new());
-    let mut buf = Vec::new();
-    while !sim.is_done() {
-        buf.clear();
-        sim.next_chunk(137.0, &mut buf);
-        e.feed(&buf);
-    }
-    e.finish();
-    (e, truth)
+    common::simulate(cfg, Chunks::SimMs(137.0))
 }
 
 /// One IMU turned slowly through all directions, at the centre of the turn.
@@ -113,10 +107,7 @@ mod continuous_rotation {
                 }
             }
         }
-        let mut e = Engine::new(EngineConfig::new());
-        e.feed(out.as_bytes());
-        e.finish();
-        let r = e.report(0).expect("report");
+        let r = common::feed_all(&[out.as_bytes()]).report(0).expect("report");
         let m = r.intrinsic[0].magnetometer.as_ref().expect("still calibrated");
         assert!(m.outliers >= SolveConfig::default().outliers.min_count, "only {} outliers counted", m.outliers);
         assert!(r.warnings.iter().any(|w| w.code == "outliers"));

@@ -19,6 +19,8 @@
 // proptest is a native-only dev-dependency.
 #![cfg(not(target_arch = "wasm32"))]
 
+mod common;
+
 use std::fmt::Debug;
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
@@ -27,7 +29,7 @@ use proptest::test_runner::TestCaseError;
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 
-use rodcal::engine::{Engine, EngineConfig};
+use rodcal::engine::Engine;
 use rodcal::error::ErrorKind;
 use rodcal::protocol::{Parser, ParserConfig, Record};
 use rodcal::report::Report;
@@ -454,12 +456,7 @@ mod engine_chunking {
     }
 
     fn feed(chunks: &[&[u8]]) -> Engine {
-        let mut e = Engine::new(EngineConfig::new());
-        for c in chunks {
-            e.feed(c);
-        }
-        e.finish();
-        e
+        crate::common::feed_all(chunks)
     }
 
     /// How to cut the stream: at random points, or in pieces of a fixed size.
@@ -1434,10 +1431,7 @@ mod regressions {
     }
 
     fn engine(bytes: &[u8]) -> Engine {
-        let mut e = Engine::default();
-        e.feed(bytes);
-        e.finish();
-        e
+        crate::common::feed_all(&[bytes])
     }
 
     /// polar.rs: the SVD of a matrix of entries near 1e282 gave NaN factors.
