@@ -33,6 +33,7 @@ import { $, el, setText, setHidden, setData, fmt, fmtBytes, fmtInt, download, st
 import { FrameScheduler, TEXT_EVERY_MS, pageHidden } from './frame.js';
 import { SerialLink, serialUnavailableReason } from './serial.js';
 import { DemoRod } from './demo.js';
+import { fillDemoForm, readDemoForm, demoPlan } from './demoform.js';
 import { Recording, DEFAULT_CAP, BLOCK } from './recording.js';
 import { importFile, MAX_IMPORT_BYTES } from './importer.js';
 import { LiveView } from './live.js';
@@ -740,75 +741,15 @@ function applySettings() {
   $('#baud').value = String(settings.baud);
   if ($('#baud').value !== String(settings.baud)) $('#baud').value = '115200';
   $('#reference').value = String(settings.reference);
-  const d = settings.demo;
-  if (d) {
-    for (const [id, key] of DEMO_FIELDS) {
-      const input = $(id);
-      if (!(key in d)) continue;
-      if (input.type === 'checkbox') input.checked = !!d[key];
-      else if (input.tagName === 'SELECT') input.value = [...input.options].some((o) => o.value === String(d[key])) ? String(d[key]) : input.options[0].value;
-      else input.value = String(d[key]);
-    }
-  }
+  fillDemoForm(settings.demo);
 }
 
 // ------------------------------------------------------------------- demo
 
-const DEMO_FIELDS = [
-  ['#sim-rod', 'rod'],
-  ['#sim-misalignment', 'misalignment_deg'],
-  ['#sim-noise', 'mag_noise_ut'],
-  ['#sim-hard-iron', 'hard_iron_ut'],
-  ['#sim-gain', 'gain_error_pct'],
-  ['#sim-poses', 'poses'],
-  ['#sim-seed', 'seed'],
-  ['#sim-speed', 'speed'],
-  ['#sim-iron', 'iron'],
-  ['#sim-yaw', 'yaw_only'],
-  ['#sim-auto', 'auto'],
-];
-
-function readDemoForm() {
-  const d = {};
-  for (const [id, key] of DEMO_FIELDS) {
-    const input = $(id);
-    d[key] = input.type === 'checkbox' ? input.checked : key === 'rod' ? input.value : Number(input.value);
-  }
-  settings.demo = d;
-  return d;
-}
-
-/** SimConfig options (docs/simulator.md) and the playback speed from the form. */
+/** The form's values, kept in the settings, and the Simulator options and speed they stand for. */
 function simOptions() {
-  const d = readDemoForm();
-  const finite = (x, dflt) => (Number.isFinite(x) ? x : dflt);
-  const options = {
-    seed: Math.max(0, Math.round(finite(d.seed, 1))),
-    poses: Math.max(1, Math.round(finite(d.poses, 13))),
-    misalignment_deg: finite(d.misalignment_deg, 8),
-    mag_noise_ut: finite(d.mag_noise_ut, 0.3),
-    hard_iron_ut: finite(d.hard_iron_ut, 15),
-    gain_error: finite(d.gain_error_pct, 5) / 100,
-    iron: d.iron,
-    motion: d.yaw_only ? 'yaw_only' : 'random',
-  };
-  const one = d.rod === 'one';
-  if (one) {
-    // One IMU at the pivot, turned slowly through all directions and sending
-    // MotionCal Raw: lines, as the PJRC/Adafruit calibration sketches do.
-    Object.assign(options, { sensors: 1, heights_m: [0.985], motion: 'sweep', format: 'motioncal_raw' });
-  }
-  let speed = finite(d.speed, 1);
-  if (d.auto) {
-    if (one) {
-      options.poses = 13;
-      speed = 4;
-    } else {
-      Object.assign(options, { poses: 13, hold_s: 3, move_s: 1 });
-      speed = 2;
-    }
-  }
-  return { options, speed, auto: d.auto };
+  settings.demo = readDemoForm();
+  return demoPlan(rodcal, settings.demo);
 }
 
 let demoAuto = false;
@@ -828,7 +769,14 @@ async function toggleDemo() {
     newSession();
   }
   if (link?.connected) await link.disconnect();
-  const { options, speed, auto } = simOptions();
+  let plan;
+  try {
+    plan = simOptions();
+  } catch (e) {
+    message(`The demo rod did not start: ${errorText(e)}`, 'error');
+    return;
+  }
+  const { options, speed, auto } = plan;
   demoAuto = auto;
   settings.source = 'demo';
   if (demo.resumable) {
@@ -1057,8 +1005,11 @@ function wire() {
   });
   $('#demo').addEventListener('click', toggleDemo);
   $('#sim-speed').addEventListener('change', () => {
-    const { speed } = simOptions();
-    demo?.setSpeed(speed);
+    try {
+      demo?.setSpeed(simOptions().speed);
+    } catch (e) {
+      message(`The demo speed did not change: ${errorText(e)}`, 'error');
+    }
   });
   $('#import').addEventListener('change', onImport);
   $('#import-cancel').addEventListener('click', () => importAbort?.abort());
@@ -1201,8 +1152,15 @@ async function main() {
   registerServiceWorker();
 }
 
+/** The demo form starts from the engine's values (a restored session's, when there are some, are set by applySettings). */
 function readDemoFormDefaults() {
-  if (!settings.demo) readDemoForm();
+  if (settings.demo) return;
+  try {
+    fillDemoForm(rodcal.demoDefaults());
+  } catch (e) {
+    noteMissing('demoDefaults');
+  }
+  settings.demo = readDemoForm();
 }
 
 window.addEventListener('unhandledrejection', (e) => {

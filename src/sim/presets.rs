@@ -31,9 +31,10 @@ pub struct DemoForm {
     pub hard_iron_ut: f64,
     /// Soft-iron gain errors up to this, percent.
     pub gain_error_pct: f64,
-    /// Poses held.
-    pub poses: usize,
-    pub seed: u64,
+    /// Poses held (rounded, at least 1).
+    pub poses: f64,
+    /// The simulator's seed (rounded, at least 0).
+    pub seed: f64,
     /// An iron object near the bottom of the rod.
     pub iron: bool,
     /// Only turns about the vertical (the six-sensor rod).
@@ -52,8 +53,8 @@ impl Default for DemoForm {
             mag_noise_ut: 0.3,
             hard_iron_ut: 15.0,
             gain_error_pct: 5.0,
-            poses: 13,
-            seed: 1,
+            poses: 13.0,
+            seed: 1.0,
             iron: false,
             yaw_only: false,
             auto: false,
@@ -83,8 +84,10 @@ impl DemoForm {
         let d = DemoForm::default();
         let finite = |x: f64, dflt: f64| if x.is_finite() { x } else { dflt };
         let mut cfg = SimConfig {
-            seed: self.seed,
-            poses: self.poses.max(1),
+            // Rounded and clamped as the form's number fields allow; `as`
+            // saturates (a huge value gives the largest u64/usize).
+            seed: finite(self.seed, d.seed).round().max(0.0) as u64,
+            poses: finite(self.poses, d.poses).round().max(1.0) as usize,
             misalignment_deg: finite(self.misalignment_deg, d.misalignment_deg),
             mag_noise_ut: finite(self.mag_noise_ut, d.mag_noise_ut),
             hard_iron_ut: finite(self.hard_iron_ut, d.hard_iron_ut),
@@ -148,6 +151,8 @@ mod tests {
         assert_eq!(cfg.mag_noise_ut, DemoForm::default().mag_noise_ut);
         let auto = DemoForm { auto: true, ..form }.config();
         assert_eq!((auto.0.poses, auto.0.hold_s, auto.0.move_s, auto.1), (13, 3.0, 1.0, 2.0));
+        let odd = DemoForm { poses: 0.4, seed: -3.0, misalignment_deg: f64::NAN, ..DemoForm::default() }.config().0;
+        assert_eq!((odd.poses, odd.seed, odd.misalignment_deg), (1, 0, 8.0));
         let one = DemoForm { rod: DemoRod::One, auto: true, ..DemoForm::default() }.config();
         assert_eq!((one.0.format, one.0.motion, one.0.heights_m.clone(), one.1), (SimFormat::MotioncalRaw, Motion::Sweep, vec![0.985], 4.0));
     }
