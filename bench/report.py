@@ -16,6 +16,9 @@ import re
 import statistics
 import sys
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from map_report import map_rows  # noqa: E402  (the field map's rows, issue 13)
+
 LINE_RATE = 921_600 / 10  # 921 600 baud, 8N1: 10 bits a byte -> 92 160 B/s
 KB = 1000
 MB = 1000 * 1000
@@ -319,6 +322,7 @@ def main(work, out_json, out_md):
         )
 
     page_cost = page_cost_rows(load(work, "page_cost.json"), row)
+    field_map = map_rows(load(work, "map.json", required=False), row)
 
     targets = [r for r in rows if r["pass"] is not None]
     passed = sum(1 for r in targets if r["pass"])
@@ -349,6 +353,7 @@ def main(work, out_json, out_md):
             "wasm_size": size,
             "browser_opt_level_3": br_o3,
             "page_cost": page_cost,
+            "field_map": field_map,
         },
     }
     with open(out_json, "w") as f:

@@ -117,26 +117,30 @@ fn main() {
             );
         }
         Some("accuracy") => {
+            // A corner of the building sampled densely enough for 2000
+            // samples to resolve it (the exact GP's O(n³) limits it to about
+            // that many): the samples of the 35k set in x < 6 m, y < 5 m.
             let b = building();
-            let held = read(&format!("{work}/map_heldout.f64"));
-            let truth: Vec<f64> = held.iter().map(|s| heading_free(s.value_ut)[0]).collect();
+            let inside = |p: &[f64; 3]| p[0] < 6.0 && p[1] < 5.0;
+            let all: Vec<Sample> = read(&format!("{work}/map_35000.f64")).into_iter().filter(|s| inside(&s.position_m)).collect();
+            let held: Vec<[f64; 3]> = random_points(&b, (0.2, 1.7), 4000, 99).into_iter().filter(|p| p[0] > 0.5 && p[0] < 5.5 && p[1] > 0.5 && p[1] < 4.5).take(1000).collect();
+            let truth: Vec<f64> = held.iter().map(|p| heading_free(b.field(p))[0]).collect();
             let rmse = |pred: &[f64]| (pred.iter().zip(&truth).map(|(p, t)| (p - t).powi(2)).sum::<f64>() / truth.len() as f64).sqrt();
-            let all = read(&format!("{work}/map_35000.f64"));
             let opt = FitOptions::default();
             let big = fit_samples(&all, MapKind::Vector, None, &opt).expect("fit");
-            // The exact GP's O(n³) limits it to a subsample: both on the same one.
             let sub = even_subsample(&all, 2000);
             let small = fit_samples(&sub, MapKind::Vector, None, &opt).expect("fit");
             let hyper = small.map.models[0].hyper;
             let (exact, t_exact) = secs(|| ExactGp::fit(&sub, &hyper, &small.map.config).expect("exact"));
-            let r_exact = rmse(&held.iter().map(|s| heading_free(exact.mean(&s.position_m))[0]).collect::<Vec<_>>());
-            let r_small = rmse(&held.iter().map(|s| small.map.predict(&s.position_m).expect("p").total_ut).collect::<Vec<_>>());
-            let r_big = rmse(&held.iter().map(|s| big.map.predict(&s.position_m).expect("p").total_ut).collect::<Vec<_>>());
+            let r_exact = rmse(&held.iter().map(|p| heading_free(exact.mean(p))[0]).collect::<Vec<_>>());
+            let r_small = rmse(&held.iter().map(|p| small.map.predict(p).expect("p").total_ut).collect::<Vec<_>>());
+            let r_big = rmse(&held.iter().map(|p| big.map.predict(p).expect("p").total_ut).collect::<Vec<_>>());
             let mean = truth.iter().sum::<f64>() / truth.len() as f64;
             let spread = rmse(&vec![mean; truth.len()]);
-            let _ = b;
             println!(
-                "{{\"subsample\": {}, \"rmse_exact_ut\": {r_exact}, \"rmse_map_subsample_ut\": {r_small}, \"rmse_map_35000_ut\": {r_big}, \"field_spread_ut\": {spread}, \"exact_fit_s\": {t_exact}, \"hyper\": {}}}",
+                "{{\"area\": \"x 0..6 m, y 0..5 m\", \"samples_in_area\": {}, \"heldout\": {}, \"subsample\": {}, \"rmse_exact_ut\": {r_exact}, \"rmse_map_subsample_ut\": {r_small}, \"rmse_map_all_ut\": {r_big}, \"field_spread_ut\": {spread}, \"exact_fit_s\": {t_exact}, \"hyper\": {}}}",
+                all.len(),
+                held.len(),
                 sub.len(),
                 serde_json::to_string(&hyper).expect("json")
             );

@@ -183,6 +183,12 @@ page_cost() { # issue 15: the live page's main-thread cost while the fake port s
 }
 page_cost
 
+map_bench() { # issue 13: the field map's fits, accuracy, memory and the 1 GiB pipe (bench/map.sh)
+  step "8. field map: fits of 10k/35k/100k samples natively, in wasm and in NumPy; accuracy; memory; 1 GiB pipe"
+  bench/map.sh "$WORK" "$PY" || die "field map measurements failed"
+}
+map_bench
+
 step "writing bench/results.json and bench/RESULTS.md"
 "$PY" bench/report.py "$WORK" bench/results.json bench/RESULTS.md || die "report failed"
 step "done in $((SECONDS - start)) s"
