@@ -22,6 +22,7 @@
 //! - [`engine`]: ties the above into one incremental object fed with bytes.
 //! - [`report`]: the `rodcal.report/1` document and its CSV / C header exports; [`text`]: its text view.
 //! - [`sim`]: the virtual rod.
+//! - [`survey`]: a rod stream corrected with a calibration report into levelled fields (survey mode).
 //! - [`map`]: the field map (curl-free GP, reduced-rank), its `rodcal.map/1` document and change detection.
 
 pub mod analysis;
@@ -35,6 +36,7 @@ pub mod protocol;
 pub mod report;
 pub mod sim;
 pub mod solve;
+pub mod survey;
 pub mod text;
 
 // Crate-private utilities: sorting and selection, and the small sorted map

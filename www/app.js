@@ -42,6 +42,7 @@ import { CoverageSphere } from './sphere.js';
 import { renderPoses } from './poses.js';
 import { renderReport, renderPaper, renderMotionCal } from './render.js';
 import { openStore } from './store.js';
+import { Survey } from './survey/survey.js';
 
 /** Least time between two reports; longer when the report itself is slow (many poses). */
 const REPORT_EVERY_MS = 250;
@@ -87,6 +88,7 @@ let engine = null;
 let link = null;
 let demo = null;
 let store = null;
+let survey = null; // Survey mode (www/survey/): takes the bytes while its tab is shown
 let storeQueue = Promise.resolve();
 let storageFailed = false;
 const recording = new Recording(DEFAULT_CAP);
@@ -190,6 +192,7 @@ function wasmSource() {
 
 /** Every source's bytes come through here: serial, demo rod, imported file. */
 function ingest(bytes) {
+  if (survey?.active) return survey.ingest(bytes);
   if (!engine) return;
   recording.append(bytes);
   if (recording.capped && !recordingCapNoted) {
@@ -1147,6 +1150,7 @@ async function main() {
   bytesSinceFrame = 1; // draw the restored state once
   requestFrame({ now: true, force: true });
 
+  if (typeof rodcal.SurveyStream === 'function') survey = new Survey(rodcal, { store, sessionReport: () => value('reportJson', settings.reference) });
   document.documentElement.dataset.ready = '1';
   performance.mark('rodcal-ready');
   registerServiceWorker();

@@ -31,6 +31,8 @@ const PRECACHE = [
   'poses.js',
   'render.js',
   'store.js',
+  'survey/survey.js',
+  'survey/plan.js',
   'style.css',
   'manifest.webmanifest',
   'icon.svg',

@@ -415,3 +415,49 @@ impl WasmFieldMap {
         to_js(&rodcal::map::change::compare(&self.map, &s, ChangeConfig::default()).map_err(err)?)
     }
 }
+
+// ---------------------------------------------------------------------------
+// Survey (rodcal::survey): the rod's stream corrected with a calibration
+// report, every sample of every sensor, in one call per chunk of bytes.
+
+/// A rod stream corrected with a calibration, exported as `SurveyStream`.
+#[wasm_bindgen(js_name = SurveyStream)]
+pub struct WasmSurveyStream {
+    inner: rodcal::survey::SurveyStream,
+    rows: Vec<f64>,
+}
+
+#[wasm_bindgen(js_class = SurveyStream)]
+impl WasmSurveyStream {
+    /// From a `rodcal.report/1` document's text; throws when it is not one
+    /// or calibrates no sensor.
+    #[wasm_bindgen(constructor)]
+    pub fn new(report_json: &str) -> Result<WasmSurveyStream, JsError> {
+        let v = js_sys::JSON::parse(report_json).map_err(|_| JsError::new("not a calibration report: not JSON"))?;
+        // Only the fields a survey uses are read (rodcal::survey::Calibration).
+        let schema = js_sys::Reflect::get(&v, &"schema".into()).ok().and_then(|s| s.as_string());
+        if schema.as_deref() != Some(rodcal::report::SCHEMA) {
+            return Err(JsError::new(&format!("not a rodcal.report/1 document (schema {})", schema.unwrap_or_else(|| "missing".into()))));
+        }
+        let r: rodcal::survey::Calibration =
+            serde_wasm_bindgen::from_value(v).map_err(|e| JsError::new(&format!("not a rodcal.report/1 document: {e}")))?;
+        let c = rodcal::survey::Correction::new(&r).map_err(err)?;
+        Ok(WasmSurveyStream { inner: rodcal::survey::SurveyStream::new(c), rows: Vec::new() })
+    }
+
+    /// Feeds a chunk of bytes; returns its complete cycles as rows of 21:
+    /// `t_ms, still (0/1), still_for_ms`, then each of the six sensors'
+    /// levelled field `x, y, z` (µT, z up; NaN when absent or uncalibrated).
+    pub fn feed(&mut self, bytes: &[u8]) -> Float64Array {
+        self.rows.clear();
+        self.inner.feed(bytes, &mut self.rows);
+        Float64Array::from(self.rows.as_slice())
+    }
+
+    /// End of input: the last cycle's row, if any.
+    pub fn finish(&mut self) -> Float64Array {
+        self.rows.clear();
+        self.inner.finish(&mut self.rows);
+        Float64Array::from(self.rows.as_slice())
+    }
+}

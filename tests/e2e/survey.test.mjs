@@ -1,0 +1,254 @@
+// Survey mode (issue 14): the calibrated rod stood on a grid in the simulated
+// building of `rodcal simulate building`, through the fake serial port. The
+// rod's raw stream is made from the building's true field by undoing the
+// calibration report the page applies (intrinsics, alignment, rotation), so
+// the page's corrected samples must give the true field back, and its
+// exported map must be the document `rodcal map fit` writes for the exported
+// samples.
+import assert from 'node:assert/strict';
+import { spawnSync } from 'node:child_process';
+import fs from 'node:fs';
+import path from 'node:path';
+import { after, before, test } from 'node:test';
+import { assertNoErrors, openPage, serveDist, waitForText } from './harness.mjs';
+import { VIEWPORTS, cli, download, ready, run, scratch, shot } from './scenario.mjs';
+
+let server;
+let dir;
+let reportText;
+let building; // [{ x, y, z, b: [bx, by, bz] }], serpentine grid order
+const GRID = { width: 3, depth: 2, spacing: 0.5 };
+const HEIGHTS = [0.2, 0.5, 0.8, 1.1, 1.4, 1.7];
+
+before(async () => {
+  server = await serveDist();
+  dir = scratch();
+  const cal = path.join(dir, 'cal.csv');
+  fs.writeFileSync(cal, run(['simulate', '--seed', '3']));
+  reportText = run(['solve', cal, '--json']).toString('utf8');
+  const csv = run(['simulate', 'building', '--seed', '5', '--width', String(GRID.width), '--depth', String(GRID.depth), '--spacing', String(GRID.spacing), '--noise', '0'])
+    .toString('utf8')
+    .trim()
+    .split('\n');
+  assert.equal(csv[0], 't_s,x_m,y_m,z_m,bx,by,bz');
+  building = csv.slice(1).map((l) => {
+    const v = l.split(',').map(Number);
+    return { x: v[1], y: v[2], z: v[3], b: [v[4], v[5], v[6]] };
+  });
+});
+
+after(() => {
+  server?.close();
+  if (dir) fs.rmSync(dir, { recursive: true, force: true });
+});
+
+const mul = (A, v) => A.map((r) => r[0] * v[0] + r[1] * v[1] + r[2] * v[2]);
+const T = (A) => [0, 1, 2].map((i) => [0, 1, 2].map((j) => A[j][i]));
+function inv(A) {
+  const [[a, b, c], [d, e, f], [g, h, i]] = A;
+  const det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g);
+  return [
+    [(e * i - f * h) / det, (c * h - b * i) / det, (b * f - c * e) / det],
+    [(f * g - d * i) / det, (a * i - c * g) / det, (c * d - a * f) / det],
+    [(d * h - e * g) / det, (b * g - a * h) / det, (a * e - b * d) / det],
+  ];
+}
+const add = (a, b) => a.map((x, k) => x + b[k]);
+
+/**
+ * The raw rod stream (protocol v1 long form, 50 cycles a second) of a rod
+ * standing upright (reference frame = world frame) for 2.2 s on each grid
+ * point and carried for 0.6 s between them: each sensor's raw vectors are its
+ * reference-frame vectors with the report's correction undone.
+ */
+function rodStream(report, points) {
+  const sensors = [];
+  for (const i of report.intrinsic) {
+    if (!i.magnetometer) continue;
+    const R = i.sensor === report.reference ? [[1, 0, 0], [0, 1, 0], [0, 0, 1]] : report.sensors.find((s) => s.sensor === i.sensor)?.rotation?.matrix;
+    if (!R) continue;
+    const m = i.magnetometer;
+    const A = m.alignment?.applied ? m.alignment.matrix : [[1, 0, 0], [0, 1, 0], [0, 0, 1]];
+    const acc = i.accelerometer ?? { bias: [0, 0, 0], scale: [[1, 0, 0], [0, 1, 0], [0, 0, 1]] };
+    sensors.push({
+      k: i.sensor,
+      mag: (b) => add(m.offset, mul(inv(m.soft_iron), mul(T(A), mul(T(R), b)))),
+      acc: (a) => add(acc.bias, mul(inv(acc.scale), mul(T(R), a))),
+    });
+  }
+  let seed = 12345;
+  const noise = (s) => {
+    seed = (seed * 1103515245 + 12345) % 2147483648;
+    return s * (seed / 2147483648 - 0.5) * 2;
+  };
+  const lines = ['t_ms,sensor,ax,ay,az,gx,gy,gz,mx,my,mz'];
+  let t = 0;
+  const f = (v) => v.map((x) => x.toFixed(4)).join(',');
+  const cycle = (pos, moving) => {
+    for (const s of sensors) {
+      const p = pos[s.k];
+      const a = moving ? [1.5 * Math.sin(t / 50), 1.2 * Math.cos(t / 70), 9.80665] : [noise(0.01), noise(0.01), 9.80665 + noise(0.01)];
+      const g = moving ? [40, -30, 20] : [noise(0.05), noise(0.05), noise(0.05)];
+      const b = p.b.map((x) => x + noise(0.02));
+      lines.push(`${t},${s.k},${f(s.acc(a))},${f(g)},${f(s.mag(b))}`);
+    }
+    t += 20;
+  };
+  for (let i = 0; i < points.length; i++) {
+    for (let c = 0; c < 30; c++) cycle(points[i], true);
+    for (let c = 0; c < 110; c++) cycle(points[i], false);
+  }
+  return lines.join('\n') + '\n';
+}
+
+/** Differences between two JSON values, numbers equal to 1e-9 relative (1e-12 absolute). */
+function sameDoc(a, b, where, out) {
+  if (typeof a === 'number' && typeof b === 'number') {
+    if (!(Math.abs(a - b) <= 1e-12 + 1e-9 * Math.abs(b))) out.push(`${where}: ${a} vs ${b}`);
+  } else if (a && b && typeof a === 'object' && typeof b === 'object') {
+    const keys = new Set([...Object.keys(a), ...Object.keys(b)]);
+    for (const k of keys) sameDoc(a[k], b[k], `${where}/${k}`, out);
+  } else if (a !== b) out.push(`${where}: ${JSON.stringify(a)} vs ${JSON.stringify(b)}`);
+}
+
+async function showSurvey(page) {
+  await page.getByRole('tab', { name: 'Survey' }).click();
+  await page.locator('#survey').waitFor({ state: 'visible' });
+}
+
+test('Survey without a calibration says so and offers to load one', { timeout: 60_000 }, async (t) => {
+  await openPage(t, 'survey no calibration', async ({ page, errors }) => {
+    await ready(page, server.url);
+    await showSurvey(page);
+    await waitForText(page.getByTestId('survey-nocal'), /^No calibration: a survey needs the rod's calibration/);
+    assert.equal(await page.getByTestId('survey-plan').isVisible(), false, 'no plan without a calibration');
+    await page.getByRole('button', { name: "Use this session's calibration" }).click();
+    await waitForText(page.getByTestId('survey-error'), /^Not used: /);
+    await page.locator('#survey-load').setInputFiles({ name: 'bad.json', mimeType: 'application/json', buffer: Buffer.from('{"schema":"x"}') });
+    await waitForText(page.getByTestId('survey-error'), /^Not used: not a rodcal.report\/1 document/);
+    assertNoErrors(assert, errors);
+  });
+});
+
+test('a grid survey of the simulated building through the fake port: the true field back, and the map `rodcal map fit` makes of the exported samples', { timeout: 300_000 }, async (t) => {
+  const report = JSON.parse(reportText);
+  const byPoint = [];
+  for (let i = 0; i < building.length; i += HEIGHTS.length) byPoint.push(building.slice(i, i + HEIGHTS.length));
+  const stream = rodStream(report, byPoint);
+  await openPage(
+    t,
+    'survey grid',
+    async ({ page, errors }) => {
+      await ready(page, server.url);
+      await showSurvey(page);
+      await page.locator('#survey-load').setInputFiles({ name: 'report.json', mimeType: 'application/json', buffer: Buffer.from(reportText) });
+      await waitForText(page.getByTestId('survey-cal'), /^Calibration: report.json, \d+ poses, sensors 0, 1, 2, 3, 4, 5 corrected/);
+      for (const [id, v] of [['#survey-width', GRID.width], ['#survey-depth', GRID.depth], ['#survey-spacing', GRID.spacing]]) {
+        await page.locator(id).fill(String(v));
+        await page.locator(id).dispatchEvent('change');
+      }
+      await waitForText(page.getByTestId('survey-status'), `Next point 1 of ${byPoint.length} at x 0 m, y 0 m: hold the rod still there for 1.5 s.`);
+      await page.getByRole('button', { name: 'Connect', exact: true }).click();
+      await waitForText(page.getByTestId('connection'), /^connected/);
+      await page.evaluate(async (text) => {
+        const all = new TextEncoder().encode(text);
+        for (let off = 0; off < all.length; off += 8000) {
+          window.__fakeSerial.push(all.subarray(off, off + 8000));
+          await new Promise((r) => setTimeout(r, 4));
+        }
+      }, stream);
+      await waitForText(page.getByTestId('survey-count'), new RegExp(`^${byPoint.length} points recorded`), { timeout: 60_000 });
+      await waitForText(page.getByTestId('survey-fit'), new RegExp(`^Map refitted .* on ${byPoint.length} points`), { timeout: 60_000 });
+      assert.equal(await page.locator('#survey-anomalies tbody tr').count() > 0, true, 'the anomaly table lists the strongest anomalies');
+
+      // The corrected samples are the building's true field, heading-free.
+      const samples = await download(page, 'Export samples');
+      assert.equal(samples.name, 'survey-samples.csv');
+      const rows = samples.utf8.trim().split('\n');
+      assert.equal(rows[0], 't_s,x_m,y_m,z_m,b_total,b_vertical,b_horizontal');
+      assert.equal(rows.length - 1, building.length);
+      let worst = 0;
+      for (const r of rows.slice(1)) {
+        const v = r.split(',').map(Number);
+        const truth = building.find((b) => b.x === v[1] && b.y === v[2] && b.z === v[3]);
+        assert.ok(truth, `no true field at ${r}`);
+        const b = truth.b;
+        const want = [Math.hypot(...b), b[2], Math.hypot(b[0], b[1])];
+        worst = Math.max(worst, ...want.map((w, k) => Math.abs(w - v[4 + k])));
+      }
+      t.diagnostic(`largest error of a corrected sample against the true field: ${worst.toFixed(4)} µT`);
+      assert.ok(worst < 0.05, `corrected samples off the true field by ${worst} µT`);
+
+      // The exported map is the document `rodcal map fit --heading-free` writes.
+      const map = await download(page, 'Export map');
+      fs.writeFileSync(path.join(dir, samples.name), samples.text, 'latin1');
+      const r = spawnSync(cli(), ['map', 'fit', samples.name, '--heading-free', '--out', 'cli-map.json'], { cwd: dir, encoding: 'utf8' });
+      assert.equal(r.status, 0, r.stderr);
+      const cliDoc = JSON.parse(fs.readFileSync(path.join(dir, 'cli-map.json'), 'utf8'));
+      const pageDoc = JSON.parse(map.utf8);
+      assert.equal(pageDoc.schema, 'rodcal.map/1');
+      assert.equal(pageDoc.kind, 'heading_free');
+      // The same document; a number may differ in its last digits (sines and
+      // cosines come from Rust's libm in wasm and from the platform natively).
+      const diff = [];
+      sameDoc(pageDoc, cliDoc, '', diff);
+      assert.deepEqual(diff, [], 'the page exports the map rodcal map fit writes for the same samples');
+      t.diagnostic(`page map vs rodcal map fit: same document (numbers to 1e-9 relative); ${map.utf8 === fs.readFileSync(path.join(dir, 'cli-map.json'), 'utf8') ? 'byte for byte' : 'not byte for byte'}`);
+
+      await page.setViewportSize(VIEWPORTS.laptop);
+      await page.locator('#survey-plan').hover({ position: { x: 200, y: 150 } });
+      await waitForText(page.getByTestId('survey-profile'), /^At x .* 1.7 m .* µT$/);
+      await shot(page, 'survey-1400x900');
+      await page.setViewportSize(VIEWPORTS.phone);
+      await shot(page, 'survey-390x844');
+
+      // A reload loses no point.
+      await page.reload();
+      await page.locator('html[data-ready="1"]').waitFor({ state: 'attached', timeout: 20_000 });
+      await showSurvey(page);
+      await waitForText(page.getByTestId('survey-count'), new RegExp(`^${byPoint.length} points recorded`));
+      assertNoErrors(assert, errors);
+    },
+    { viewport: VIEWPORTS.laptop },
+  );
+});
+
+test('a walked line and a positions file give points and a map', { timeout: 180_000 }, async (t) => {
+  const report = JSON.parse(reportText);
+  const byPoint = [];
+  for (let i = 0; i < building.length; i += HEIGHTS.length) byPoint.push(building.slice(i, i + HEIGHTS.length));
+  const first = rodStream(report, byPoint.slice(0, 4));
+  await openPage(t, 'survey line and positions', async ({ page, errors }) => {
+    await ready(page, server.url);
+    await showSurvey(page);
+    await page.locator('#survey-load').setInputFiles({ name: 'report.json', mimeType: 'application/json', buffer: Buffer.from(reportText) });
+    await waitForText(page.getByTestId('survey-cal'), /^Calibration: report.json/);
+    await page.getByRole('button', { name: 'Connect', exact: true }).click();
+    await waitForText(page.getByTestId('connection'), /^connected/);
+    const push = (text) =>
+      page.evaluate(async (text) => {
+        const all = new TextEncoder().encode(text);
+        for (let off = 0; off < all.length; off += 8000) {
+          window.__fakeSerial.push(all.subarray(off, off + 8000));
+          await new Promise((r) => setTimeout(r, 4));
+        }
+        await new Promise((r) => setTimeout(r, 300));
+      }, text);
+    await push(first.split('\n').slice(0, 200).join('\n') + '\n');
+    await page.getByText('A walked line, or a positions file').click();
+    await page.getByRole('button', { name: 'Start mark' }).click();
+    await waitForText(page.getByTestId('survey-line-state'), /^Walk the line at a steady pace; start marked at t /);
+    await push(first.split('\n').slice(200).join('\n') + '\n');
+    await page.getByRole('button', { name: 'End mark' }).click();
+    const line = await waitForText(page.getByTestId('survey-line-state'), /^Line recorded: \d+ points over [\d.]+ s\.$/);
+    const n = Number(line.match(/(\d+) points/)[1]);
+    assert.ok(n >= 100 && n <= 113, `a line of about 11 s in bins of 0.1 s: ${n} points`);
+    // A positions file over the same times (a tracker's export), with headings.
+    const rows = ['t_ms,x_m,y_m,heading_deg', '0,0,1,0', '5000,1,1,10', '11200,2,1.5,20'];
+    await page.locator('#survey-positions').setInputFiles({ name: 'pos.csv', mimeType: 'text/csv', buffer: Buffer.from(rows.join('\n') + '\n11300,nan,1\n') });
+    const pos = await waitForText(page.getByTestId('survey-line-state'), /^Positions file: \d+ points, 1 bad rows skipped; its heading column is not used: the map stays heading-free\.$/);
+    assert.ok(Number(pos.match(/(\d+) points/)[1]) >= 100);
+    await waitForText(page.getByTestId('survey-fit'), /^Map refitted .* heading-free/, { timeout: 60_000 });
+    assertNoErrors(assert, errors);
+  });
+});

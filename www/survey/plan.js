@@ -1,0 +1,164 @@
+// The survey's plan view: floor coordinates in metres (x right, y up), the
+// heat map of one quantity faded where the map is uncertain, the grid, the
+// recorded points, the next point, the strongest anomalies, axes, a scale
+// bar, the x arrow and a colour scale in µT.
+
+const M = { l: 44, r: 70, t: 14, b: 34 };
+
+/** A perceptually ordered ramp (dark blue → teal → yellow), t in 0..1. */
+function ramp(t) {
+  const stops = [
+    [68, 1, 84],
+    [59, 82, 139],
+    [33, 145, 140],
+    [94, 201, 98],
+    [253, 231, 37],
+  ];
+  const x = Math.min(1, Math.max(0, t)) * (stops.length - 1);
+  const i = Math.min(stops.length - 2, Math.floor(x));
+  const f = x - i;
+  return stops[i].map((c, k) => Math.round(c + f * (stops[i + 1][k] - c)));
+}
+
+/** A round step near `span / n` (1, 2 or 5 times a power of ten). */
+function niceStep(span, n) {
+  const raw = span / n;
+  const p = 10 ** Math.floor(Math.log10(raw));
+  return [1, 2, 5, 10].map((k) => k * p).find((s) => s >= raw) ?? raw;
+}
+
+export function drawPlan(canvas, { area, plan, points, skipped, next, grid, quantity, label }) {
+  const dpr = globalThis.devicePixelRatio || 1;
+  const W = canvas.clientWidth || 600;
+  const H = canvas.clientHeight || 400;
+  if (canvas.width !== Math.round(W * dpr) || canvas.height !== Math.round(H * dpr)) {
+    canvas.width = Math.round(W * dpr);
+    canvas.height = Math.round(H * dpr);
+  }
+  const g = canvas.getContext('2d');
+  g.setTransform(dpr, 0, 0, dpr, 0, 0);
+  g.clearRect(0, 0, W, H);
+  const w = Math.max(area.width, 0.1);
+  const d = Math.max(area.depth, 0.1);
+  const s = Math.min((W - M.l - M.r) / w, (H - M.t - M.b) / d);
+  const X = (x) => M.l + x * s;
+  const Y = (y) => M.t + (d - y) * s;
+  const view = { toPlan: (px, py) => [(px - M.l) / s, d - (py - M.t) / s].every((v, k) => v >= -0.5 && v <= [w, d][k] + 0.5) ? [(px - M.l) / s, d - (py - M.t) / s] : null };
+
+  g.fillStyle = '#f4f4f4';
+  g.fillRect(X(0), Y(d), w * s, d * s);
+  let lo = 0;
+  let hi = 1;
+  if (grid) {
+    const { nx, ny, step, mean, sd, noise } = grid;
+    const vals = [];
+    for (let k = 0; k < nx * ny; k++) if (Number.isFinite(mean[k * 3 + quantity])) vals.push(mean[k * 3 + quantity]);
+    lo = Math.min(...vals);
+    hi = Math.max(...vals);
+    if (!(hi > lo)) hi = lo + 1;
+    for (let j = 0; j < ny; j++) {
+      for (let i = 0; i < nx; i++) {
+        const v = mean[(j * nx + i) * 3 + quantity];
+        if (!Number.isFinite(v)) continue;
+        const [r, gg, b] = ramp((v - lo) / (hi - lo));
+        // Fading: opaque where the posterior sd is small against the prior magnitude.
+        const a = Math.max(0.08, 1 - sd(i, j, quantity) / (noise[quantity] || 1));
+        g.fillStyle = `rgba(${r},${gg},${b},${a.toFixed(2)})`;
+        g.fillRect(X(i * step - step / 2), Y(j * step + step / 2), step * s + 0.5, step * s + 0.5);
+      }
+    }
+  }
+  // Axes with ticks, metres.
+  g.strokeStyle = '#333';
+  g.fillStyle = '#222';
+  g.lineWidth = 1;
+  g.font = '11px system-ui, sans-serif';
+  g.strokeRect(X(0), Y(d), w * s, d * s);
+  const tick = niceStep(Math.max(w, d), 6);
+  g.textAlign = 'center';
+  for (let x = 0; x <= w + 1e-9; x += tick) g.fillText(String(+x.toFixed(3)), X(x), Y(0) + 14);
+  g.textAlign = 'right';
+  for (let y = 0; y <= d + 1e-9; y += tick) g.fillText(String(+y.toFixed(3)), X(0) - 4, Y(y) + 4);
+  g.textAlign = 'center';
+  g.fillText('x (m)', X(w / 2), H - 4);
+  g.save();
+  g.translate(10, Y(d / 2));
+  g.rotate(-Math.PI / 2);
+  g.fillText('y (m)', 0, 0);
+  g.restore();
+  // Scale bar and the x arrow, bottom left of the plan.
+  const bar = niceStep(w, 4);
+  g.fillRect(X(0) + 8, Y(0) - 10, bar * s, 3);
+  g.textAlign = 'left';
+  g.fillText(`${bar} m`, X(0) + 12 + bar * s, Y(0) - 6);
+  g.beginPath();
+  g.moveTo(X(0) + 8, Y(0) - 22);
+  g.lineTo(X(0) + 38, Y(0) - 22);
+  g.lineTo(X(0) + 32, Y(0) - 26);
+  g.moveTo(X(0) + 38, Y(0) - 22);
+  g.lineTo(X(0) + 32, Y(0) - 18);
+  g.stroke();
+  g.fillText('x', X(0) + 42, Y(0) - 18);
+  // The grid, recorded and skipped points, the next one.
+  const done = new Set(points.map((p) => p.i));
+  for (const [i, [x, y]] of plan.entries()) {
+    g.beginPath();
+    if (skipped.has(i)) {
+      g.strokeStyle = '#a00';
+      g.moveTo(X(x) - 3, Y(y) - 3);
+      g.lineTo(X(x) + 3, Y(y) + 3);
+      g.moveTo(X(x) + 3, Y(y) - 3);
+      g.lineTo(X(x) - 3, Y(y) + 3);
+      g.stroke();
+      continue;
+    }
+    g.arc(X(x), Y(y), done.has(i) ? 3 : 1.5, 0, 2 * Math.PI);
+    g.fillStyle = done.has(i) ? '#000' : '#888';
+    g.fill();
+  }
+  if (next >= 0 && plan[next]) {
+    const [x, y] = plan[next];
+    g.strokeStyle = '#d40';
+    g.lineWidth = 2;
+    g.beginPath();
+    g.arc(X(x), Y(y), 8, 0, 2 * Math.PI);
+    g.stroke();
+    g.lineWidth = 1;
+  }
+  // The strongest anomalies with their value.
+  for (const [k, a] of (grid?.anomalies ?? []).entries()) {
+    g.strokeStyle = '#fff';
+    g.fillStyle = '#000';
+    g.beginPath();
+    g.moveTo(X(a.x), Y(a.y) - 7);
+    g.lineTo(X(a.x) + 6, Y(a.y) + 5);
+    g.lineTo(X(a.x) - 6, Y(a.y) + 5);
+    g.closePath();
+    g.fill();
+    g.stroke();
+    g.textAlign = 'left';
+    g.fillText(`${k + 1}: ${a.d > 0 ? '+' : ''}${a.d.toFixed(1)} µT`, X(a.x) + 8, Y(a.y) + 4);
+  }
+  // The colour scale, µT.
+  if (grid) {
+    const x0 = W - M.r + 14;
+    const h = H - M.t - M.b;
+    for (let k = 0; k < h; k++) {
+      const [r, gg, b] = ramp(1 - k / h);
+      g.fillStyle = `rgb(${r},${gg},${b})`;
+      g.fillRect(x0, M.t + k, 12, 1);
+    }
+    g.fillStyle = '#222';
+    g.textAlign = 'left';
+    g.fillText(hi.toFixed(1), x0 + 15, M.t + 9);
+    g.fillText(lo.toFixed(1), x0 + 15, M.t + h);
+    g.save();
+    g.translate(x0 + 30, M.t + h / 2);
+    g.rotate(-Math.PI / 2);
+    g.textAlign = 'center';
+    g.fillText(`${label} (µT)`, 0, 10);
+    g.restore();
+  }
+  canvas.setAttribute('aria-label', grid ? `Plan view, ${label} at ${grid.z} m from ${lo.toFixed(1)} to ${hi.toFixed(1)} µT; ${points.length} points recorded; the anomalies are listed in the table below.` : `Plan view of the survey grid, ${area.width} by ${area.depth} m; ${points.length} points recorded.`);
+  return view;
+}
