@@ -192,7 +192,10 @@ function wasmSource() {
 
 /** Every source's bytes come through here: serial, demo rod, imported file. */
 function ingest(bytes) {
-  if (survey?.active) return survey.ingest(bytes);
+  if (survey?.active) {
+    lastDataAt = performance.now(); // bytes do arrive: no "no data from the rod" warning
+    return survey.ingest(bytes);
+  }
   if (!engine) return;
   recording.append(bytes);
   if (recording.capped && !recordingCapNoted) {

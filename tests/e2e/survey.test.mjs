@@ -17,6 +17,7 @@ let server;
 let dir;
 let reportText;
 let building; // [{ x, y, z, b: [bx, by, bz] }], serpentine grid order
+let moved; // the same building with its strongest floor dipole moved 1 m along x
 const GRID = { width: 3, depth: 2, spacing: 0.5 };
 const HEIGHTS = [0.2, 0.5, 0.8, 1.1, 1.4, 1.7];
 
@@ -26,15 +27,19 @@ before(async () => {
   const cal = path.join(dir, 'cal.csv');
   fs.writeFileSync(cal, run(['simulate', '--seed', '3']));
   reportText = run(['solve', cal, '--json']).toString('utf8');
-  const csv = run(['simulate', 'building', '--seed', '5', '--width', String(GRID.width), '--depth', String(GRID.depth), '--spacing', String(GRID.spacing), '--noise', '0'])
-    .toString('utf8')
-    .trim()
-    .split('\n');
-  assert.equal(csv[0], 't_s,x_m,y_m,z_m,bx,by,bz');
-  building = csv.slice(1).map((l) => {
-    const v = l.split(',').map(Number);
-    return { x: v[1], y: v[2], z: v[3], b: [v[4], v[5], v[6]] };
-  });
+  const field = (extra) => {
+    const csv = run(['simulate', 'building', '--seed', '5', '--width', String(GRID.width), '--depth', String(GRID.depth), '--spacing', String(GRID.spacing), '--noise', '0', ...extra])
+      .toString('utf8')
+      .trim()
+      .split('\n');
+    assert.equal(csv[0], 't_s,x_m,y_m,z_m,bx,by,bz');
+    return csv.slice(1).map((l) => {
+      const v = l.split(',').map(Number);
+      return { x: v[1], y: v[2], z: v[3], b: [v[4], v[5], v[6]] };
+    });
+  };
+  building = field([]);
+  moved = field(['--move-dipole', '1,0']);
 });
 
 after(() => {
@@ -61,7 +66,7 @@ const add = (a, b) => a.map((x, k) => x + b[k]);
  * point and carried for 0.6 s between them: each sensor's raw vectors are its
  * reference-frame vectors with the report's correction undone.
  */
-function rodStream(report, points) {
+function rodStream(report, points, seed = 12345) {
   const sensors = [];
   for (const i of report.intrinsic) {
     if (!i.magnetometer) continue;
@@ -76,7 +81,6 @@ function rodStream(report, points) {
       acc: (a) => add(acc.bias, mul(inv(acc.scale), mul(T(R), a))),
     });
   }
-  let seed = 12345;
   const noise = (s) => {
     seed = (seed * 1103515245 + 12345) % 2147483648;
     return s * (seed / 2147483648 - 0.5) * 2;
@@ -110,6 +114,23 @@ function sameDoc(a, b, where, out) {
     for (const k of keys) sameDoc(a[k], b[k], `${where}/${k}`, out);
   } else if (a !== b) out.push(`${where}: ${JSON.stringify(a)} vs ${JSON.stringify(b)}`);
 }
+
+/** Pushes a stream through the fake port in chunks of 8000 bytes. */
+function pushAll(page, text) {
+  return page.evaluate(async (text) => {
+    const all = new TextEncoder().encode(text);
+    for (let off = 0; off < all.length; off += 8000) {
+      window.__fakeSerial.push(all.subarray(off, off + 8000));
+      await new Promise((r) => setTimeout(r, 4));
+    }
+  }, text);
+}
+
+const pointsOf = (b) => {
+  const out = [];
+  for (let i = 0; i < b.length; i += HEIGHTS.length) out.push(b.slice(i, i + HEIGHTS.length));
+  return out;
+};
 
 async function showSurvey(page) {
   await page.getByRole('tab', { name: 'Survey' }).click();
@@ -198,9 +219,33 @@ test('a grid survey of the simulated building through the fake port: the true fi
       await page.setViewportSize(VIEWPORTS.laptop);
       await page.locator('#survey-plan').hover({ position: { x: 200, y: 150 } });
       await waitForText(page.getByTestId('survey-profile'), /^At x .* 1.7 m .* µT$/);
+      await page.evaluate(() => document.querySelector('#survey-h').scrollIntoView());
       await shot(page, 'survey-1400x900');
       await page.setViewportSize(VIEWPORTS.phone);
+      await page.evaluate(() => document.querySelector('#survey-plan').scrollIntoView());
       await shot(page, 'survey-390x844');
+
+      // Compare: the map just exported against a repeat survey of the same
+      // building (other noise) and against one with a dipole moved.
+      await page.setViewportSize(VIEWPORTS.laptop);
+      await page.locator('#survey-earlier').setInputFiles({ name: 'first-map.json', mimeType: 'application/json', buffer: Buffer.from(map.utf8) });
+      await waitForText(page.getByTestId('survey-compare'), /^Against first-map.json: no change; /);
+      await page.getByRole('button', { name: 'Clear points' }).click();
+      await waitForText(page.getByTestId('survey-count'), /^0 points recorded/);
+      // The rod's clock goes on: the repeat's times follow the first survey's.
+      const shift = (text, ms) => text.replace(/^(\d+),/gm, (_, t) => `${Number(t) + ms},`);
+      const span = byPoint.length * 140 * 20;
+      await pushAll(page, shift(rodStream(report, byPoint, 777), span).split('\n').slice(1).join('\n'));
+      await waitForText(page.getByTestId('survey-count'), new RegExp(`^${byPoint.length} points recorded`), { timeout: 60_000 });
+      const same = await waitForText(page.getByTestId('survey-compare'), new RegExp(`^Against first-map.json: no change; [\\d.]+ % of ${building.length} samples beyond 3σ`));
+      t.diagnostic(`repeat survey: ${same}`);
+      await page.getByRole('button', { name: 'Clear points' }).click();
+      await pushAll(page, shift(rodStream(report, pointsOf(moved), 778), 2 * span).split('\n').slice(1).join('\n'));
+      await waitForText(page.getByTestId('survey-count'), new RegExp(`^${byPoint.length} points recorded`), { timeout: 60_000 });
+      const changed = await waitForText(page.getByTestId('survey-compare'), /^Against first-map.json: the field has CHANGED; .* [1-9]\d* regions? of change: around x /);
+      t.diagnostic(`moved dipole: ${changed}`);
+      await page.evaluate(() => document.querySelector('#survey-h').scrollIntoView());
+      await shot(page, 'survey-compare-1400x900');
 
       // A reload loses no point.
       await page.reload();

@@ -27,7 +27,7 @@ function niceStep(span, n) {
   return [1, 2, 5, 10].map((k) => k * p).find((s) => s >= raw) ?? raw;
 }
 
-export function drawPlan(canvas, { area, plan, points, skipped, next, grid, quantity, label }) {
+export function drawPlan(canvas, { area, plan, points, skipped, next, grid, quantity, label, changes }) {
   const dpr = globalThis.devicePixelRatio || 1;
   const W = canvas.clientWidth || 600;
   const H = canvas.clientHeight || 400;
@@ -138,6 +138,18 @@ export function drawPlan(canvas, { area, plan, points, skipped, next, grid, quan
     g.stroke();
     g.textAlign = 'left';
     g.fillText(`${k + 1}: ${a.d > 0 ? '+' : ''}${a.d.toFixed(1)} µT`, X(a.x) + 8, Y(a.y) + 4);
+  }
+  // Against an earlier map: the regions of change and the samples beyond 3σ.
+  if (changes) {
+    g.strokeStyle = '#c00';
+    g.lineWidth = 2;
+    for (const r of changes.regions) g.strokeRect(X(r.min_m[0]) - 6, Y(r.max_m[1]) - 6, (r.max_m[0] - r.min_m[0]) * s + 12, (r.max_m[1] - r.min_m[1]) * s + 12);
+    g.lineWidth = 1;
+    for (const b of changes.beyond) {
+      g.beginPath();
+      g.arc(X(b.x), Y(b.y), 5, 0, 2 * Math.PI);
+      g.stroke();
+    }
   }
   // The colour scale, µT.
   if (grid) {

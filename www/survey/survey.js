@@ -182,6 +182,7 @@ export class Survey {
     this.dirty = true;
     this.#save();
     this.#refitSoon();
+    if (this.earlier) this.#try(() => this.compare());
     this.frames.request({ text: true });
   }
 
@@ -314,6 +315,53 @@ export class Survey {
     return this.rodcal.FieldMap.fit(this.sampleRows(csv), { kind: 'heading_free', inputs: [SAMPLES_NAME] });
   }
 
+  /** An earlier map to compare this survey with (its `rodcal.map/1` text). */
+  loadEarlier(text, name) {
+    const m = this.rodcal.FieldMap.fromJson(text);
+    if (m.summary().kind !== 'heading_free') {
+      m.free();
+      throw new Error('the earlier map is a vector map; this survey is heading-free, so only a heading-free map compares');
+    }
+    this.earlier?.free();
+    this.earlier = m;
+    this.earlierName = name;
+    this.compare();
+  }
+
+  /**
+   * Change detection against the earlier map (FieldMap.compare: standardised
+   * residuals, regions, verdict), and each sample's largest |z| for the plan:
+   * z = (y − μ) / √(s² + σ_n²), as the map's change detection standardises.
+   */
+  compare() {
+    if (!this.earlier) return;
+    const rows = this.sampleRows();
+    const out = $('#survey-compare');
+    if (!rows.length) return setText(out, `Earlier map ${this.earlierName} loaded: record points to compare.`);
+    const r = this.earlier.compare(rows);
+    const noise = this.earlier.summary().models.map((m) => m.hyperparameters.noise_ut);
+    const n = rows.length / 6;
+    const pts = new Float64Array(n * 3);
+    for (let i = 0; i < n; i++) pts.set(rows.subarray(i * 6, i * 6 + 3), i * 3);
+    const p = this.earlier.predict(pts);
+    const beyond = [];
+    for (let i = 0; i < n; i++) {
+      let zmax = 0;
+      for (let q = 0; q < 3; q++) {
+        const sn = noise[noise.length === 3 ? q : 0];
+        const z = (rows[i * 6 + 3 + q] - p[i * 8 + q]) / Math.sqrt(p[i * 8 + 4 + q] ** 2 + sn ** 2);
+        if (Math.abs(z) > zmax) zmax = Math.abs(z);
+      }
+      if (zmax > 3) beyond.push({ x: rows[i * 6], y: rows[i * 6 + 1], z: zmax });
+    }
+    this.changes = { beyond, regions: r.regions };
+    setText(
+      out,
+      `Against ${this.earlierName}: ${r.changed ? 'the field has CHANGED' : 'no change'}; ${(100 * r.beyond_3sigma_fraction).toFixed(1)} % of ${r.samples} samples beyond 3σ (mean z² ${fmt(r.mean_z2, 3)})${r.outside_domain ? `, ${r.outside_domain} outside the earlier map` : ''}; ${r.regions.length} region${r.regions.length === 1 ? '' : 's'} of change${r.regions.length ? ': ' + r.regions.map((g) => `around x ${fmt(g.center_m[0], 2)} m, y ${fmt(g.center_m[1], 2)} m (${g.samples} samples, |z| up to ${fmt(g.max_abs_z, 2)}, ${fmt(g.mean_residual_ut, 2)} µT)`).join('; ') : ''}.`,
+    );
+    this.frames.request({ force: true });
+  }
+
   #refitSoon() {
     clearTimeout(this.refitTimer);
     this.refitTimer = setTimeout(() => this.refit(), 50);
@@ -406,6 +454,13 @@ export class Survey {
         m.free();
       }),
     );
+    const earlier = $('#survey-earlier');
+    earlier.addEventListener('change', async () => {
+      const f = earlier.files?.[0];
+      earlier.value = '';
+      if (f) this.#try(async () => this.loadEarlier(await f.text(), f.name));
+    });
+    $('#survey-earlier-button').addEventListener('click', () => earlier.click());
     $('#survey-export-samples').addEventListener('click', () => download(SAMPLES_NAME, this.samplesCsv(), 'text/csv'));
     $('#survey-clear').addEventListener('click', () => {
       this.points = [];
@@ -415,6 +470,8 @@ export class Survey {
       this.#changed();
     });
     const canvas = $('#survey-plan');
+    // A new size (a turned phone, a resized window): drawn again at that size.
+    new ResizeObserver(() => this.active && this.frames.request({ force: true })).observe(canvas);
     canvas.addEventListener('click', (e) => this.#click(e));
     canvas.addEventListener('mousemove', (e) => {
       this.cursor = this.#toPlan(e);
@@ -493,6 +550,7 @@ export class Survey {
       grid: this.grid,
       quantity: qi,
       label: QUANTITIES[qi],
+      changes: this.changes,
     });
     this.#profile();
   }
