@@ -54,6 +54,9 @@ pub struct AlignmentFit {
     pub poses: usize,
 }
 
+/// Starts refined by Gauss–Newton (of the 24 proper ones, by residual).
+const REFINED_STARTS: usize = 2;
+
 /// The 48 signed permutations of the axes (the 24 proper first).
 pub fn signed_permutations() -> Vec<Matrix3<f64>> {
     const PERMS: [[usize; 3]; 6] = [[0, 1, 2], [1, 2, 0], [2, 0, 1], [1, 0, 2], [0, 2, 1], [2, 1, 0]];
@@ -102,8 +105,20 @@ pub fn fit(mags: &[Vector3<f64>], accs: &[Vector3<f64>], cfg: &AlignmentConfig) 
         return None;
     }
     let sse_of = |a: &Matrix3<f64>, c: f64| pairs.iter().map(|(u, v)| (u.dot(&(a * v)) - c).powi(2)).sum::<f64>();
+    // Rank the 24 proper starts by their residual with the best constant
+    // (one pass each), and refine the best few: a small turn away from the
+    // right axis labels leaves every other labelling far behind.
+    let mut starts: Vec<(f64, Matrix3<f64>)> = signed_permutations()
+        .into_iter()
+        .take(24)
+        .map(|p| {
+            let c = pairs.iter().map(|(u, v)| u.dot(&(p * v))).sum::<f64>() / n as f64;
+            (sse_of(&p, c), p)
+        })
+        .collect();
+    starts.sort_by(|x, y| x.0.total_cmp(&y.0));
     let mut best: Option<(f64, Matrix3<f64>, f64, Matrix4<f64>)> = None;
-    for start in signed_permutations().into_iter().take(24) {
+    for (_, start) in starts.into_iter().take(REFINED_STARTS) {
         let mut a = start;
         let mut c = pairs.iter().map(|(u, v)| u.dot(&(a * v))).sum::<f64>() / n as f64;
         let mut jtj = Matrix4::zeros();
@@ -127,7 +142,7 @@ pub fn fit(mags: &[Vector3<f64>], accs: &[Vector3<f64>], cfg: &AlignmentConfig) 
             let d = Vector3::new(step[0], step[1], step[2]);
             a = Rotation3::new(d).matrix() * a;
             c += step[3];
-            if d.norm() < 1e-12 {
+            if d.norm() < 1e-10 {
                 break;
             }
         }

@@ -50,26 +50,44 @@ pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
         return None;
     }
     let all = sums(poses).solve().ok()?;
+    let r = all.rotation;
     let vectors: usize = poses.iter().map(|p| p.pairs.len()).sum();
     let dof = (3 * vectors).saturating_sub(6).max(1) as f64;
-    let mut best: Option<(f64, usize, Matrix3<f64>, Matrix3<f64>)> = None;
+    // Linearised about the one-rotation fit R: a small turn φ of a set of
+    // pairs reduces the weighted residual by b' H⁻¹ b, with u = R k,
+    // e = r − u, b = Σ w u × e and H = Σ w (‖u‖² I − u u'). Prefix sums of
+    // b and H make every split O(1); only the best is solved exactly.
+    let mut pb = vec![Vector3::zeros(); n + 1];
+    let mut ph = vec![Matrix3::zeros(); n + 1];
+    for (i, p) in poses.iter().enumerate() {
+        let (mut b, mut h) = (Vector3::zeros(), Matrix3::zeros());
+        for (rv, kv, w) in &p.pairs {
+            let u = r * kv;
+            b += (u.cross(&(rv - u))) * *w;
+            h += (Matrix3::identity() * u.norm_squared() - u * u.transpose()) * *w;
+        }
+        pb[i + 1] = pb[i] + b;
+        ph[i + 1] = ph[i] + h;
+    }
+    let gain_of = |b: Vector3<f64>, h: Matrix3<f64>| h.try_inverse().map_or(0.0, |inv| b.dot(&(inv * b)).max(0.0));
+    let mut best: Option<(f64, usize)> = None;
     for j in side..=n - side {
-        let (Ok(a), Ok(b)) = (sums(&poses[..j]).solve(), sums(&poses[j..]).solve()) else { continue };
-        let split_sse = a.weighted_sse + b.weighted_sse;
-        let gain = (all.weighted_sse - split_sse).max(0.0);
-        if best.as_ref().is_none_or(|x| gain > x.0) {
-            best = Some((gain, j, a.rotation, b.rotation));
+        let gain = gain_of(pb[j], ph[j]) + gain_of(pb[n] - pb[j], ph[n] - ph[j]);
+        if gain.is_finite() && best.is_none_or(|x| gain > x.0) {
+            best = Some((gain, j));
         }
     }
-    let (gain, j, before, after) = best?;
+    let (_, j) = best?;
     let (a, b) = (sums(&poses[..j]).solve().ok()?, sums(&poses[j..]).solve().ok()?);
-    let var = ((a.weighted_sse + b.weighted_sse) / dof).max(1e-300);
+    let split_sse = a.weighted_sse + b.weighted_sse;
+    let gain = (all.weighted_sse - split_sse).max(0.0);
+    let var = (split_sse / dof).max(1e-300);
     let f = gain / 3.0 / var;
-    let angle_deg = angle_between_deg(&before, &after);
+    let angle_deg = angle_between_deg(&a.rotation, &b.rotation);
     (f >= cfg.min_f && angle_deg >= cfg.min_angle_deg).then(|| Step {
         between: [poses[j - 1].pose, poses[j].pose],
         angle_deg,
-        rotation_before: before,
+        rotation_before: a.rotation,
     })
 }
 
