@@ -216,6 +216,22 @@ test('a grid survey of the simulated building through the fake port: the true fi
       assert.deepEqual(diff, [], 'the page exports the map rodcal map fit writes for the same samples');
       t.diagnostic(`page map vs rodcal map fit: same document (numbers to 1e-9 relative); ${map.utf8 === fs.readFileSync(path.join(dir, 'cli-map.json'), 'utf8') ? 'byte for byte' : 'not byte for byte'}`);
 
+      // The grid of predictions: what `rodcal map grid` writes for the same map.
+      const grid = await download(page, 'Export grid CSV');
+      const cliGrid = spawnSync(cli(), ['map', 'grid', 'cli-map.json', '--step', '0.1', '--z', '0.2'], { cwd: dir, encoding: 'utf8' });
+      assert.equal(cliGrid.status, 0, cliGrid.stderr);
+      const [gp, gc] = [grid.utf8, cliGrid.stdout].map((x) => x.trim().split('\n'));
+      assert.equal(gp[0], gc[0]);
+      assert.equal(gp.length, gc.length);
+      assert.ok(gp.length > 500, `${gp.length} grid rows`);
+      for (let i = 1; i < gp.length; i++) {
+        const [a, b] = [gp[i], gc[i]].map((r) => r.split(',').map(Number));
+        assert.ok(a.every((v, k) => Math.abs(v - b[k]) <= 1.5e-4), `grid row ${i}: ${gp[i]} vs ${gc[i]}`);
+      }
+      const png = await download(page, 'Export heat map');
+      assert.equal(png.name, 'survey-heatmap.png');
+      assert.equal(fs.readFileSync(png.file).subarray(1, 4).toString('latin1'), 'PNG');
+
       await page.setViewportSize(VIEWPORTS.laptop);
       await page.locator('#survey-plan').hover({ position: { x: 200, y: 150 } });
       await waitForText(page.getByTestId('survey-profile'), /^At x .* 1.7 m .* µT$/);

@@ -21,6 +21,8 @@ const QUANTITIES = ['|B|', 'vertical', 'horizontal'];
 const MAX_ROWS = 200_000;
 /** A walked line or a positions file gives one point per this span of the rod's time, ms. */
 const BIN_MS = 100;
+/** Spacing of the exported grid of predictions, m. */
+const GRID_STEP = 0.1;
 
 /** `[|B|, b_z, √(b_x² + b_y²)]` of a levelled field (z up), µT. */
 function headingFree(b) {
@@ -362,6 +364,27 @@ export class Survey {
     this.frames.request({ force: true });
   }
 
+  /**
+   * The grid of predictions at the chosen height, GRID_STEP apart over the
+   * samples' floor area: what `rodcal map grid MAP --step 0.1 --z Z` writes
+   * for the exported map.
+   */
+  gridCsv() {
+    const m = this.fitFull();
+    try {
+      const pts = m.gridPoints(GRID_STEP, Number($('#survey-height').value));
+      const p = m.predict(pts);
+      const lines = ['x_m,y_m,z_m,b_total,b_vertical,b_horizontal,sd_total,sd_vertical,sd_horizontal'];
+      for (let i = 0; i < pts.length / 3; i++) {
+        const v = [0, 1, 2, 4, 5, 6].map((k) => p[i * 8 + k].toFixed(4));
+        lines.push(`${pts[i * 3]},${pts[i * 3 + 1]},${pts[i * 3 + 2]},${v.join(',')}`);
+      }
+      return lines.join('\n') + '\n';
+    } finally {
+      m.free();
+    }
+  }
+
   #refitSoon() {
     clearTimeout(this.refitTimer);
     this.refitTimer = setTimeout(() => this.refit(), 50);
@@ -461,6 +484,8 @@ export class Survey {
       if (f) this.#try(async () => this.loadEarlier(await f.text(), f.name));
     });
     $('#survey-earlier-button').addEventListener('click', () => earlier.click());
+    $('#survey-export-grid').addEventListener('click', () => this.#try(() => download('survey-grid.csv', this.gridCsv(), 'text/csv')));
+    $('#survey-export-png').addEventListener('click', () => $('#survey-plan').toBlob((b) => b && download('survey-heatmap.png', b)));
     $('#survey-export-samples').addEventListener('click', () => download(SAMPLES_NAME, this.samplesCsv(), 'text/csv'));
     $('#survey-clear').addEventListener('click', () => {
       this.points = [];
