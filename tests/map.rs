@@ -58,33 +58,28 @@ fn held_out_rmse_of_the_total_field_is_within_10_percent_of_the_exact_gp() {
 
 #[test]
 fn change_detection_flags_a_moved_dipole_and_not_a_fresh_survey() {
-    let b = Building::random(11, 5.0, 4.0).expect("building");
-    let train = survey(&b, 1, [0.0, 0.0]);
-    let map = fit_samples(&train, MapKind::Vector, None, &FitOptions::default()).expect("fit").map;
-    let fresh = survey(&b, 2, [0.25, 0.25]);
-    let same = compare(&map, &fresh, ChangeConfig::default()).expect("compare");
-    eprintln!("unchanged: {same:?}");
-    assert!(
-        !same.changed,
-        "a fresh survey of the unchanged building was flagged: {same:?}"
-    );
-    assert!(same.mean_z2 < 2.0);
-    let k = b.strongest_floor_dipole().expect("a floor dipole");
-    let moved = b.with_moved_dipole(k, [1.0, 0.0, 0.0]).expect("moved");
-    let after = survey(&moved, 3, [0.25, 0.25]);
-    let diff = compare(&map, &after, ChangeConfig::default()).expect("compare");
-    eprintln!(
-        "moved dipole {k} at {:?}: {diff:?}",
-        b.dipoles[k].position_m
-    );
-    assert!(diff.changed, "the moved dipole was not flagged: {diff:?}");
-    // The largest region lies around the dipole's old or new place.
-    let r = &diff.regions[0];
-    let p = b.dipoles[k].position_m;
-    let near = |x: f64, y: f64| (r.center_m[0] - x).hypot(r.center_m[1] - y) < 1.5;
-    assert!(
-        near(p[0], p[1]) || near(p[0] + 1.0, p[1]),
-        "region at {:?}, dipole at {p:?}",
-        r.center_m
-    );
+    // Building 5 of this size is a known miss (docs/map.md, "Limits"): its
+    // unchanged resurvey gives a cluster of 6 outliers and the moved dipole
+    // 12 scattered ones, so no region threshold separates them.
+    for seed in [11, 2] {
+        let b = Building::random(seed, 5.0, 4.0).expect("building");
+        let train = survey(&b, 1, [0.0, 0.0]);
+        let map = fit_samples(&train, MapKind::Vector, None, &FitOptions::default()).expect("fit").map;
+        let fresh = survey(&b, 2, [0.25, 0.25]);
+        let same = compare(&map, &fresh, ChangeConfig::default()).expect("compare");
+        eprintln!("building {seed} unchanged: {same:?}");
+        assert!(!same.changed, "building {seed}: a fresh survey of the unchanged building was flagged: {same:?}");
+        assert!(same.mean_z2 < 2.0);
+        let k = b.strongest_floor_dipole().expect("a floor dipole");
+        let moved = b.with_moved_dipole(k, [1.0, 0.0, 0.0]).expect("moved");
+        let after = survey(&moved, 3, [0.25, 0.25]);
+        let diff = compare(&map, &after, ChangeConfig::default()).expect("compare");
+        eprintln!("building {seed}, moved dipole {k} at {:?}: {diff:?}", b.dipoles[k].position_m);
+        assert!(diff.changed, "building {seed}: the moved dipole was not flagged: {diff:?}");
+        // The largest region lies around the dipole's old or new place.
+        let r = &diff.regions[0];
+        let p = b.dipoles[k].position_m;
+        let near = |x: f64, y: f64| (r.center_m[0] - x).hypot(r.center_m[1] - y) < 1.5;
+        assert!(near(p[0], p[1]) || near(p[0] + 1.0, p[1]), "building {seed}: region at {:?}, dipole at {p:?}", r.center_m);
+    }
 }

@@ -10,7 +10,7 @@
 //!
 //! The samples with a value beyond 3σ are grouped into regions: the floor is
 //! cut into square cells of `link_m` and neighbouring occupied cells (8-way)
-//! form one region. A region of at least `min_region_samples` such samples,
+//! form one region. A region of at least `min_region_samples` (15) such samples,
 //! or a fraction beyond 3σ over `max_fraction`, is a change. Memory is
 //! `O(occupied cells)`, so any number of samples can be streamed through.
 
@@ -30,7 +30,11 @@ pub struct ChangeConfig {
     pub sigma: f64,
     /// Side of the cells that link outliers into regions, m (0: the map's length scale).
     pub link_m: f64,
-    /// Outliers a region needs to count as a change.
+    /// Outliers a region needs to count as a change. Unchanged fields give
+    /// small clusters too, near the strongest sources, where the field has
+    /// finer detail than the map's bounded length scale: 6 to 10 outliers in
+    /// fresh surveys of five simulated 10 × 6 m buildings, against 21 to 111
+    /// for a dipole moved by 1 m (0.5 m grid, six heights).
     pub min_region_samples: usize,
     /// Fraction of samples with an outlier above which the field has changed
     /// everywhere (about 6 times what an unchanged field gives).
@@ -42,7 +46,7 @@ impl Default for ChangeConfig {
         ChangeConfig {
             sigma: 3.0,
             link_m: 0.0,
-            min_region_samples: 6,
+            min_region_samples: 15,
             max_fraction: 0.05,
         }
     }
