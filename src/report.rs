@@ -694,11 +694,7 @@ mod tests {
     use serde_json::Value;
 
     fn report_of(cfg: crate::sim::SimConfig) -> Report {
-        let bytes = crate::sim::Simulator::new(cfg).expect("simulator").generate_all();
-        let mut e = crate::Engine::default();
-        e.feed(&bytes);
-        e.finish();
-        e.report(0).expect("report")
+        crate::engine::tests::simulated(cfg).1.report(0).expect("report")
     }
 
     #[test]

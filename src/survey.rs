@@ -337,27 +337,15 @@ impl SurveyStream {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::{Engine, EngineConfig};
-    use crate::sim::{SimConfig, Simulator};
-
-    fn stream(cfg: SimConfig) -> Vec<u8> {
-        let mut s = Simulator::new(cfg).expect("sim");
-        let mut b = Vec::new();
-        while !s.is_done() {
-            s.next_chunk(1000.0, &mut b);
-        }
-        b
-    }
+    use crate::engine::tests::simulated;
+    use crate::sim::SimConfig;
 
     /// The simulated rod calibrated by the engine, then its own stream
     /// corrected: in every still cycle all six sensors see one field, whose
     /// magnitude is the calibrated one and whose angle to "up" is the dip.
     #[test]
     fn corrected_sensors_agree_in_the_levelled_frame() {
-        let bytes = stream(SimConfig::default());
-        let mut e = Engine::new(EngineConfig::new());
-        e.feed(&bytes);
-        e.finish();
+        let (bytes, e) = simulated(SimConfig::default());
         let report = e.report(0).expect("report");
         let corr = Correction::from_report(&report).expect("correction");
         let mut none = report.clone();

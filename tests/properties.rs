@@ -29,9 +29,10 @@ use proptest::test_runner::TestCaseError;
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 
+use common::{feed_all, parse_chunks, split_at_points};
 use rodcal::engine::Engine;
 use rodcal::error::ErrorKind;
-use rodcal::protocol::{Parser, ParserConfig, Record};
+use rodcal::protocol::{ParserConfig, Record};
 use rodcal::report::Report;
 use rodcal::MAX_SENSORS;
 
@@ -311,20 +312,6 @@ mod text {
         })
     }
 
-    /// Splits `bytes` at `points` (taken modulo the length, sorted).
-    pub fn split<'a>(bytes: &'a [u8], points: &[usize]) -> Vec<&'a [u8]> {
-        let mut cuts: Vec<usize> = points.iter().map(|p| p % (bytes.len() + 1)).collect();
-        cuts.sort_unstable();
-        let mut out = Vec::with_capacity(cuts.len() + 1);
-        let mut prev = 0;
-        for c in cuts {
-            out.push(&bytes[prev..c]);
-            prev = c;
-        }
-        out.push(&bytes[prev..]);
-        out
-    }
-
     pub fn parser_config() -> impl Strategy<Value = ParserConfig> {
         prop_oneof![Just(4096usize), Just(100), Just(16), Just(0)]
             .prop_map(|max| ParserConfig { max_line_bytes: max, ..ParserConfig::default() })
@@ -337,18 +324,7 @@ mod text {
 
 mod parser {
     use super::*;
-    use rodcal::protocol::{Format, ParseStats};
-
-    pub fn run(cfg: ParserConfig, chunks: &[&[u8]]) -> Result<(Vec<Record>, ParseStats, Option<Format>), TestCaseError> {
-        let mut p = Parser::new(cfg);
-        let mut out = Vec::new();
-        for c in chunks {
-            p.feed(c, &mut out);
-            prop_assert!(p.buffer_capacity() <= cfg.max_line_bytes + 1, "line buffer grew to {}", p.buffer_capacity());
-        }
-        p.finish(&mut out);
-        Ok((out, p.stats().clone(), p.format()))
-    }
+    use rodcal::protocol::ParseStats;
 
     /// Counters agree with each other and with the bytes.
     pub fn consistent(bytes: &[u8], recs: &[Record], st: &ParseStats) -> Result<(), TestCaseError> {
@@ -389,11 +365,11 @@ mod parser {
             points in proptest::collection::vec(any::<usize>(), 0..16),
             cfg in text::parser_config(),
         ) {
-            let whole = run(cfg, &[&bytes])?;
+            let whole = parse_chunks(cfg, &[&bytes])?;
             consistent(&bytes, &whole.0, &whole.1)?;
-            prop_assert_eq!(&run(cfg, &text::split(&bytes, &points))?, &whole);
+            prop_assert_eq!(&parse_chunks(cfg, &split_at_points(&bytes, &points))?, &whole);
             let singles: Vec<&[u8]> = bytes.chunks(1).collect();
-            prop_assert_eq!(&run(cfg, &singles)?, &whole);
+            prop_assert_eq!(&parse_chunks(cfg, &singles)?, &whole);
         }
     }
 
@@ -408,11 +384,11 @@ mod parser {
         ) {
             let bytes = super::engine_chunking::stream(which);
             let cfg = ParserConfig::default();
-            let whole = run(cfg, &[bytes])?;
+            let whole = parse_chunks(cfg, &[bytes])?;
             consistent(bytes, &whole.0, &whole.1)?;
             prop_assert_eq!(whole.1.rejected_lines, 0);
             prop_assert!(whole.1.records >= 400, "only {} records", whole.1.records);
-            prop_assert_eq!(&run(cfg, &text::split(bytes, &points))?, &whole);
+            prop_assert_eq!(&parse_chunks(cfg, &split_at_points(bytes, &points))?, &whole);
         }
     }
 }
@@ -455,10 +431,6 @@ mod engine_chunking {
         &all[i % STREAMS]
     }
 
-    fn feed(chunks: &[&[u8]]) -> Engine {
-        crate::common::feed_all(chunks)
-    }
-
     /// How to cut the stream: at random points, or in pieces of a fixed size.
     #[derive(Debug, Clone)]
     enum Cut {
@@ -478,13 +450,13 @@ mod engine_chunking {
         #[test]
         fn same_poses_and_report_for_any_chunking(which in 0..STREAMS, how in cut(), reference in 0..MAX_SENSORS) {
             let bytes = stream(which);
-            let whole = feed(&[bytes]);
+            let whole = feed_all(&[bytes]);
             prop_assert!(!whole.poses().is_empty(), "the simulated stream gave no pose");
             let chunks: Vec<&[u8]> = match &how {
-                Cut::Points(p) => text::split(bytes, p),
+                Cut::Points(p) => split_at_points(bytes, p),
                 Cut::Every(n) => bytes.chunks(*n).collect(),
             };
-            let split = feed(&chunks);
+            let split = feed_all(&chunks);
             prop_assert_eq!(split.poses(), whole.poses());
             prop_assert_eq!(split.stats(), whole.stats());
             prop_assert_eq!(split.session_json(), whole.session_json());
@@ -515,9 +487,9 @@ mod hostile_input {
             points in proptest::collection::vec(any::<usize>(), 0..8),
             cfg in text::parser_config(),
         ) {
-            let whole = parser::run(cfg, &[&bytes])?;
+            let whole = parse_chunks(cfg, &[&bytes])?;
             parser::consistent(&bytes, &whole.0, &whole.1)?;
-            prop_assert_eq!(&parser::run(cfg, &text::split(&bytes, &points))?, &whole);
+            prop_assert_eq!(&parse_chunks(cfg, &split_at_points(&bytes, &points))?, &whole);
         }
     }
 
@@ -530,11 +502,7 @@ mod hostile_input {
             bytes in prop_oneof![proptest::collection::vec(any::<u8>(), 0..4096), text::stream()],
             points in proptest::collection::vec(any::<usize>(), 0..8),
         ) {
-            let mut e = Engine::default();
-            for c in text::split(&bytes, &points) {
-                e.feed(c);
-            }
-            e.finish();
+            let mut e = feed_all(&split_at_points(&bytes, &points));
             prop_assert_eq!(e.stats().bytes, bytes.len() as u64);
             check::engine(&e)?;
             // A capture on demand and the removal of every pose keep it sound.
@@ -749,11 +717,7 @@ mod hostile_input {
         #[test]
         fn engine_survives_faulty_streams(stream in faulty_stream(), points in proptest::collection::vec(any::<usize>(), 0..16)) {
             let bytes = stream.bytes();
-            let mut e = Engine::default();
-            for c in text::split(&bytes, &points) {
-                e.feed(c);
-            }
-            e.finish();
+            let e = feed_all(&split_at_points(&bytes, &points));
             check::engine(&e)?;
             // A clean stream (no line faults, no sensor faults) gives one pose per hold.
             let clean = stream.faults.is_empty() && stream.sensors.iter().all(|s| matches!(s, SensorFault::Healthy));

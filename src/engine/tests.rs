@@ -1,6 +1,18 @@
-//! Tests of the engine through its public methods.
+//! Tests of the engine through its public methods; [`simulated`] is shared
+//! by the other modules' tests.
 
 use super::*;
+
+/// A simulator made from `cfg`, its whole stream fed at once to a new
+/// engine, then finished ("simulate, feed, finish"; tests/common does the
+/// same for the integration tests): the bytes and the engine.
+pub(crate) fn simulated(cfg: crate::sim::SimConfig) -> (Vec<u8>, Engine) {
+    let bytes = crate::sim::Simulator::new(cfg).expect("valid simulator settings").generate_all();
+    let mut e = Engine::default();
+    e.feed(&bytes);
+    e.finish();
+    (bytes, e)
+}
 
 fn line(t: f64, k: usize, acc: [f64; 3], gyro: [f64; 3], mag: [f64; 3]) -> String {
     format!(

@@ -224,16 +224,11 @@ mod tests {
         assert_eq!(whole.lines, 5);
         assert_eq!(rejected(&whole, RejectReason::LineTooLong), 2);
         assert_eq!(rejected(&whole, RejectReason::NotANumber), 3);
+        // parse_chunks checks the line buffer's bound after every piece.
         for a in 0..=bytes.len() {
             for b in a..=bytes.len() {
-                let mut p = Parser::new(cfg);
-                let mut out = Vec::new();
-                p.feed(&bytes[..a], &mut out);
-                p.feed(&bytes[a..b], &mut out);
-                p.feed(&bytes[b..], &mut out);
-                p.finish(&mut out);
-                assert_eq!(p.stats(), &whole, "split at {a},{b}");
-                assert!(p.buffer_capacity() <= max + 1);
+                let (_, st, _) = parse_chunks(cfg, &[&bytes[..a], &bytes[a..b], &bytes[b..]]);
+                assert_eq!(st, whole, "split at {a},{b}");
             }
         }
     }

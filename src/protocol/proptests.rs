@@ -4,33 +4,9 @@
 
 use super::fast::scan_number;
 use super::number::parse_f64;
+use super::tests::{parse_chunks, split_at_points};
 use super::*;
 use proptest::prelude::*;
-
-fn run(cfg: ParserConfig, chunks: &[&[u8]]) -> (Vec<Record>, ParseStats, Option<Format>) {
-    let mut p = Parser::new(cfg);
-    let mut out = Vec::new();
-    for c in chunks {
-        p.feed(c, &mut out);
-        assert!(p.buffer_capacity() <= cfg.max_line_bytes + 1);
-    }
-    p.finish(&mut out);
-    (out, p.stats().clone(), p.format())
-}
-
-/// Splits `bytes` at the given points (taken modulo the length, sorted).
-fn split_at_points<'a>(bytes: &'a [u8], points: &[usize]) -> Vec<&'a [u8]> {
-    let mut cuts: Vec<usize> = points.iter().map(|p| p % (bytes.len() + 1)).collect();
-    cuts.sort_unstable();
-    let mut chunks = Vec::new();
-    let mut prev = 0;
-    for c in cuts {
-        chunks.push(&bytes[prev..c]);
-        prev = c;
-    }
-    chunks.push(&bytes[prev..]);
-    chunks
-}
 
 fn piece() -> impl Strategy<Value = Vec<u8>> {
     let text = |s: &'static str| Just(s.as_bytes().to_vec());
@@ -166,11 +142,11 @@ proptest! {
         points in proptest::collection::vec(any::<usize>(), 0..12),
         cfg in cfg_strategy(),
     ) {
-        let whole = run(cfg, &[&bytes]);
-        let split = run(cfg, &split_at_points(&bytes, &points));
+        let whole = parse_chunks(cfg, &[&bytes]);
+        let split = parse_chunks(cfg, &split_at_points(&bytes, &points));
         prop_assert_eq!(&whole, &split);
         let singles: Vec<&[u8]> = bytes.chunks(1).collect();
-        prop_assert_eq!(&whole, &run(cfg, &singles));
+        prop_assert_eq!(&whole, &parse_chunks(cfg, &singles));
         let st = &whole.1;
         prop_assert_eq!(st.rejected_lines, st.rejected_by_reason.values().sum::<u64>());
         prop_assert_eq!(st.bytes, bytes.len() as u64);
@@ -188,8 +164,8 @@ proptest! {
         points in proptest::collection::vec(any::<usize>(), 0..6),
         cfg in cfg_strategy(),
     ) {
-        let whole = run(cfg, &[&bytes]);
-        let split = run(cfg, &split_at_points(&bytes, &points));
+        let whole = parse_chunks(cfg, &[&bytes]);
+        let split = parse_chunks(cfg, &split_at_points(&bytes, &points));
         prop_assert_eq!(&whole, &split);
         prop_assert_eq!(whole.1.rejected_lines, whole.1.rejected_by_reason.values().sum::<u64>());
     }
@@ -215,9 +191,9 @@ proptest! {
             .prop_map(|max| ParserConfig { max_line_bytes: max, synth_period_ms: 10.0 }),
     ) {
         let general = run_general(cfg, &bytes);
-        let whole = run(cfg, &[&bytes]);
+        let whole = parse_chunks(cfg, &[&bytes]);
         prop_assert_eq!(&whole, &general);
-        prop_assert_eq!(&run(cfg, &split_at_points(&bytes, &points)), &general);
+        prop_assert_eq!(&parse_chunks(cfg, &split_at_points(&bytes, &points)), &general);
         // Bit for bit, -0 included (PartialEq on f64 says 0 == -0).
         let bits = |r: &Vec<Record>| -> Vec<u64> {
             r.iter().flat_map(|r| match r {
@@ -264,7 +240,7 @@ proptest! {
         let mut line = String::new();
         write_sample_line(&s, &mut line);
         prop_assert!(line.len() <= ParserConfig::default().max_line_bytes);
-        let (recs, st, _) = run(ParserConfig::default(), &[line.as_bytes()]);
+        let (recs, st, _) = parse_chunks(ParserConfig::default(), &[line.as_bytes()]);
         prop_assert_eq!(st.rejected_lines, 0, "{}", line);
         prop_assert_eq!(recs, vec![Record::Sample(s)]);
     }

@@ -1,10 +1,18 @@
 //! What the integration tests share: a simulated rod streamed into a fresh
-//! engine ("simulate, feed, finish"), in the chunks a test asks for.
+//! engine ("simulate, feed, finish"), in the chunks a test asks for; a
+//! stream cut at given points and fed to a parser piece by piece.
 
 #![allow(dead_code)] // each test binary uses what it needs
 
+mod split;
+
+use proptest::prelude::*;
+use proptest::test_runner::TestCaseError;
 use rodcal::engine::{Engine, EngineConfig};
+use rodcal::protocol::{Format, ParseStats, Parser, ParserConfig, Record};
 use rodcal::sim::{SimConfig, Simulator, Truth};
+
+pub use split::split_at_points;
 
 /// How the simulated bytes reach the engine.
 #[derive(Debug, Clone, Copy)]
@@ -57,4 +65,18 @@ pub fn feed_all(chunks: &[&[u8]]) -> Engine {
     }
     e.finish();
     e
+}
+
+/// The chunks fed in order to a new parser, then finished: its records,
+/// counters and format. Fails if the line buffer grows past its bound
+/// (`max_line_bytes + 1` bytes) after any chunk.
+pub fn parse_chunks(cfg: ParserConfig, chunks: &[&[u8]]) -> Result<(Vec<Record>, ParseStats, Option<Format>), TestCaseError> {
+    let mut p = Parser::new(cfg);
+    let mut out = Vec::new();
+    for c in chunks {
+        p.feed(c, &mut out);
+        prop_assert!(p.buffer_capacity() <= cfg.max_line_bytes + 1, "line buffer grew to {}", p.buffer_capacity());
+    }
+    p.finish(&mut out);
+    Ok((out, p.stats().clone(), p.format()))
 }
