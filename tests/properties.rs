@@ -365,11 +365,11 @@ mod parser {
             points in proptest::collection::vec(any::<usize>(), 0..16),
             cfg in text::parser_config(),
         ) {
-            let whole = parse_chunks(cfg, &[&bytes])?;
+            let whole = parse_chunks(cfg, &[&bytes]);
             consistent(&bytes, &whole.0, &whole.1)?;
-            prop_assert_eq!(&parse_chunks(cfg, &split_at_points(&bytes, &points))?, &whole);
+            prop_assert_eq!(&parse_chunks(cfg, &split_at_points(&bytes, &points)), &whole);
             let singles: Vec<&[u8]> = bytes.chunks(1).collect();
-            prop_assert_eq!(&parse_chunks(cfg, &singles)?, &whole);
+            prop_assert_eq!(&parse_chunks(cfg, &singles), &whole);
         }
     }
 
@@ -384,11 +384,11 @@ mod parser {
         ) {
             let bytes = super::engine_chunking::stream(which);
             let cfg = ParserConfig::default();
-            let whole = parse_chunks(cfg, &[bytes])?;
+            let whole = parse_chunks(cfg, &[bytes]);
             consistent(bytes, &whole.0, &whole.1)?;
             prop_assert_eq!(whole.1.rejected_lines, 0);
             prop_assert!(whole.1.records >= 400, "only {} records", whole.1.records);
-            prop_assert_eq!(&parse_chunks(cfg, &split_at_points(bytes, &points))?, &whole);
+            prop_assert_eq!(&parse_chunks(cfg, &split_at_points(bytes, &points)), &whole);
         }
     }
 }
@@ -487,9 +487,9 @@ mod hostile_input {
             points in proptest::collection::vec(any::<usize>(), 0..8),
             cfg in text::parser_config(),
         ) {
-            let whole = parse_chunks(cfg, &[&bytes])?;
+            let whole = parse_chunks(cfg, &[&bytes]);
             parser::consistent(&bytes, &whole.0, &whole.1)?;
-            prop_assert_eq!(&parse_chunks(cfg, &split_at_points(&bytes, &points))?, &whole);
+            prop_assert_eq!(&parse_chunks(cfg, &split_at_points(&bytes, &points)), &whole);
         }
     }
 

@@ -6,8 +6,6 @@
 
 mod split;
 
-use proptest::prelude::*;
-use proptest::test_runner::TestCaseError;
 use rodcal::engine::{Engine, EngineConfig};
 use rodcal::protocol::{Format, ParseStats, Parser, ParserConfig, Record};
 use rodcal::sim::{SimConfig, Simulator, Truth};
@@ -68,15 +66,17 @@ pub fn feed_all(chunks: &[&[u8]]) -> Engine {
 }
 
 /// The chunks fed in order to a new parser, then finished: its records,
-/// counters and format. Fails if the line buffer grows past its bound
-/// (`max_line_bytes + 1` bytes) after any chunk.
-pub fn parse_chunks(cfg: ParserConfig, chunks: &[&[u8]]) -> Result<(Vec<Record>, ParseStats, Option<Format>), TestCaseError> {
+/// counters and format. Panics (a failure that proptest shrinks like any
+/// other) if the line buffer grows past its bound (`max_line_bytes + 1`
+/// bytes) after any chunk or after the finish.
+pub fn parse_chunks(cfg: ParserConfig, chunks: &[&[u8]]) -> (Vec<Record>, ParseStats, Option<Format>) {
     let mut p = Parser::new(cfg);
     let mut out = Vec::new();
     for c in chunks {
         p.feed(c, &mut out);
-        prop_assert!(p.buffer_capacity() <= cfg.max_line_bytes + 1, "line buffer grew to {}", p.buffer_capacity());
+        assert!(p.buffer_capacity() <= cfg.max_line_bytes + 1, "line buffer grew to {}", p.buffer_capacity());
     }
     p.finish(&mut out);
-    Ok((out, p.stats().clone(), p.format()))
+    assert!(p.buffer_capacity() <= cfg.max_line_bytes + 1, "line buffer grew to {}", p.buffer_capacity());
+    (out, p.stats().clone(), p.format())
 }
