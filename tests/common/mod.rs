@@ -4,13 +4,12 @@
 
 #![allow(dead_code)] // each test binary uses what it needs
 
-mod split;
+pub mod split;
 
 use rodcal::engine::{Engine, EngineConfig};
 use rodcal::protocol::{Format, ParseStats, Parser, ParserConfig, Record};
 use rodcal::sim::{SimConfig, Simulator, Truth};
 
-pub use split::split_at_points;
 
 /// How the simulated bytes reach the engine.
 #[derive(Debug, Clone, Copy)]
