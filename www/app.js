@@ -39,6 +39,7 @@ import { importFile, MAX_IMPORT_BYTES } from './importer.js';
 import { LiveView } from './live.js';
 import { LivePlot } from './plot.js';
 import { CoverageSphere } from './sphere.js';
+import { coloursChanged } from './canvas.js';
 import { renderPoses } from './poses.js';
 import { renderReport, renderPaper, renderMotionCal } from './render.js';
 import { openStore } from './store.js';
@@ -361,6 +362,7 @@ function updateLayout(stats) {
   if (single === singleLayout) return;
   singleLayout = single;
   document.body.dataset.layout = single ? 'single' : 'rod';
+  coloursChanged();
   liveView.setSingle(single);
   sphere.setSingle(single);
   $('#motioncal').hidden = !single;

@@ -13,9 +13,10 @@ export class Surface {
     // The CSS size as the resize observer last saw it: read there, painting
     // never asks for a layout (clientWidth would force one mid-frame).
     this.size = null;
-    new ResizeObserver((entries) => {
-      const box = entries[entries.length - 1].contentRect;
-      this.size = { w: Math.round(box.width), h: Math.round(box.height) };
+    // (Read in the observer's callback, where layout is up to date and
+    // reading it costs nothing; clientWidth is the pixel-snapped width.)
+    new ResizeObserver(() => {
+      this.size = { w: canvas.clientWidth, h: canvas.clientHeight };
       this.request();
     }).observe(canvas);
     this.#watchDpr();
@@ -66,10 +67,16 @@ export class Surface {
   }
 }
 
-// The colours change only with the colour scheme: read once per scheme, not
-// on every redraw (getComputedStyle would bring a style pass forward).
+// The colours change only with the colour scheme and the page's layout (one
+// IMU or the rod): read once per change, not on every redraw
+// (getComputedStyle would bring a style pass forward).
 let scheme = 0;
 if (typeof matchMedia === 'function') matchMedia('(prefers-color-scheme: dark)').addEventListener('change', () => scheme++);
+
+/** The page changed what its CSS colours are (its layout): canvases read them again. */
+export function coloursChanged() {
+  scheme++;
+}
 const colourCache = new WeakMap();
 
 /** Read CSS custom properties (colours) from an element, for canvas drawing. */
