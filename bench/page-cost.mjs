@@ -11,6 +11,7 @@
 //   PAGE_COST_ONLY=rod-1x,rod-20x,rod-1x-hidden   some of the runs
 //   PAGE_COST_TRACE=1     also a 5 s trace of the main thread, summed by event (where the time goes)
 //   PAGE_COST_INIT='...'  a script run in the page before its own (experiments)
+//   PAGE_COST_DIST=DIR    another build of the site instead of dist/ (to compare two versions)
 //
 // For each run:
 //   busy       the main thread's busy share of one core: the difference of
@@ -395,7 +396,8 @@ async function traceSummary(browser, page, label) {
 
 const fmtPct = (x) => `${(x * 100).toFixed(1)} %`;
 
-const server = await serveDist();
+// PAGE_COST_DIST=DIR: measure another build of the site (to compare two versions of the page).
+const server = await serveDist(process.env.PAGE_COST_DIST ? path.resolve(process.env.PAGE_COST_DIST) : undefined);
 const results = { chromium: null, window_s: WINDOW_S, loadavg_start: fs.readFileSync('/proc/loadavg', 'utf8').trim(), runs: [] };
 let browser;
 try {

@@ -58,7 +58,8 @@ const POSES_EVERY_MS = 250;
 /** Least time between two saves when poses arrive. */
 const SAVE_EVERY_MS = 1000;
 const REPORT_WHILE_FLOWING_MS = 3000;
-const COVERAGE_WHILE_FLOWING_MS = 500;
+/** The sphere while the rod streams: each redraw of a canvas costs a commit (bench, "page cost"). */
+const COVERAGE_WHILE_FLOWING_MS = 1000;
 const SAVE_WHILE_FLOWING_MS = 5000;
 /** Connected and no byte for this long: the page says so (rod off, wrong port). */
 const SILENT_MS = 3000;
