@@ -24,8 +24,9 @@
 //              the bufferSize the page opened it with, was full: a real port
 //              drops those too)
 //   frames     animation-frame callbacks the page ran a second, canvas paints
-//              (clearRect calls: every redraw of the plot or the sphere starts
-//              with one) and DOM mutations a second, inside the live panel
+//              (clearRect calls: every redraw of a canvas, the sphere or the
+//              plot's grid, starts with one; the plot's lines are SVG and
+//              show as DOM changes) and DOM mutations a second, inside the live panel
 //              (#live) and outside it (a MutationObserver, on only for a
 //              census of a few seconds after the window, so it does not
 //              weigh on the busy share)

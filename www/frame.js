@@ -14,9 +14,9 @@
 
 /**
  * Least time between two frames: the plot and the sphere redraw at most this
- * often (10 a second). Each redraw of a canvas costs a commit of the page's
- * layers; at 20 a second the plot alone took a fifth of a core (bench,
- * "page cost").
+ * often (10 a second). At 20 a second, with the plot's lines on its canvas,
+ * the plot alone took a fifth of a core (bench, "page cost"); its lines are
+ * SVG paths now (www/plot.js), and the rate stays at what reads smoothly.
  */
 export const DRAW_EVERY_MS = 100;
 /** Least time between two updates of the numbers and badges (4 a second). */
