@@ -258,7 +258,7 @@ test('a grid survey of the simulated building through the fake port: the true fi
       await page.getByRole('button', { name: 'Clear points' }).click();
       await pushAll(page, shift(rodStream(report, pointsOf(moved), 778), 2 * span).split('\n').slice(1).join('\n'));
       await waitForText(page.getByTestId('survey-count'), new RegExp(`^${byPoint.length} points recorded`), { timeout: 60_000 });
-      const changed = await waitForText(page.getByTestId('survey-compare'), /^Against first-map.json: the field has CHANGED; .* [1-9]\d* regions? of change: around x /);
+      const changed = await waitForText(page.getByTestId('survey-compare'), /^Against first-map.json: the field has CHANGED; [\d.]+ % of \d+ samples beyond 3σ/);
       t.diagnostic(`moved dipole: ${changed}`);
       await page.evaluate(() => document.querySelector('#survey-h').scrollIntoView());
       await shot(page, 'survey-compare-1400x900');
