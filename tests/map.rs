@@ -58,9 +58,9 @@ fn held_out_rmse_of_the_total_field_is_within_10_percent_of_the_exact_gp() {
 
 #[test]
 fn change_detection_flags_a_moved_dipole_and_not_a_fresh_survey() {
-    // Building 5 of this size is a known miss (docs/map.md, "Limits"): its
-    // unchanged resurvey gives a cluster of 6 outliers and the moved dipole
-    // 12 scattered ones, so no region threshold separates them.
+    // Building 5 of this size is a known false alarm (docs/map.md, "Limits"):
+    // its unchanged resurvey gives a cluster of 6 outliers and the moved
+    // dipole 12 scattered ones, so no region threshold separates them.
     for seed in [11, 2] {
         let b = Building::random(seed, 5.0, 4.0).expect("building");
         let train = survey(&b, 1, [0.0, 0.0]);

@@ -10,7 +10,7 @@
 //!
 //! The samples with a value beyond 3σ are grouped into regions: the floor is
 //! cut into square cells of `link_m` and neighbouring occupied cells (8-way)
-//! form one region. A region of at least `min_region_samples` (15) such samples,
+//! form one region. A region of at least `min_region_samples` (6) such samples,
 //! or a fraction beyond 3σ over `max_fraction`, is a change. Memory is
 //! `O(occupied cells)`, so any number of samples can be streamed through.
 
@@ -33,8 +33,10 @@ pub struct ChangeConfig {
     /// Outliers a region needs to count as a change. Unchanged fields give
     /// small clusters too, near the strongest sources, where the field has
     /// finer detail than the map's bounded length scale: 6 to 10 outliers in
-    /// fresh surveys of five simulated 10 × 6 m buildings, against 21 to 111
-    /// for a dipole moved by 1 m (0.5 m grid, six heights).
+    /// fresh surveys of four of five simulated 10 × 6 m buildings (false
+    /// alarms at this threshold), against 21 to 111 for a dipole moved by
+    /// 1 m; a small survey's moved dipole gives as few as 12 (docs/map.md,
+    /// "Limits").
     pub min_region_samples: usize,
     /// Fraction of samples with an outlier above which the field has changed
     /// everywhere (about 6 times what an unchanged field gives).
@@ -46,7 +48,7 @@ impl Default for ChangeConfig {
         ChangeConfig {
             sigma: 3.0,
             link_m: 0.0,
-            min_region_samples: 15,
+            min_region_samples: 6,
             max_fraction: 0.05,
         }
     }
