@@ -214,7 +214,15 @@ fn unit_factor(len: f64, typical: f64, units: &[f64]) -> f64 {
     if !(len > 0.0) || !len.is_finite() {
         return 1.0;
     }
-    let off = |u: f64| (len / u / typical).ln().abs();
+    // |ln(len / (u · typical))| without a logarithm: max(a, 1/a) orders alike.
+    let off = |u: f64| {
+        let a = len / (u * typical);
+        if a >= 1.0 {
+            a
+        } else {
+            1.0 / a
+        }
+    };
     units.iter().copied().fold(1.0, |best, u| if off(u) < off(best) { u } else { best })
 }
 

@@ -58,20 +58,25 @@ pub struct AlignmentFit {
 const REFINED_STARTS: usize = 2;
 
 /// The 48 signed permutations of the axes (the 24 proper first).
-pub fn signed_permutations() -> Vec<Matrix3<f64>> {
-    const PERMS: [[usize; 3]; 6] = [[0, 1, 2], [1, 2, 0], [2, 0, 1], [1, 0, 2], [0, 2, 1], [2, 1, 0]];
-    let mut all = Vec::with_capacity(48);
-    for p in PERMS {
-        for signs in 0..8u32 {
-            let mut m = Matrix3::zeros();
-            for i in 0..3 {
-                m[(p[i], i)] = if signs >> i & 1 == 1 { -1.0 } else { 1.0 };
+pub fn signed_permutations() -> &'static [Matrix3<f64>; 48] {
+    static ALL: std::sync::OnceLock<[Matrix3<f64>; 48]> = std::sync::OnceLock::new();
+    ALL.get_or_init(|| {
+        const PERMS: [[usize; 3]; 6] = [[0, 1, 2], [1, 2, 0], [2, 0, 1], [1, 0, 2], [0, 2, 1], [2, 1, 0]];
+        let mut all = Vec::with_capacity(48);
+        for p in PERMS {
+            for signs in 0..8u32 {
+                let mut m = Matrix3::zeros();
+                for i in 0..3 {
+                    m[(p[i], i)] = if signs >> i & 1 == 1 { -1.0 } else { 1.0 };
+                }
+                all.push(m);
             }
-            all.push(m);
         }
-    }
-    all.sort_by_key(|m| m.determinant() < 0.0);
-    all
+        all.sort_by_key(|m| m.determinant() < 0.0);
+        let mut out = [Matrix3::zeros(); 48];
+        out.copy_from_slice(&all);
+        out
+    })
 }
 
 /// The signed permutation nearest to `a` (largest `tr(P' A)`).
@@ -82,7 +87,7 @@ pub fn nearest_permutation(a: &Matrix3<f64>) -> Matrix3<f64> {
         let t = (p.transpose() * a).trace();
         if t > score {
             score = t;
-            best = p;
+            best = *p;
         }
     }
     best
@@ -108,17 +113,30 @@ pub fn fit(mags: &[Vector3<f64>], accs: &[Vector3<f64>], cfg: &AlignmentConfig) 
     // Rank the 24 proper starts by their residual with the best constant
     // (one pass each), and refine the best few: a small turn away from the
     // right axis labels leaves every other labelling far behind.
+    // With xᵢ = uᵢ' P vᵢ = wᵢ · vec(P), wᵢ = vec(uᵢ vᵢ'): Σ x = s1 · vec(P) and
+    // Σ x² = vec(P)' S2 vec(P), so every start costs 81 products, not a pass.
+    let mut s1 = nalgebra::SVector::<f64, 9>::zeros();
+    let mut s2 = nalgebra::SMatrix::<f64, 9, 9>::zeros();
+    for (u, v) in &pairs {
+        let w = nalgebra::SVector::<f64, 9>::from_fn(|i, _| u[i / 3] * v[i % 3]);
+        s1 += w;
+        s2 += w * w.transpose();
+    }
     let mut starts: Vec<(f64, Matrix3<f64>)> = signed_permutations()
-        .into_iter()
+        .iter()
         .take(24)
-        .map(|p| {
-            let c = pairs.iter().map(|(u, v)| u.dot(&(p * v))).sum::<f64>() / n as f64;
-            (sse_of(&p, c), p)
+        .map(|&p| {
+            let vp = nalgebra::SVector::<f64, 9>::from_fn(|i, _| p[(i / 3, i % 3)]);
+            let (sx, sxx) = (s1.dot(&vp), vp.dot(&(s2 * vp)));
+            // Σ (x − x̄)² = Σ x² − (Σ x)² / n.
+            ((sxx - sx * sx / n as f64).max(0.0), p)
         })
         .collect();
     starts.sort_by(|x, y| x.0.total_cmp(&y.0));
+    // The runner-up is refined too only when it is anywhere near the best.
+    let first = starts[0].0;
     let mut best: Option<(f64, Matrix3<f64>, f64, Matrix4<f64>)> = None;
-    for (_, start) in starts.into_iter().take(REFINED_STARTS) {
+    for (_, start) in starts.into_iter().take(REFINED_STARTS).filter(|(sse, _)| *sse <= 4.0 * first + 1e-12) {
         let mut a = start;
         let mut c = pairs.iter().map(|(u, v)| u.dot(&(a * v))).sum::<f64>() / n as f64;
         let mut jtj = Matrix4::zeros();

@@ -33,23 +33,27 @@ pub(crate) struct Step {
     pub rotation_before: Matrix3<f64>,
 }
 
-fn sums(poses: &[PosePairs]) -> WahbaSums {
-    let mut s = WahbaSums::default();
-    for p in poses {
-        for (r, k, w) in &p.pairs {
-            s.add(r, k, *w);
-        }
-    }
-    s
-}
-
 pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
     let n = poses.len();
     let side = cfg.min_poses_each_side.max(2);
     if n < 2 * side {
         return None;
     }
-    let all = sums(poses).solve().ok()?;
+    // Prefix sums of the Wahba sums: every segment's sums by a difference.
+    let mut pw = Vec::with_capacity(n + 1);
+    pw.push(WahbaSums::default());
+    for p in poses {
+        let mut s = pw[pw.len() - 1];
+        for (r, k, w) in &p.pairs {
+            s.add(r, k, *w);
+        }
+        pw.push(s);
+    }
+    let segment = |from: usize, to: usize| {
+        let (a, b) = (&pw[from], &pw[to]);
+        WahbaSums { b: b.b - a.b, norms: b.norms - a.norms, information: b.information - a.information, n: b.n - a.n }
+    };
+    let all = pw[n].solve().ok()?;
     let r = all.rotation;
     let vectors: usize = poses.iter().map(|p| p.pairs.len()).sum();
     let dof = (3 * vectors).saturating_sub(6).max(1) as f64;
@@ -78,7 +82,7 @@ pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
         }
     }
     let (_, j) = best?;
-    let (a, b) = (sums(&poses[..j]).solve().ok()?, sums(&poses[j..]).solve().ok()?);
+    let (a, b) = (segment(0, j).solve().ok()?, segment(j, n).solve().ok()?);
     let split_sse = a.weighted_sse + b.weighted_sse;
     let gain = (all.weighted_sse - split_sse).max(0.0);
     let var = (split_sse / dof).max(1e-300);

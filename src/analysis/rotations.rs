@@ -264,6 +264,8 @@ pub(crate) fn solve_all(
         let mut moved_rep = None;
         let step = {
             let mut by_pose: Vec<PosePairs> = Vec::new();
+            // Where each session pose is in `by_pose`.
+            let mut slot: Vec<Option<usize>> = vec![None; inp.poses.len()];
             let mut add = |q: Quantity, pairs: &[(usize, Vector3<f64>, Vector3<f64>)], prep: &Option<(Vec<Vector3<f64>>, Vec<Vector3<f64>>, &'static str)>, floor: f64| {
                 let Some((r, kk, "calibrated")) = prep else { return };
                 if dropped.contains_key(q.name()) {
@@ -272,9 +274,12 @@ pub(crate) fn solve_all(
                 let Some(qr) = qrots.iter().find(|x| x.q == q) else { return };
                 let w = 1.0 / qr.residual_rms.max(floor).powi(2);
                 for ((i, _, _), (a, b)) in pairs.iter().zip(r.iter().zip(kk)) {
-                    match by_pose.iter_mut().find(|p| p.pose == *i) {
-                        Some(p) => p.pairs.push((*a, *b, w)),
-                        None => by_pose.push(PosePairs { pose: *i, pairs: vec![(*a, *b, w)] }),
+                    match slot[*i] {
+                        Some(j) => by_pose[j].pairs.push((*a, *b, w)),
+                        None => {
+                            slot[*i] = Some(by_pose.len());
+                            by_pose.push(PosePairs { pose: *i, pairs: vec![(*a, *b, w)] });
+                        }
                     }
                 }
             };
