@@ -238,14 +238,8 @@ impl<'a> Comparer<'a> {
                 });
             }
         }
-        // Largest first (insertion: a handful of regions).
-        for i in 1..regions.len() {
-            let mut j = i;
-            while j > 0 && (regions[j].samples, regions[j].max_abs_z) > (regions[j - 1].samples, regions[j - 1].max_abs_z) {
-                regions.swap(j, j - 1);
-                j -= 1;
-            }
-        }
+        // Largest first.
+        regions.sort_by(|a, b| b.samples.cmp(&a.samples).then(b.max_abs_z.total_cmp(&a.max_abs_z)));
         let n = self.n.max(1) as f64;
         let fraction = self.beyond as f64 / n;
         ChangeReport {

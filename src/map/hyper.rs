@@ -120,18 +120,6 @@ fn start(samples: &[Sample], q: Option<usize>, domain: &Domain, l_min: f64) -> H
     }
 }
 
-/// Orders the simplex' points by value (insertion; four points, and one
-/// sort routine fewer in the wasm module).
-fn order(pts: &mut [([f64; 3], f64)]) {
-    for i in 1..pts.len() {
-        let mut j = i;
-        while j > 0 && pts[j].1 < pts[j - 1].1 {
-            pts.swap(j, j - 1);
-            j -= 1;
-        }
-    }
-}
-
 /// Nelder–Mead minimisation of `f` from `x0` with initial steps `step`.
 fn nelder_mead(
     f: &mut dyn FnMut(&[f64; 3]) -> f64,
@@ -153,7 +141,7 @@ fn nelder_mead(
         pts.push(eval(x, &mut evals));
     }
     while evals < max_eval {
-        order(&mut pts);
+        pts.sort_by(|a, b| a.1.total_cmp(&b.1));
         // Converged when the values agree to `tol` nats or the simplex has
         // shrunk below 0.2 % in every (log) parameter.
         let best = pts[0].0;
@@ -191,7 +179,7 @@ fn nelder_mead(
             }
         }
     }
-    order(&mut pts);
+    pts.sort_by(|a, b| a.1.total_cmp(&b.1));
     (pts[0].0, evals)
 }
 
