@@ -29,6 +29,18 @@ pub fn excitation(v: &[Vector3<f64>]) -> Vector3<f64> {
     crate::solve::desc3((s / n).symmetric_eigenvalues())
 }
 
+/// The pose pairs `(m̂, â)` of field and gravity as unit vectors, leaving
+/// out a pose where either is zero or not finite.
+pub fn unit_pairs(mag: &[Vector3<f64>], acc: &[Vector3<f64>]) -> Vec<(Vector3<f64>, Vector3<f64>)> {
+    mag.iter()
+        .zip(acc)
+        .filter_map(|(m, a)| {
+            let (lm, la) = (m.norm(), a.norm());
+            (lm > 0.0 && la > 0.0 && lm.is_finite() && la.is_finite()).then(|| (m / lm, a / la))
+        })
+        .collect()
+}
+
 /// The dip-angle test of one sensor: angle between calibrated field and
 /// gravity in each pose, with a fixed small misalignment `φ` between the
 /// magnetometer and accelerometer axes allowed for (in one package they are
@@ -36,14 +48,7 @@ pub fn excitation(v: &[Vector3<f64>]) -> Vector3<f64> {
 /// and `φ` by least squares and returns `(mean dip in degrees, RMS residual
 /// in degrees)`.
 pub fn dip_spread(mag: &[Vector3<f64>], acc: &[Vector3<f64>]) -> Option<(f64, f64)> {
-    let pairs: Vec<(Vector3<f64>, Vector3<f64>)> = mag
-        .iter()
-        .zip(acc)
-        .filter_map(|(m, a)| {
-            let (lm, la) = (m.norm(), a.norm());
-            (lm > 0.0 && la > 0.0 && lm.is_finite() && la.is_finite()).then(|| (m / lm, a / la))
-        })
-        .collect();
+    let pairs = unit_pairs(mag, acc);
     if pairs.len() < 2 {
         return None;
     }

@@ -97,14 +97,8 @@ pub fn nearest_permutation(a: &Matrix3<f64>) -> Matrix3<f64> {
 /// poses (`mags` in the magnetometer frame, `accs` in the accelerometer
 /// frame). `None` with fewer than `cfg.min_poses` usable pairs.
 pub fn fit(mags: &[Vector3<f64>], accs: &[Vector3<f64>], cfg: &AlignmentConfig) -> Option<AlignmentFit> {
-    let pairs: Vec<(Vector3<f64>, Vector3<f64>)> = mags
-        .iter()
-        .zip(accs)
-        .filter_map(|(m, a)| {
-            let (lm, la) = (m.norm(), a.norm());
-            (lm > 0.0 && la > 0.0 && lm.is_finite() && la.is_finite()).then(|| (a / la, m / lm))
-        })
-        .collect();
+    // (gravity, field) as unit vectors.
+    let pairs: Vec<(Vector3<f64>, Vector3<f64>)> = crate::diagnose::unit_pairs(mags, accs).into_iter().map(|(m, a)| (a, m)).collect();
     let n = pairs.len();
     if n < cfg.min_poses.max(5) {
         return None;
