@@ -529,6 +529,7 @@ function computeReport(exact = false) {
   renderMotionCal($('#motioncal-figures'), r?.ok ? r.value : null, 0);
   if (resultsMode !== 'report') return;
   const body = $('#results-body');
+  delete body.dataset.report;
   if (!r) {
     body.replaceChildren(el('p', { class: 'muted', text: 'Results appear here as poses arrive. Try the Demo rod, or Paper example for the published matrices.' }));
     return;
@@ -539,6 +540,9 @@ function computeReport(exact = false) {
   }
   const focusKey = document.activeElement?.closest?.('#results-body') ? document.activeElement.dataset.focusKey : null;
   renderReport(body, r.value, openDetails);
+  // 'exact': every fit on all the data, as exported; 'live': the quick one
+  // drawn while data flow (tests wait for 'exact' before reading the results).
+  body.dataset.report = exact ? 'exact' : 'live';
   if (focusKey) body.querySelector(`[data-focus-key="${focusKey}"]`)?.focus();
 }
 
@@ -556,6 +560,7 @@ function showPaper() {
     return;
   }
   resultsMode = 'paper';
+  delete $('#results-body').dataset.report;
   renderPaper($('#results-body'), paper, () => {
     resultsMode = 'report';
     computeReport();

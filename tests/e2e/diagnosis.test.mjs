@@ -67,7 +67,9 @@ for (const f of FAULTS) {
       await pushStream(page, { from: 0, to: 1, seed: 5, speed: 60 });
       await page.getByRole('button', { name: 'Disconnect', exact: true }).click();
       await waitForCount(page, 'pose-count', (n) => n === 14);
-      await page.locator('[data-testid="result-sensor-5"]').waitFor();
+      // The results are drawn again once the data stop, with every fit on all
+      // the data: read them after that, not from the live draw before it.
+      await page.locator('#results-body[data-report="exact"] [data-testid="result-sensor-5"]').waitFor();
       await page.locator(`.warning[data-code="${f.code}"]`).first().waitFor({ timeout: 30_000 });
       await f.shows(page);
       await shot(page, `diagnosis-${f.name}`);
