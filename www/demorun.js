@@ -1,0 +1,125 @@
+// The Demo rod button: starts, pauses and resumes the simulated rod (www/demo.js
+// paces the wasm Simulator) from the demo form's values (www/demoform.js),
+// and says on the page what the demo is doing.
+//
+// May import: dom.js, demo.js, demoform.js, engine.js, notice.js, state.js,
+// session.js, loop.js, connection.js.
+
+import { $ } from './dom.js';
+import { DemoRod } from './demo.js';
+import { fillDemoForm, readDemoForm, demoPlan } from './demoform.js';
+import { call, value, errorText, noteMissing } from './engine.js';
+import { message } from './notice.js';
+import { settings, sources } from './state.js';
+import { needsNewSession, confirmNew, sessionSummary, newSession, poseWord, saveSoon } from './session.js';
+import { requestFrame, scheduleReport } from './loop.js';
+import { setConnection, updateControls } from './connection.js';
+
+let rodcal = null;
+let demoAuto = false;
+
+/**
+ * Makes the demo rod (sources.demo) that hands its bytes to `onBytes`, and
+ * wires the Demo rod button and the speed; `rodcalModule`: the wasm module
+ * (its Simulator, demoConfig, demoDefaults).
+ */
+export function startDemo(rodcalModule, onBytes) {
+  rodcal = rodcalModule;
+  if (typeof rodcal.Simulator === 'function') {
+    sources.demo = new DemoRod(rodcal.Simulator, { onBytes, onState: onDemoState });
+  } else {
+    noteMissing('Simulator');
+    $('#demo').disabled = true;
+  }
+  $('#demo').addEventListener('click', toggleDemo);
+  $('#sim-speed').addEventListener('change', () => {
+    try {
+      sources.demo?.setSpeed(simOptions().speed);
+    } catch (e) {
+      message(`The demo speed did not change: ${errorText(e)}`, 'error');
+    }
+  });
+}
+
+/** The form's values, kept in the settings, and the Simulator options and speed they stand for. */
+function simOptions() {
+  settings.demo = readDemoForm();
+  return demoPlan(rodcal, settings.demo);
+}
+
+async function toggleDemo() {
+  const demo = sources.demo;
+  if (!demo) {
+    message('engine not available: Simulator', 'error');
+    return;
+  }
+  if (demo.running) {
+    demo.stop();
+    return;
+  }
+  if (needsNewSession('demo')) {
+    const ok = await confirmNew(`The demo rod starts a new session. The current one (${sessionSummary()}) will be cleared; save what you need first.`);
+    if (!ok) return;
+    newSession();
+  }
+  if (sources.link?.connected) await sources.link.disconnect();
+  let plan;
+  try {
+    plan = simOptions();
+  } catch (e) {
+    message(`The demo rod did not start: ${errorText(e)}`, 'error');
+    return;
+  }
+  const { options, speed, auto } = plan;
+  demoAuto = auto;
+  settings.source = 'demo';
+  if (demo.resumable) {
+    demo.setSpeed(speed);
+    demo.resume();
+    return;
+  }
+  try {
+    demo.start(options, speed);
+  } catch (e) {
+    message(`The demo rod did not start: ${errorText(e)}`, 'error');
+  }
+}
+
+function onDemoState(state, detail) {
+  const btn = $('#demo');
+  btn.setAttribute('aria-pressed', state === 'running' ? 'true' : 'false');
+  if (state === 'running') {
+    setConnection('demo', 'demo rod running');
+    message('Demo rod running: a simulated rod turns through its poses and holds each still. Press Demo rod again to pause.');
+    requestFrame();
+  } else if (state === 'paused') {
+    setConnection('demo-paused', 'demo rod paused');
+    message('Demo rod paused. Press Demo rod to go on.');
+  } else if (state === 'done') {
+    // The simulated stream has ended: flush its last still run into a pose.
+    call('finish');
+    requestFrame();
+    setConnection('demo-done', 'demo rod finished');
+    const n = value('stats')?.poses ?? 0;
+    message(`The demo rod has held all its poses: ${poseWord(n)} found. The results below are from them.`);
+    saveSoon();
+    scheduleReport(true);
+    if (demoAuto) $('#results').scrollIntoView({ behavior: 'smooth', block: 'start' });
+  } else if (state === 'error') {
+    setConnection('error', 'demo rod stopped');
+    message(`The demo rod stopped: ${detail}`, 'error');
+  }
+  updateControls();
+}
+
+/** The demo form starts from the engine's values (a restored session's, when there are some, are set by applySettings). */
+export function readDemoFormDefaults() {
+  if (settings.demo) return;
+  try {
+    fillDemoForm(rodcal.demoDefaults());
+  } catch (e) {
+    noteMissing('demoDefaults');
+  }
+  settings.demo = readDemoForm();
+}
+
