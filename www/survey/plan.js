@@ -2,6 +2,8 @@
 // heat map of one quantity faded where the map is uncertain, the grid, the
 // recorded points, the next point, the strongest anomalies, axes, a scale
 // bar, the x arrow and a colour scale in µT.
+//
+// May import: nothing (it draws what survey.js hands it).
 
 const M = { l: 44, r: 70, t: 14, b: 34 };
 
