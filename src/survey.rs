@@ -20,6 +20,11 @@
 //!    cannot know: [`to_world`] turns it into the world frame when a
 //!    positions file gives the heading; [`crate::map::heading_free`] gives the
 //!    quantities that need none.
+//!
+//! [`path`] joins the corrected cycles with a positions file into survey
+//! samples (`rodcal survey`).
+
+pub mod path;
 
 use crate::pose::{Cycle, CycleBuilder, PoseConfig, PoseDetector};
 use crate::protocol::{Parser, ParserConfig, Record};
@@ -224,7 +229,18 @@ impl Correction {
     /// One cycle levelled (step 4): each calibrated sensor's field in the
     /// levelled frame, µT; `None` when no calibrated accelerometer gives "up".
     pub fn level(&self, c: &Cycle) -> Option<[Option<Vec3>; MAX_SENSORS]> {
+        self.level_with_tilt(c).map(|(f, _)| f)
+    }
+
+    /// As [`Correction::level`], with each calibrated sensor's tilt: the
+    /// angle between its own "up" (its calibrated accelerometer in the
+    /// reference frame) and the rod's, degrees. On a still rod every sensor
+    /// feels the same gravity, so with this rod's rotations the tilts are
+    /// the accelerometers' noise (a tenth of a degree); a rotation of another
+    /// rod shows as degrees.
+    pub fn level_with_tilt(&self, c: &Cycle) -> Option<([Option<Vec3>; MAX_SENSORS], [Option<f64>; MAX_SENSORS])> {
         let mut refs: [Option<Vec3>; MAX_SENSORS] = [None; MAX_SENSORS];
+        let mut accs: [Option<Vec3>; MAX_SENSORS] = [None; MAX_SENSORS];
         let mut g = [0.0; 3];
         for (k, s) in c.samples.iter().enumerate() {
             let Some(s) = s else { continue };
@@ -233,13 +249,15 @@ impl Correction {
             refs[k] = Some(m);
             if let Some(a) = a {
                 g = [g[0] + a[0], g[1] + a[1], g[2] + a[2]];
+                accs[k] = Some(a);
             }
         }
         let up = unit(&g)?;
         let x = if dot(&[1.0, 0.0, 0.0], &up).abs() < 0.9 { [1.0, 0.0, 0.0] } else { [0.0, 1.0, 0.0] };
         let fwd = unit(&sub(&x, &up.map(|u| u * dot(&x, &up))))?;
         let side = cross(&up, &fwd);
-        Some(refs.map(|m| m.map(|m| [dot(&fwd, &m), dot(&side, &m), dot(&up, &m)])))
+        let tilt = accs.map(|a| a.and_then(|a| unit(&a)).map(|a| dot(&a, &up).clamp(-1.0, 1.0).acos().to_degrees()));
+        Some((refs.map(|m| m.map(|m| [dot(&fwd, &m), dot(&side, &m), dot(&up, &m)])), tilt))
     }
 }
 
@@ -267,6 +285,11 @@ pub struct SurveyStream {
     detector: PoseDetector,
     /// Cycles with no "up" (no calibrated accelerometer).
     pub unlevelled: u64,
+    /// Each sensor's tilt against the rod's "up" summed over the still
+    /// cycles, degrees, and the number of those cycles.
+    tilt: [(f64, u64); MAX_SENSORS],
+    /// Sensors seen in the stream that the calibration does not correct.
+    uncalibrated: [bool; MAX_SENSORS],
 }
 
 impl SurveyStream {
@@ -279,6 +302,8 @@ impl SurveyStream {
             cycles: CycleBuilder::new(cfg.cycle_tolerance_ms),
             detector: PoseDetector::new(PoseConfig::default()),
             unlevelled: 0,
+            tilt: [(0.0, 0); MAX_SENSORS],
+            uncalibrated: [false; MAX_SENSORS],
         }
     }
 
@@ -287,41 +312,56 @@ impl SurveyStream {
         let mut recs = std::mem::take(&mut self.records);
         recs.clear();
         self.parser.feed(bytes, &mut recs);
-        for r in &recs {
-            if let Record::Sample(s) = r {
-                if let Some(c) = self.cycles.push(*s) {
-                    self.cycle(&c, out);
-                }
-            }
-        }
+        self.take(&recs, out);
         self.records = recs;
     }
 
     /// End of input: the last cycle.
     pub fn finish(&mut self, out: &mut Vec<f64>) {
-        let mut recs = Vec::new();
+        let mut recs = std::mem::take(&mut self.records);
+        recs.clear();
         self.parser.finish(&mut recs);
-        for r in &recs {
+        self.take(&recs, out);
+        self.records = recs;
+        if let Some(c) = self.cycles.flush() {
+            self.cycle(&c, out);
+        }
+    }
+
+    /// The samples of parsed records into cycles, each cycle a row.
+    fn take(&mut self, recs: &[Record], out: &mut Vec<f64>) {
+        for r in recs {
             if let Record::Sample(s) = r {
                 if let Some(c) = self.cycles.push(*s) {
                     self.cycle(&c, out);
                 }
             }
-        }
-        if let Some(c) = self.cycles.flush() {
-            self.cycle(&c, out);
         }
     }
 
     fn cycle(&mut self, c: &Cycle, out: &mut Vec<f64>) {
         // The pose itself is not wanted, only whether the rod is still.
         let _ = self.detector.push(c);
-        let Some(fields) = self.correction.level(c) else {
+        for (k, s) in c.samples.iter().enumerate() {
+            if s.is_some() && !self.correction.has(k) {
+                self.uncalibrated[k] = true;
+            }
+        }
+        let Some((fields, tilt)) = self.correction.level_with_tilt(c) else {
             self.unlevelled += 1;
             return;
         };
+        let still = self.detector.is_still();
+        if still {
+            for (acc, t) in self.tilt.iter_mut().zip(tilt) {
+                if let Some(t) = t {
+                    acc.0 += t;
+                    acc.1 += 1;
+                }
+            }
+        }
         out.push(c.t_ms);
-        out.push(if self.detector.is_still() { 1.0 } else { 0.0 });
+        out.push(if still { 1.0 } else { 0.0 });
         out.push(self.detector.still_for_ms());
         for f in fields {
             out.extend(f.unwrap_or([f64::NAN; 3]));
@@ -331,6 +371,23 @@ impl SurveyStream {
     /// Lines rejected by the parser so far.
     pub fn rejected_lines(&self) -> u64 {
         self.parser.stats().rejected_lines
+    }
+
+    /// Each calibrated sensor's mean tilt against the rod's "up" over the
+    /// still cycles so far, degrees (see [`Correction::level_with_tilt`]);
+    /// `None` for a sensor with no still cycle.
+    pub fn mean_tilt_deg(&self) -> [Option<f64>; MAX_SENSORS] {
+        self.tilt.map(|(s, n)| (n > 0).then(|| s / n as f64))
+    }
+
+    /// Sensors seen in the stream that the calibration does not correct.
+    pub fn uncalibrated_sensors(&self) -> Vec<usize> {
+        (0..MAX_SENSORS).filter(|&k| self.uncalibrated[k]).collect()
+    }
+
+    /// Whether sensor `k` is corrected.
+    pub fn calibrated(&self, k: usize) -> bool {
+        self.correction.has(k)
     }
 }
 

@@ -94,6 +94,9 @@ pub struct Provenance {
     pub calibration: Option<String>,
     /// The positions file, if any.
     pub positions: Option<String>,
+    /// The rod recordings the samples were made from (`rodcal survey`), if any.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub recordings: Vec<String>,
 }
 
 /// `Σ(y − Φθ)² = y'y − 2θ'Φ'y + θ'Φ'Φθ`, from the normal equations.

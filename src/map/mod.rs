@@ -31,8 +31,8 @@
 //! world frame with `z` up (x, y on the floor, z the height); fields in µT in
 //! the same frame.
 //!
-//! May import: `error` and nalgebra only; nothing else of the crate
-//! imports it.
+//! May import: `error` and nalgebra only. Imported by `survey` only (the
+//! heading-free quantities and the row reader of its positions files).
 
 pub mod accumulate;
 pub mod basis;

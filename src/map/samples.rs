@@ -125,11 +125,18 @@ pub struct SampleReader<R: BufRead> {
     line: Vec<u8>,
     line_no: u64,
     pub counts: RowCounts,
+    /// The text after [`PROVENANCE_PREFIX`] of a comment before the header
+    /// (`rodcal survey` writes where its samples came from there, as JSON).
+    pub provenance: Option<String>,
 }
+
+/// The start of the comment line in which `rodcal survey` names the
+/// recording, calibration and positions its samples came from.
+pub const PROVENANCE_PREFIX: &str = "# rodcal survey ";
 
 /// Reads one line into `buf` (without its end), at most `MAX_LINE` bytes;
 /// `Ok(None)` at the end, `Ok(Some(false))` for a line too long (skipped whole).
-fn read_line<R: BufRead>(r: &mut R, buf: &mut Vec<u8>) -> std::io::Result<Option<bool>> {
+pub(crate) fn read_line<R: BufRead>(r: &mut R, buf: &mut Vec<u8>) -> std::io::Result<Option<bool>> {
     buf.clear();
     let mut any = false;
     let mut too_long = false;
@@ -170,6 +177,7 @@ impl<R: BufRead> SampleReader<R> {
     pub fn new(mut input: R, need: Need) -> Result<SampleReader<R>, HeaderError> {
         let mut line = Vec::new();
         let mut line_no = 0u64;
+        let mut provenance = None;
         let header = loop {
             match read_line(&mut input, &mut line).map_err(|e| HeaderError::Io(e.to_string()))? {
                 None => return Err(HeaderError::Empty),
@@ -181,6 +189,9 @@ impl<R: BufRead> SampleReader<R> {
                         return Err(HeaderError::Missing(format!(
                             "row {line_no}: the header line is longer than {MAX_LINE} bytes"
                         )));
+                    }
+                    if let Some(p) = t.strip_prefix(PROVENANCE_PREFIX) {
+                        provenance.get_or_insert_with(|| p.to_string());
                     }
                     if t.is_empty() || t.starts_with('#') {
                         continue;
@@ -243,6 +254,7 @@ impl<R: BufRead> SampleReader<R> {
             line,
             line_no,
             counts: RowCounts::default(),
+            provenance,
         })
     }
 

@@ -306,7 +306,7 @@ fn fit_js(samples: &[f64], options: JsValue, fixed: Option<Vec<Hyper>>) -> Resul
         None => fit_samples(&s, kind, fixed.as_deref(), &opt),
     }
     .map_err(err)?;
-    let prov = Provenance { inputs: o.inputs, calibration: o.calibration, positions: o.positions };
+    let prov = Provenance { inputs: o.inputs, calibration: o.calibration, positions: o.positions, ..Default::default() };
     let doc = MapDocument::new(&fitted, o.rejected_rows, prov);
     Ok(WasmFieldMap { doc, map: fitted.map })
 }

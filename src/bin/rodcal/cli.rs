@@ -19,6 +19,8 @@ Usage:
   rodcal simulate building [--seed N] [--width M] [--depth M] [--spacing M] [--offset X,Y]
                   [--heights Z,Z,...] [--noise UT] [--move-dipole DX,DY] [--heading-free]
                   [--points N]  > samples.csv
+  rodcal survey RECORDING --calibration REPORT.json --positions POSITIONS.csv --out SAMPLES.csv
+                [--heights Z,Z,...] [--bin-ms MS] [--max-gap-ms MS] [--min-still-ms MS]
   rodcal map fit SAMPLES.csv... --out MAP.json [--basis M] [--heading-free]
                  [--hyper MAG,LEN,NOISE | --hyper-from MAP.json] [--subsample N] [--search-basis M]
   rodcal map predict MAP.json POINTS.csv      > predictions.csv
@@ -34,6 +36,10 @@ solve     reads a recording (rod protocol v1 long or wide form, a pose table, or
 simulate  writes a simulated rod stream; --truth writes the true rotations and
           errors as JSON. --set sets any simulator field (docs/simulator.md).
 paper     checks the paper's published eq. 10 matrices.
+survey    turns a rod recording into survey samples: each calibrated sensor's field
+          (the report's intrinsics and rotation, levelled by gravity) at its height
+          on the rod, where the positions file puts the rod (joined on t_ms, or one
+          position per still pose); without heading_deg the samples are heading-free.
 map       the field map of a survey (docs/map.md): fit a curl-free GP to survey
           samples (CSV with x_m,y_m[,z_m] and bx,by,bz in µT), predict from it,
           compare new samples with it, or write a grid; 'simulate building'
@@ -85,6 +91,7 @@ fn run(args: &[String]) -> Result<(), Fail> {
         Some("simulate") if args.get(1).map(String::as_str) == Some("building") => crate::map::simulate_building(&args[2..]),
         Some("simulate") => simulate(&args[1..]),
         Some("map") => crate::map::run(&args[1..]),
+        Some("survey") => crate::survey::run(&args[1..]),
         Some("paper") => paper(&args[1..]),
         Some(other) => Err(Fail::Usage(format!("unknown command '{other}'"))),
     }

@@ -145,8 +145,12 @@ fn fit(args: &[String]) -> Result<(), Fail> {
     let mut notes = Vec::new();
     let mut rejected: BTreeMap<String, u64> = BTreeMap::new();
     let mut rows = 0u64;
+    let mut provenance = Provenance { inputs: files.clone(), ..Provenance::default() };
     for f in &files {
         let mut r = reader(f, Need::Values(None))?;
+        if let Some(p) = &r.provenance {
+            survey_provenance(&mut provenance, f, p, &mut notes);
+        }
         let k = r.kind().unwrap_or(MapKind::Vector);
         match file_kind {
             Some(prev) if prev != k => {
@@ -200,7 +204,6 @@ fn fit(args: &[String]) -> Result<(), Fail> {
     }
     let fitted = pass.finish(fixed.as_deref()).map_err(|e| Fail::Input(format!("{}: {e}", files.join(", "))))?;
     let secs = t0.elapsed().as_secs_f64();
-    let provenance = Provenance { inputs: files.clone(), calibration: None, positions: None };
     let doc = MapDocument::new(&fitted, rejected, provenance);
     std::fs::write(&out_file, doc.to_json()).map_err(|e| Fail::Output(format!("{out_file}: cannot write: {}", io_reason(&e))))?;
     let mut text = String::new();
@@ -240,6 +243,28 @@ fn fit(args: &[String]) -> Result<(), Fail> {
     }
     text += &format!("time: {secs:.3} s\nwrote {out_file}\n");
     out(&text)
+}
+
+/// The recording, calibration and positions `rodcal survey` names in the
+/// first line of its samples file, into the map's provenance.
+fn survey_provenance(p: &mut Provenance, file: &str, json: &str, notes: &mut Vec<String>) {
+    let Ok(v) = serde_json::from_str::<serde_json::Value>(json) else {
+        notes.push(format!("{file}: its '# rodcal survey' line is not JSON and is ignored"));
+        return;
+    };
+    let text = |k: &str| v.get(k).and_then(|s| s.as_str()).map(str::to_string);
+    let join = |slot: &mut Option<String>, new: Option<String>| {
+        if let Some(n) = new {
+            match slot {
+                Some(s) if s.split(", ").any(|x| x == n) => {}
+                Some(s) => *s = format!("{s}, {n}"),
+                None => *slot = Some(n),
+            }
+        }
+    };
+    join(&mut p.calibration, text("calibration"));
+    join(&mut p.positions, text("positions"));
+    p.recordings.extend(text("recording"));
 }
 
 fn write_header(o: &mut impl Write, kind: MapKind) -> io::Result<()> {
