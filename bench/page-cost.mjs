@@ -11,6 +11,8 @@
 //   PAGE_COST_ONLY=rod-1x,rod-20x,rod-1x-hidden   some of the runs
 //   PAGE_COST_TRACE=1     also a 5 s trace of the main thread, summed by event (where the time goes)
 //   PAGE_COST_INIT='...'  a script run in the page before its own (experiments)
+//   PAGE_COST_PROFILE=1   also a 5 s JavaScript profile (CDP Profiler), self time by function
+//   PAGE_COST_SHOT=1      also a screenshot of the whole page after the window (page-LABEL.png, and the live panel: live-LABEL.png)
 //   PAGE_COST_DIST=DIR    another build of the site instead of dist/ (to compare two versions)
 //
 // For each run:
@@ -84,16 +86,23 @@ const PROBE = `(() => {
   pc.hide = (h) => { hidden = h; document.dispatchEvent(new Event('visibilitychange')); };
   pc.census = (on) => {
     if (!on) { pc.observer?.disconnect(); pc.observer = null; return; }
-    pc.mutations = { live: 0, other: 0, other_targets: {} };
+    pc.mutations = { live: 0, other: 0, live_targets: {}, other_targets: {} };
+    const name = (n) => {
+      if (!n) return '?';
+      if (n.id) return '#' + n.id;
+      const t = n.dataset?.testid;
+      if (t) return '[' + t.replace(/-\d+$/, '-k') + ']';
+      const c = n.getAttribute('class');
+      return n.tagName.toLowerCase() + (c ? '.' + c.split(' ')[0] : '');
+    };
     pc.observer = new MutationObserver((records) => {
       for (const r of records) {
         const n = r.target.nodeType === 1 ? r.target : r.target.parentElement;
-        if (n?.closest('#live')) pc.mutations.live++;
-        else {
-          pc.mutations.other++;
-          const key = n ? (n.id ? '#' + n.id : n.tagName.toLowerCase() + (n.className ? '.' + String(n.className).split(' ')[0] : '')) : '?';
-          pc.mutations.other_targets[key] = (pc.mutations.other_targets[key] ?? 0) + 1;
-        }
+        const key = name(n) + (r.type === 'attributes' ? '@' + r.attributeName : r.type === 'childList' ? ' children' : ' text');
+        const inLive = Boolean(n?.closest('#live'));
+        pc.mutations[inLive ? 'live' : 'other']++;
+        const to = pc.mutations[inLive ? 'live_targets' : 'other_targets'];
+        to[key] = (to[key] ?? 0) + 1;
       }
     });
     pc.observer.observe(document.documentElement, { subtree: true, childList: true, characterData: true, attributes: true });
@@ -294,6 +303,12 @@ async function run(browser, url, { speed, hidden = false, label }) {
   const s1 = await snapshot(page);
   const c1 = await mainThreadCpu(browserCdp);
   if (process.env.PAGE_COST_TRACE === '1' && !hidden) await traceSummary(browser, page, label);
+  if (process.env.PAGE_COST_PROFILE === '1' && !hidden) await profileSummary(cdp, label);
+  if (process.env.PAGE_COST_SHOT === '1') {
+    fs.mkdirSync(path.dirname(OUT), { recursive: true });
+    await page.screenshot({ path: path.join(path.dirname(OUT), `page-${label.replace(/\W+/g, '-')}.png`), fullPage: true });
+    await page.locator('#live').screenshot({ path: path.join(path.dirname(OUT), `live-${label.replace(/\W+/g, '-')}.png`) });
+  }
   const dt = (s1.t_ms - s0.t_ms) / 1000;
   const out = {
     label,
@@ -322,6 +337,7 @@ async function run(browser, url, { speed, hidden = false, label }) {
       return pc.mutations;
     });
     out.mutations = { live: census.live, other: census.other };
+    out.mutations_in_live = census.live_targets;
     out.mutations_outside_live = census.other_targets;
     // Shown again: the page draws the state it has now, once.
     await page.evaluate(() => window.__pageCost.hide(false));
@@ -343,6 +359,7 @@ async function run(browser, url, { speed, hidden = false, label }) {
       return pc.mutations;
     });
     out.mutations_per_s = { live: census.live / CENSUS_S, other: census.other / CENSUS_S };
+    out.mutations_in_live = census.live_targets;
     out.mutations_outside_live = census.other_targets;
     // The stream stops: the views catch up and the exact report is drawn.
     const stopAt = await page.evaluate(() => {
@@ -379,6 +396,7 @@ async function traceSummary(browser, page, label) {
   await browser.startTracing(page, { categories: ['devtools.timeline', 'disabled-by-default-devtools.timeline', 'blink', 'cc', 'toplevel'] });
   await sleep(5000);
   const raw = await browser.stopTracing();
+  fs.mkdirSync(path.dirname(OUT), { recursive: true });
   fs.writeFileSync(path.join(path.dirname(OUT), `trace-${label.replace(/\W+/g, '-')}.json`), raw);
   const trace = JSON.parse(raw.toString('utf8'));
   const events = trace.traceEvents ?? trace;
@@ -393,6 +411,32 @@ async function traceSummary(browser, page, label) {
   }
   const top = [...by.entries()].sort((a, b) => b[1].ms - a[1].ms).slice(0, 25);
   log(`${label}: trace of 5 s, main thread, inclusive ms (count):\n` + top.map(([k, v]) => `  ${v.ms.toFixed(1).padStart(8)} ms ${String(v.n).padStart(6)}  ${k}`).join('\n'));
+}
+
+/**
+ * PAGE_COST_PROFILE=1: a 5 s sample of the page's JavaScript (the CDP
+ * Profiler) after the window, self time summed by function, printed: where
+ * the script share goes.
+ */
+async function profileSummary(cdp, label) {
+  await cdp.send('Profiler.enable');
+  await cdp.send('Profiler.setSamplingInterval', { interval: 500 });
+  await cdp.send('Profiler.start');
+  await sleep(5000);
+  const { profile } = await cdp.send('Profiler.stop');
+  await cdp.send('Profiler.disable');
+  fs.mkdirSync(path.dirname(OUT), { recursive: true });
+  fs.writeFileSync(path.join(path.dirname(OUT), `profile-${label.replace(/\W+/g, '-')}.cpuprofile`), JSON.stringify(profile));
+  const dt = new Map();
+  for (let i = 0; i < profile.samples.length; i++) dt.set(profile.samples[i], (dt.get(profile.samples[i]) ?? 0) + (profile.timeDeltas[i] ?? 0));
+  const by = new Map();
+  for (const n of profile.nodes) {
+    const f = n.callFrame;
+    const key = `${f.functionName || '(anonymous)'} ${f.url ? f.url.split('/').pop() : ''}:${f.lineNumber + 1}:${f.columnNumber + 1}`;
+    by.set(key, (by.get(key) ?? 0) + (dt.get(n.id) ?? 0) / 1000);
+  }
+  const top = [...by.entries()].filter(([k]) => !k.startsWith('(idle)')).sort((a, b) => b[1] - a[1]).slice(0, 25);
+  log(`${label}: JavaScript profile of 5 s, self ms:\n` + top.map(([k, ms]) => `  ${ms.toFixed(1).padStart(8)} ms  ${k}`).join('\n'));
 }
 
 const fmtPct = (x) => `${(x * 100).toFixed(1)} %`;

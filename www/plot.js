@@ -8,11 +8,28 @@ const SVG = 'http://www.w3.org/2000/svg';
 const MARGIN = { left: 40, right: 8, top: 8, bottom: 18 };
 
 /**
+ * Samples in one path of a line: each line is a run of paths, and only its
+ * newest path changes while the rod streams (the older ones keep their
+ * geometry; a path's whole point list is parsed, laid out and painted again
+ * whenever it changes).
+ */
+const CHUNK = 48;
+/**
+ * The paths' x is time since `base` in ms; past this the lines are rebuilt on
+ * a new base (SVG geometry is single precision: 1e6 ms keeps a tenth of a ms).
+ */
+const REBASE_MS = 1e6;
+
+/**
  * The grid and its labels are drawn on the canvas, only when the scale
- * changes; the six lines are SVG paths over it, updated on every frame. A
- * redraw of a whole canvas costs the page a commit of its pixels (about 8 ms
- * for this one in software compositing, bench "page cost"); a path's new
- * points cost a small paint.
+ * changes; the six lines are SVG paths over it. A redraw of a whole canvas
+ * costs the page a commit of its pixels (about 8 ms for this one in software
+ * compositing, bench "page cost"). The paths hold the samples in data units
+ * (ms since a base, µT) and one transform maps them to the canvas's pixels, so
+ * a frame moves the lines by changing that transform and appends the new
+ * samples to the newest path of each line (vector-effect: non-scaling-stroke
+ * keeps the stroke's width in pixels): it no longer rebuilds 6 x 600 points
+ * (bench "page cost": the rebuild was half of the frame's script).
  */
 export class LivePlot {
   constructor(canvas) {
@@ -22,13 +39,28 @@ export class LivePlot {
     this.svg = document.createElementNS(SVG, 'svg');
     this.svg.setAttribute('class', 'plot-lines');
     this.svg.setAttribute('aria-hidden', 'true');
-    this.paths = [];
+    // The plot area clips the samples of a path that went out of the window on the left.
+    this.area = document.createElementNS(SVG, 'svg');
+    this.group = document.createElementNS(SVG, 'g');
+    this.area.appendChild(this.group);
+    // One group per sensor, in order: sensor 5's line lies over sensor 0's, as it always did.
+    this.sensorGroups = [];
     for (let k = 0; k < 6; k++) {
-      const path = document.createElementNS(SVG, 'path');
-      path.setAttribute('class', `line s${k}`);
-      this.svg.appendChild(path);
-      this.paths.push(path);
+      const g = document.createElementNS(SVG, 'g');
+      g.setAttribute('class', `line s${k}`);
+      this.group.appendChild(g);
+      this.sensorGroups.push(g);
     }
+    this.svg.appendChild(this.area);
+    this.attrs = new Map();
+    /**
+     * Per sensor: {paths, pen, point}; paths oldest first, each {path, d, n,
+     * last} (n samples, `last` the newest one's time, ms).
+     */
+    this.lines = [];
+    this.base = null;
+    /** Time of the newest sample drawn, ms (the trace's clock). */
+    this.lastT = -Infinity;
     canvas.after(this.svg);
   }
 
@@ -85,6 +117,9 @@ export class LivePlot {
       hi,
       step,
       span,
+      t0,
+      pw,
+      ph,
       w,
       h,
       x: (ti) => MARGIN.left + ((ti - t0) / span) * pw,
@@ -127,29 +162,107 @@ export class LivePlot {
     ctx.fillText('µT', w - right, h - 4);
   }
 
-  /** One path per sensor, in the canvas's CSS pixels; gaps (NaN) break the line. */
+  /** Sets an attribute only when it changes (setting it, even to the value it has, is a DOM change). */
+  #set(node, name, value) {
+    let m = this.attrs.get(node);
+    if (!m) this.attrs.set(node, (m = {}));
+    if (m[name] === value) return;
+    m[name] = value;
+    node.setAttribute(name, value);
+  }
+
+  /**
+   * The lines: the samples newer than the last drawn appended, the paths
+   * that left the window removed, and the transform from data units to the
+   * canvas's CSS pixels. Gaps (NaN) break a line.
+   */
   #lines(sc) {
     const t = this.trace?.t_ms;
     const series = this.trace?.field_ut ?? [];
-    if (sc) this.svg.setAttribute('viewBox', `0 0 ${sc.w} ${sc.h}`);
-    this.paths.forEach((path, k) => {
-      const s = series[k];
-      let d = '';
-      if (sc && s && t) {
-        const m = Math.min(t.length, s.length);
-        let pen = false;
-        for (let i = 0; i < m; i++) {
-          const v = s[i];
-          if (!Number.isFinite(v)) {
-            pen = false;
-            continue;
-          }
-          d += `${pen ? 'L' : 'M'}${sc.x(t[i]).toFixed(1)} ${sc.y(v).toFixed(1)}`;
-          pen = true;
-        }
+    const n = t ? t.length : 0;
+    if (!sc || n === 0) {
+      this.#clear();
+      return;
+    }
+    // The first sample of the trace is new (a new session, a long pause, the
+    // page shown again): the window has nothing in common with what is drawn.
+    const tLast = t[n - 1];
+    if (this.base === null || t[0] > this.lastT || tLast < this.lastT || tLast - this.base > REBASE_MS) {
+      this.#clear();
+      this.base = t[0];
+    }
+    let from = n;
+    while (from > 0 && t[from - 1] > this.lastT) from--;
+    if (from < n) {
+      const base = this.base;
+      for (let k = 0; k < series.length; k++) {
+        const s = series[k];
+        if (!s || !this.sensorGroups[k]) continue;
+        this.#append((this.lines[k] ??= { paths: [], pen: false, point: '' }), k, t, s, from, Math.min(n, s.length), base);
       }
-      if (path.getAttribute('d') !== d) path.setAttribute('d', d);
-    });
+      this.lastT = tLast;
+    }
+    // Paths whose newest sample is older than the window's first.
+    for (const line of this.lines) {
+      const paths = line?.paths;
+      while (paths && paths.length > 1 && paths[0].last < sc.t0) paths.shift().path.remove();
+    }
+    // x_px = left + (t - t0) pw / span, y_px = top + (hi - v) ph / (hi - lo),
+    // relative to the plot area's corner (left - 1, 0).
+    const kx = sc.pw / sc.span;
+    const ky = sc.ph / (sc.hi - sc.lo);
+    const ex = 1 + (this.base - sc.t0) * kx;
+    const ey = MARGIN.top + sc.hi * ky;
+    this.#set(this.svg, 'viewBox', `0 0 ${sc.w} ${sc.h}`);
+    this.#set(this.area, 'x', String(MARGIN.left - 1));
+    this.#set(this.area, 'width', String(Math.max(0, sc.w - MARGIN.left + 1)));
+    this.#set(this.area, 'height', String(sc.h));
+    this.#set(this.group, 'transform', `matrix(${kx} 0 0 ${-ky} ${ex} ${ey})`);
+  }
+
+  /**
+   * Samples from..to of sensor k onto its newest path, a new path every
+   * CHUNK samples. `line`: {paths, pen, point}: the pen is down when the
+   * newest sample drawn was a number, `point` is that sample ("x y").
+   */
+  #append(line, k, t, s, from, to, base) {
+    let open = line.paths[line.paths.length - 1];
+    let d = '';
+    const flush = () => {
+      if (!d) return;
+      open.d += d;
+      open.path.setAttribute('d', open.d);
+      d = '';
+    };
+    for (let i = from; i < to; i++) {
+      if (!open || open.n >= CHUNK) {
+        flush();
+        const path = document.createElementNS(SVG, 'path');
+        this.sensorGroups[k].appendChild(path);
+        // A new path starts where the last one ended, so the line goes on.
+        open = { path, d: line.pen ? `M${line.point}` : '', n: 0, last: -Infinity };
+        line.paths.push(open);
+      }
+      open.n++;
+      open.last = t[i];
+      const v = s[i];
+      if (!Number.isFinite(v)) {
+        line.pen = false;
+        continue;
+      }
+      const point = `${Math.round((t[i] - base) * 10) / 10} ${Math.round(v * 1000) / 1000}`;
+      d += (line.pen ? 'L' : 'M') + point;
+      line.pen = true;
+      line.point = point;
+    }
+    flush();
+  }
+
+  #clear() {
+    for (const line of this.lines) for (const p of line?.paths ?? []) p.path.remove();
+    this.lines = [];
+    this.base = null;
+    this.lastT = -Infinity;
   }
 }
 
