@@ -34,10 +34,17 @@ function append(node, children) {
   }
 }
 
-/** Set an element's text only when it changed (cheap to call every frame). */
+/**
+ * Set an element's text only when it changed (cheap to call every frame). An
+ * element holding one text node keeps it and changes its data: no node is
+ * made, nor a box for it.
+ */
 export function setText(node, text) {
   const s = String(text);
-  if (node.textContent !== s) node.textContent = s;
+  const only = node.firstChild;
+  if (s !== '' && only && only.nodeType === 3 && only === node.lastChild) {
+    if (only.data !== s) only.data = s;
+  } else if (node.textContent !== s) node.textContent = s;
 }
 
 /** Set `hidden` only when it changes (setting it, even to the value it has, is a DOM change). */

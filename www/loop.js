@@ -58,6 +58,8 @@ let lastPosesAt = -Infinity;
 let lastPosesCost = 0;
 let resultsMode = 'report'; // or 'paper'
 const openDetails = new Set();
+let resultsInView = true; // the results panel is in (or near) the viewport
+let resultsBehind = false; // a live report was skipped while the results were out of view
 
 /**
  * Starts the loop with its views (LiveView, LivePlot, CoverageSphere).
@@ -68,6 +70,21 @@ export function startLoop(views, { onFrameData } = {}) {
   ({ liveView, plot, sphere } = views);
   if (onFrameData) checkSilence = onFrameData;
   frames = new FrameScheduler(frame);
+  // While the rod streams the live report is redrawn about once a second, a
+  // rebuild of the whole results panel; out of view nobody reads it, so it
+  // waits until the panel scrolls into view (the exact report, once the data
+  // stop, is always drawn).
+  if (typeof IntersectionObserver === 'function') {
+    new IntersectionObserver(
+      (entries) => {
+        resultsInView = entries[entries.length - 1].isIntersecting;
+        if (resultsInView && resultsBehind) {
+          lastReportAt = -Infinity;
+          scheduleReport();
+        }
+      },
+    ).observe($('#results'));
+  }
   $('#results-body').addEventListener('toggle', (e) => {
     const key = e.target?.dataset?.openKey;
     if (!key) return;
@@ -406,9 +423,18 @@ function reportNow(exact) {
 
 export function computeReport(exact = false) {
   const poses = value('stats')?.poses ?? 0;
+  // A live report while the source streams and the results are out of view:
+  // drawn when they come into view (MotionCal's figures, beside the sphere, still follow).
+  const unseen = !exact && !resultsInView && resultsMode === 'report' && sourceActive();
+  if (unseen && !singleLayout) {
+    resultsBehind = true;
+    return;
+  }
   const r = poses === 0 ? null : reportNow(exact);
   renderMotionCal($('#motioncal-figures'), r?.ok ? r.value : null, 0);
-  if (resultsMode !== 'report') return;
+  if (unseen) resultsBehind = true;
+  if (resultsMode !== 'report' || unseen) return;
+  resultsBehind = false;
   const body = $('#results-body');
   delete body.dataset.report;
   if (!r) {
