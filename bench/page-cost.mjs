@@ -8,11 +8,11 @@
 //
 //   node bench/page-cost.mjs OUT.json
 //   PAGE_COST_WINDOW_S=10 node bench/page-cost.mjs OUT.json    (a shorter window, to try things)
-//   PAGE_COST_ONLY=rod-1x,rod-20x,rod-1x-hidden   some of the runs
+//   PAGE_COST_ONLY=rod-1x,rod-20x,rod-1x-hidden,survey-1x   some of the runs
 //   PAGE_COST_TRACE=1     also a 5 s trace of the main thread, summed by event (where the time goes)
 //   PAGE_COST_INIT='...'  a script run in the page before its own (experiments)
 //   PAGE_COST_PROFILE=1   also a 5 s JavaScript profile (CDP Profiler), self time by function
-//   PAGE_COST_SHOT=1      also a screenshot of the whole page after the window (page-LABEL.png, and the live panel: live-LABEL.png)
+//   PAGE_COST_SHOT=1      also a screenshot of the whole page after the window (page-LABEL.png, and the live panel or the survey view: live-LABEL.png)
 //   PAGE_COST_DIST=DIR    another build of the site instead of dist/ (to compare two versions)
 //
 // For each run:
@@ -38,6 +38,11 @@
 //              and after the stream stops (when the exact report is drawn),
 //              with the page's own performance.measure('rodcal-report')
 //              entries: how long each report refresh took
+// The survey run (needs the release CLI, target/release/rodcal, for its
+// inputs) streams a calibrated rod standing on the points of a survey grid
+// in the simulated building, at the rod's rate, into the Survey tab with the
+// calibration loaded: points are recorded and the map refitted as it goes;
+// its lag is not sampled (the byte counter is the Calibrate tab's).
 // The hidden run streams at 1×, hides the page, counts what the page still
 // does, and shows it again. Headless Chromium keeps every page visible (a
 // second tab in front, a minimised window: still "visible"), so hiding is
@@ -46,6 +51,7 @@
 // browser then goes on offering animation frames, so any frame the page
 // still asks for, any canvas paint and any DOM change is the page's own doing.
 
+import { spawnSync } from 'node:child_process';
 import fs from 'node:fs';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
@@ -67,6 +73,101 @@ const TICK_MS = 10;
 const LATE_MS = 3 * TICK_MS;
 const log = (...a) => console.error('bench/page-cost:', ...a);
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+
+/** The release CLI (scripts/bench.sh builds it): the survey run's calibration and building. */
+const CLI = path.join(ROOT, 'target', 'release', 'rodcal');
+/** The survey run's grid (m): 7 x 5 points, 2.8 s of stream each, longer than the run. */
+const SURVEY_GRID = { width: 3, depth: 2, spacing: 0.5 };
+
+function cli(args) {
+  const r = spawnSync(CLI, args, { maxBuffer: 1 << 28 });
+  if (r.status !== 0) throw new Error(`rodcal ${args.join(' ')}: ${r.stderr}`);
+  return r.stdout.toString('utf8');
+}
+
+/**
+ * The survey run's inputs, as the e2e survey test makes them
+ * (tests/e2e/survey.test.mjs): a calibration report (`rodcal simulate` and
+ * `rodcal solve --json`), the true field of the simulated building on the
+ * grid (`rodcal simulate building`), and the raw stream of that rod standing
+ * upright on each grid point for 2.2 s and carried for 0.6 s between them,
+ * each sensor's vectors with the report's correction undone (50 cycles a
+ * second, protocol v1 long form). Null when the CLI is not built.
+ */
+function surveyInputs() {
+  if (!fs.existsSync(CLI)) return null;
+  const dir = fs.mkdtempSync(path.join(path.dirname(OUT), 'survey-'));
+  try {
+    const cal = path.join(dir, 'cal.csv');
+    fs.writeFileSync(cal, cli(['simulate', '--seed', '3']));
+    const reportText = cli(['solve', cal, '--json']);
+    const report = JSON.parse(reportText);
+    const rows = cli(['simulate', 'building', '--seed', '5', '--width', String(SURVEY_GRID.width), '--depth', String(SURVEY_GRID.depth), '--spacing', String(SURVEY_GRID.spacing), '--noise', '0'])
+      .trim()
+      .split('\n')
+      .slice(1)
+      .map((l) => l.split(',').map(Number));
+    // Six rows a grid point (one per height, the page's default heights), in the grid's order.
+    const points = [];
+    for (let i = 0; i + 6 <= rows.length; i += 6) points.push(rows.slice(i, i + 6).map((v) => ({ b: [v[4], v[5], v[6]] })));
+    return { reportText, points: points.length, ...rodStream(report, points) };
+  } finally {
+    fs.rmSync(dir, { recursive: true, force: true });
+  }
+}
+
+/** The rod's raw stream on the survey's points (see surveyInputs), and its length in ms. */
+function rodStream(report, points) {
+  const mul = (A, v) => A.map((r) => r[0] * v[0] + r[1] * v[1] + r[2] * v[2]);
+  const T = (A) => [0, 1, 2].map((i) => [0, 1, 2].map((j) => A[j][i]));
+  const inv = (A) => {
+    const [[a, b, c], [d, e, f], [g, h, i]] = A;
+    const det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g);
+    return [
+      [(e * i - f * h) / det, (c * h - b * i) / det, (b * f - c * e) / det],
+      [(f * g - d * i) / det, (a * i - c * g) / det, (c * d - a * f) / det],
+      [(d * h - e * g) / det, (b * g - a * h) / det, (a * e - b * d) / det],
+    ];
+  };
+  const add = (a, b) => a.map((x, k) => x + b[k]);
+  const I = [[1, 0, 0], [0, 1, 0], [0, 0, 1]];
+  const sensors = [];
+  for (const i of report.intrinsic) {
+    if (!i.magnetometer) continue;
+    const R = i.sensor === report.reference ? I : report.sensors.find((x) => x.sensor === i.sensor)?.rotation?.matrix;
+    if (!R) continue;
+    const m = i.magnetometer;
+    const A = m.alignment?.applied ? m.alignment.matrix : I;
+    const acc = i.accelerometer ?? { bias: [0, 0, 0], scale: I };
+    sensors.push({
+      k: i.sensor,
+      mag: (b) => add(m.offset, mul(inv(m.soft_iron), mul(T(A), mul(T(R), b)))),
+      acc: (a) => add(acc.bias, mul(inv(acc.scale), mul(T(R), a))),
+    });
+  }
+  let seed = 12345;
+  const noise = (x) => {
+    seed = (seed * 1103515245 + 12345) % 2147483648;
+    return x * (seed / 2147483648 - 0.5) * 2;
+  };
+  const lines = ['t_ms,sensor,ax,ay,az,gx,gy,gz,mx,my,mz'];
+  let t = 0;
+  const f = (v) => v.map((x) => x.toFixed(4)).join(',');
+  const cycle = (pos, moving) => {
+    for (const s of sensors) {
+      const a = moving ? [1.5 * Math.sin(t / 50), 1.2 * Math.cos(t / 70), 9.80665] : [noise(0.01), noise(0.01), 9.80665 + noise(0.01)];
+      const g = moving ? [40, -30, 20] : [noise(0.05), noise(0.05), noise(0.05)];
+      const b = pos[s.k].b.map((x) => x + noise(0.02));
+      lines.push(`${t},${s.k},${f(s.acc(a))},${f(g)},${f(s.mag(b))}`);
+    }
+    t += 20;
+  };
+  for (const pos of points) {
+    for (let c = 0; c < 30; c++) cycle(pos, true);
+    for (let c = 0; c < 110; c++) cycle(pos, false);
+  }
+  return { text: lines.join('\n') + '\n', duration_ms: t };
+}
 
 /** Counters the page itself cannot see: installed before the page's scripts. */
 const PROBE = `(() => {
@@ -198,7 +299,7 @@ const snapshot = (page) =>
  * One run: a fresh page, connected to the fake port, fed by the clock at
  * `speed` times the rod's rate. `hidden`: hide the page for the window.
  */
-async function run(browser, url, { speed, hidden = false, label }) {
+async function run(browser, url, { speed, hidden = false, label, survey = null }) {
   const context = await browser.newContext({ bypassCSP: true, viewport: { width: 1280, height: 900 } });
   await context.addInitScript({ path: FAKE_SERIAL });
   await context.addInitScript({ content: PROBE });
@@ -213,29 +314,39 @@ async function run(browser, url, { speed, hidden = false, label }) {
   // instance of the engine's module (its own wasm memory, freed after).
   const streamS = WARM_S + WINDOW_S + CENSUS_S + 5;
   const gen = await page.evaluate(
-    async ({ speed, streamS, clock, LATE_MS }) => {
-      const m = await import('/pkg/rodcal.js');
-      await m.default();
-      const probe = new m.Simulator({ seed: 21, poses: 13 });
-      const perPoseMs = probe.durationMs() / 13;
-      probe.free();
-      const poses = Math.ceil((speed * streamS * 1000) / perPoseMs) + 2;
-      const sim = new m.Simulator({ seed: 21, poses });
-      const durationMs = sim.durationMs();
-      const parts = [];
-      let total = 0;
-      while (!sim.done()) {
-        const p = sim.next(60_000);
-        parts.push(p);
-        total += p.byteLength;
+    async ({ speed, streamS, clock, LATE_MS, given }) => {
+      let all;
+      let durationMs;
+      let poses = null;
+      if (given) {
+        // The survey's stream, made outside the page.
+        all = new TextEncoder().encode(given.text);
+        durationMs = given.duration_ms;
+      } else {
+        const m = await import('/pkg/rodcal.js');
+        await m.default();
+        const probe = new m.Simulator({ seed: 21, poses: 13 });
+        const perPoseMs = probe.durationMs() / 13;
+        probe.free();
+        poses = Math.ceil((speed * streamS * 1000) / perPoseMs) + 2;
+        const sim = new m.Simulator({ seed: 21, poses });
+        durationMs = sim.durationMs();
+        const parts = [];
+        let total = 0;
+        while (!sim.done()) {
+          const p = sim.next(60_000);
+          parts.push(p);
+          total += p.byteLength;
+        }
+        sim.free();
+        all = new Uint8Array(total);
+        let o = 0;
+        for (const p of parts) {
+          all.set(p, o);
+          o += p.byteLength;
+        }
       }
-      sim.free();
-      const all = new Uint8Array(total);
-      let o = 0;
-      for (const p of parts) {
-        all.set(p, o);
-        o += p.byteLength;
-      }
+      const total = all.length;
       const rodRate = total / (durationMs / 1000);
       const worker = new Worker(URL.createObjectURL(new Blob([clock], { type: 'text/javascript' })));
       const c = (window.__clock = { worker, sent: 0, lost: 0, pending: 0, ended: false, rate: rodRate * speed, bytes: all });
@@ -262,8 +373,19 @@ async function run(browser, url, { speed, hidden = false, label }) {
       };
       return { bytes: total, duration_ms: durationMs, poses, rod_bytes_per_s: rodRate };
     },
-    { speed, streamS, clock: CLOCK, LATE_MS },
+    { speed, streamS, clock: CLOCK, LATE_MS, given: survey ? { text: survey.text, duration_ms: survey.duration_ms } : null },
   );
+  if (survey) {
+    // The Survey tab with the calibration loaded and the grid set; the rod stands on its first point.
+    await page.getByRole('tab', { name: 'Survey' }).click();
+    await page.locator('#survey').waitFor({ state: 'visible' });
+    await page.locator('#survey-load').setInputFiles({ name: 'report.json', mimeType: 'application/json', buffer: Buffer.from(survey.reportText) });
+    await page.getByTestId('survey-cal').filter({ hasText: /^Calibration: / }).waitFor({ timeout: 10_000 });
+    for (const [id, v] of [['#survey-width', SURVEY_GRID.width], ['#survey-depth', SURVEY_GRID.depth], ['#survey-spacing', SURVEY_GRID.spacing]]) {
+      await page.locator(id).fill(String(v));
+      await page.locator(id).dispatchEvent('change');
+    }
+  }
 
   await page.getByRole('button', { name: 'Connect', exact: true }).click();
   await page.waitForFunction(() => window.__fakeSerial.isOpen && window.__fakeSerial.readerLocked, null, { timeout: 10_000 });
@@ -294,7 +416,7 @@ async function run(browser, url, { speed, hidden = false, label }) {
   let maxLag = 0;
   for (let i = 0; i < WINDOW_S; i++) {
     await sleep(1000);
-    if (!hidden) {
+    if (!hidden && !survey) {
       const s = await snapshot(page);
       maxLag = Math.max(maxLag, (s.read - s.shown) / (gen.rod_bytes_per_s * speed));
     }
@@ -307,7 +429,7 @@ async function run(browser, url, { speed, hidden = false, label }) {
   if (process.env.PAGE_COST_SHOT === '1') {
     fs.mkdirSync(path.dirname(OUT), { recursive: true });
     await page.screenshot({ path: path.join(path.dirname(OUT), `page-${label.replace(/\W+/g, '-')}.png`), fullPage: true });
-    await page.locator('#live').screenshot({ path: path.join(path.dirname(OUT), `live-${label.replace(/\W+/g, '-')}.png`) });
+    await page.locator(survey ? '#survey' : '#live').screenshot({ path: path.join(path.dirname(OUT), `live-${label.replace(/\W+/g, '-')}.png`) });
   }
   const dt = (s1.t_ms - s0.t_ms) / 1000;
   const out = {
@@ -328,7 +450,7 @@ async function run(browser, url, { speed, hidden = false, label }) {
     paints_per_s: (s1.paints - s0.paints) / dt,
     frame_callbacks: s1.raf - s0.raf,
     paints: s1.paints - s0.paints,
-    max_lag_s: hidden ? null : maxLag,
+    max_lag_s: hidden || survey ? null : maxLag,
   };
   if (hidden) {
     const census = await page.evaluate(() => {
@@ -382,6 +504,13 @@ async function run(browser, url, { speed, hidden = false, label }) {
       };
     }, stopAt);
     Object.assign(out, tail);
+    if (survey) {
+      // What the survey view did: the points recorded, the map's last refit.
+      const text = (id) => page.evaluate((id) => document.getElementById(id)?.textContent ?? '', id);
+      out.survey = { grid_points: survey.points, recorded: await text('survey-count'), fit: await text('survey-fit') };
+      out.survey.points_recorded = Number(/^(\d+) points? recorded/.exec(out.survey.recorded)?.[1] ?? 0);
+      out.survey.fit_ms = Number(/\(([\d.]+) ms\)/.exec(out.survey.fit)?.[1] ?? NaN);
+    }
   }
   await context.close();
   return out;
@@ -453,8 +582,16 @@ try {
     { label: 'rod 1x', speed: 1 },
     { label: 'rod 20x', speed: 20 },
     { label: 'rod 1x hidden', speed: 1, hidden: true },
+    { label: 'survey 1x', speed: 1, survey: true },
   ]) {
     if (only.length && !only.includes(r.label.replace(/ /g, '-'))) continue;
+    if (r.survey) {
+      r.survey = surveyInputs();
+      if (!r.survey) {
+        log(`${r.label}: skipped: the release CLI (${path.relative(ROOT, CLI)}) makes its inputs; cargo build --release --bin rodcal`);
+        continue;
+      }
+    }
     log(`${r.label}: streaming for ${WARM_S + WINDOW_S} s`);
     const o = await run(browser, server.url, r);
     results.runs.push(o);
@@ -465,6 +602,7 @@ try {
         (o.mutations_per_s ? `, DOM mutations/s ${o.mutations_per_s.live.toFixed(0)} live, ${o.mutations_per_s.other.toFixed(0)} elsewhere` : '') +
         (o.max_lag_s !== null ? `; lag ≤ ${o.max_lag_s.toFixed(2)} s` : '') +
         (o.longest_task_ms !== undefined ? `; longest task ${o.longest_task_ms?.toFixed(0) ?? '< 50'} ms, report refresh max ${o.report_refresh_max_ms?.toFixed(1) ?? '?'} ms` : '') +
+        (o.survey ? `; survey: ${o.survey.points_recorded} of ${o.survey.grid_points} points recorded, last refit ${o.survey.fit_ms} ms` : '') +
         (o.after_return ? `; ${o.visibility}: ${o.frame_callbacks} frame callbacks, ${o.paints} paints, ${o.mutations.live + o.mutations.other} DOM mutations; back: ${o.after_return.paints} paints, lag ${o.after_return.lag_s.toFixed(2)} s` : ''),
     );
   }

@@ -81,11 +81,14 @@ def page_cost_rows(pc, row):
             r["read_share"] >= 0.95,
         )
         if r.get("longest_task_ms") is not None or r.get("report_refresh_max_ms") is not None:
+            after = r.get("longest_task_after_stop_ms")
             row(
                 "7",
-                f"page cost, {label}: longest main-thread task (Long Tasks API; {r['long_tasks']} tasks over 50 ms); "
-                f"report refresh ({r['report_refreshes']}, {r['poses']} poses) median {r['report_refresh_median_ms'] or 0:.1f} ms",
-                f"{r['longest_task_ms'] or 0:.0f} ms",
+                f"page cost, {label}: the longest main-thread task during a report refresh: after the stream stops, when the exact "
+                f"report of {r['poses']} poses is drawn (Long Tasks API; over the window and after it {r['long_tasks']} tasks over 50 ms, "
+                f"the longest {r['longest_task_ms'] or 0:.0f} ms); the refreshes' own script ({r['report_refreshes']}) median "
+                f"{r['report_refresh_median_ms'] or 0:.1f} ms",
+                f"{after:.0f} ms" if after is not None else "none over 50 ms",
                 f"refresh max {r['report_refresh_max_ms'] or 0:.1f} ms",
                 "—",
                 "—",
@@ -104,6 +107,31 @@ def page_cost_rows(pc, row):
             "—",
             "= 0",
             drawn == 0 and h["read_share"] >= 0.95 and h["after_return"]["paints"] > 0,
+        )
+    sv = runs.get("survey 1x")
+    if sv:
+        su = sv.get("survey", {})
+        row(
+            "7",
+            f"page cost, survey view at 1x (Survey tab, calibration loaded, {su.get('points_recorded', 0)} of {su.get('grid_points', 0)} grid points "
+            f"recorded by the window's end, the map refitted after each): main thread busy (CDP TaskDuration over {sv['window_s']:.0f} s; its CPU time "
+            f"{pct(sv['main_thread_cpu_share']) if sv.get('main_thread_cpu_share') is not None else '?'}; script {pct(sv['script_share'])}, "
+            f"layout {pct(sv['layout_share'])}; {sv['frame_callbacks_per_s']:.0f} frame callbacks/s, {sv['paints_per_s']:.0f} canvas paints/s)",
+            pct(sv["busy_share"]),
+            "one core",
+            f"{sv['busy_share']:.3f}",
+            "≤ 15 %",
+            sv["busy_share"] <= 0.15,
+        )
+        row(
+            "7",
+            f"page cost, survey view at 1x: bytes read / bytes the port sent ({sv['lost_bytes']} B lost to a full port buffer); "
+            f"the longest main-thread task {sv['longest_task_ms'] or 0:.0f} ms ({sv['long_tasks']} over 50 ms; the last refit took {su.get('fit_ms', float('nan')):.1f} ms)",
+            f"{sv['read_bytes_per_s'] / KB:.1f} kB/s",
+            f"{sv['sent_bytes_per_s'] / KB:.1f} kB/s",
+            f"{sv['read_share']:.4f}",
+            "≥ 0.95",
+            sv["read_share"] >= 0.95,
         )
     return pc
 

@@ -403,7 +403,8 @@ export function scheduleReport(exact = false) {
     lastReportAt = t0;
     const exactNow = reportExact;
     reportExact = false;
-    computeReport(exactNow);
+    // (A live report left for later, out of view, costs nothing and is not measured.)
+    if (computeReport(exactNow) === false) return;
     lastReportCost = performance.now() - t0;
     performance.measure?.('rodcal-report', { start: t0 });
   }, wait);
@@ -421,6 +422,7 @@ function reportNow(exact) {
   }
 }
 
+/** Computes the report and draws it; false when nothing was done (a live report out of view, waiting). */
 export function computeReport(exact = false) {
   const poses = value('stats')?.poses ?? 0;
   // A live report while the source streams and the results are out of view:
@@ -428,7 +430,7 @@ export function computeReport(exact = false) {
   const unseen = !exact && !resultsInView && resultsMode === 'report' && sourceActive();
   if (unseen && !singleLayout) {
     resultsBehind = true;
-    return;
+    return false;
   }
   const r = poses === 0 ? null : reportNow(exact);
   renderMotionCal($('#motioncal-figures'), r?.ok ? r.value : null, 0);
