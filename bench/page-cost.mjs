@@ -9,7 +9,8 @@
 //   node bench/page-cost.mjs OUT.json
 //   PAGE_COST_WINDOW_S=10 node bench/page-cost.mjs OUT.json    (a shorter window, to try things)
 //   PAGE_COST_ONLY=rod-1x,rod-20x,rod-1x-hidden,survey-1x   some of the runs
-//   PAGE_COST_TRACE=1     also a 5 s trace of the main thread, summed by event (where the time goes)
+//   PAGE_COST_TRACE=1     also a 5 s trace of the main thread, summed by event (where the time goes),
+//                         and one of the stream's stop (the exact report drawn)
 //   PAGE_COST_INIT='...'  a script run in the page before its own (experiments)
 //   PAGE_COST_PROFILE=1   also a 5 s JavaScript profile (CDP Profiler), self time by function
 //   PAGE_COST_SHOT=1      also a screenshot of the whole page after the window (page-LABEL.png, and the live panel or the survey view: live-LABEL.png)
@@ -484,11 +485,17 @@ async function run(browser, url, { speed, hidden = false, label, survey = null }
     out.mutations_in_live = census.live_targets;
     out.mutations_outside_live = census.other_targets;
     // The stream stops: the views catch up and the exact report is drawn.
-    const stopAt = await page.evaluate(() => {
-      window.__clock.worker.postMessage('stop');
-      return performance.now();
-    });
-    await sleep(SETTLE_S * 1000);
+    let stopAt = 0;
+    const stop = async () => {
+      stopAt = await page.evaluate(() => {
+        window.__clock.worker.postMessage('stop');
+        return performance.now();
+      });
+      await sleep(SETTLE_S * 1000);
+    };
+    // PAGE_COST_TRACE=1: the stop is traced too (the exact report's draw).
+    if (process.env.PAGE_COST_TRACE === '1') await traceSummary(browser, page, `${label} stop`, stop);
+    else await stop();
     const tail = await page.evaluate((stopAt) => {
       const pc = window.__pageCost;
       const reports = performance.getEntriesByName('rodcal-report').map((e) => e.duration);
@@ -521,9 +528,9 @@ async function run(browser, url, { speed, hidden = false, label, survey = null }
  * window, summed by event name (inclusive times), printed: where the busy
  * share goes.
  */
-async function traceSummary(browser, page, label) {
+async function traceSummary(browser, page, label, during = () => sleep(5000)) {
   await browser.startTracing(page, { categories: ['devtools.timeline', 'disabled-by-default-devtools.timeline', 'blink', 'cc', 'toplevel'] });
-  await sleep(5000);
+  await during();
   const raw = await browser.stopTracing();
   fs.mkdirSync(path.dirname(OUT), { recursive: true });
   fs.writeFileSync(path.join(path.dirname(OUT), `trace-${label.replace(/\W+/g, '-')}.json`), raw);
