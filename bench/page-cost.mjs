@@ -516,7 +516,7 @@ async function run(browser, url, { speed, hidden = false, label, survey = null }
       const text = (id) => page.evaluate((id) => document.getElementById(id)?.textContent ?? '', id);
       out.survey = { grid_points: survey.points, recorded: await text('survey-count'), fit: await text('survey-fit') };
       out.survey.points_recorded = Number(/^(\d+) points? recorded/.exec(out.survey.recorded)?.[1] ?? 0);
-      out.survey.fit_ms = Number(/\(([\d.]+) ms\)/.exec(out.survey.fit)?.[1] ?? NaN);
+      out.survey.fit_ms = Number(/\(([\d.]+) ms\b/.exec(out.survey.fit)?.[1] ?? NaN);
     }
   }
   await context.close();

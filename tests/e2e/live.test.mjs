@@ -170,3 +170,64 @@ test('a hidden page keeps reading and calibrating but draws nothing; shown again
     assertNoErrors(assert, errors);
   });
 });
+
+test('the plot follows the stream: each line ends at the newest sample on the right edge, and its paths do not pile up', { timeout: 90_000 }, async (t) => {
+  await openPage(t, 'live plot', async ({ page, errors }) => {
+    await connectWithStream(page, 24);
+    // At 20x the rod's rate for 8 s: about 27 windows of the plot's 600 samples.
+    await clocked(page, { from: 0, speed: 20, seconds: 8 });
+    await page.waitForTimeout(400);
+    const plot = await page.evaluate(() => {
+      const svg = document.querySelector('svg.plot-lines');
+      const box = svg.getBoundingClientRect();
+      const lines = [...svg.querySelectorAll('g.line')].map((g) => {
+        const paths = [...g.querySelectorAll('path')];
+        // Every point of the line, in the plot's CSS pixels (the paths' own
+        // units through their transform), in drawing order.
+        const points = [];
+        for (const p of paths) {
+          const m = p.getScreenCTM();
+          const d = p.getAttribute('d') ?? '';
+          for (const [, x, y] of d.matchAll(/[ML]([-\d.e]+) ([-\d.e]+)/g)) {
+            const q = new DOMPoint(Number(x), Number(y)).matrixTransform(m);
+            points.push([q.x - box.left, q.y - box.top]);
+          }
+        }
+        return { paths: paths.length, points };
+      });
+      return { w: box.width, h: box.height, lines };
+    });
+    assert.equal(plot.lines.length, 6);
+    for (const [k, line] of plot.lines.entries()) {
+      // The trace holds 600 samples; a path holds 48: a line is at most 14 paths long.
+      assert.ok(line.paths > 0 && line.paths <= 14, `sensor ${k}: ${line.paths} paths`);
+      const last = line.points.at(-1);
+      // The newest sample sits on the plot area's right edge (8 px margin), the values inside its height.
+      assert.ok(Math.abs(last[0] - (plot.w - 8)) < 1, `sensor ${k}: the line ends at x ${last[0].toFixed(2)} of ${plot.w}`);
+      const visible = line.points.filter(([x]) => x >= 40 - 0.5);
+      assert.ok(visible.length > 500, `sensor ${k}: ${visible.length} points in view`);
+      for (const [x, y] of visible) assert.ok(y >= 8 - 0.5 && y <= plot.h - 18 + 0.5 && x <= plot.w - 8 + 0.5, `sensor ${k}: a point at ${x}, ${y} outside the plot area`);
+      for (let i = 1; i < visible.length; i++) assert.ok(visible[i][0] >= visible[i - 1][0] - 1e-6, `sensor ${k}: the line goes back in time at point ${i}`);
+    }
+    assertNoErrors(assert, errors);
+  });
+});
+
+test('while the rod streams, the live report waits for the results panel to come into view', { timeout: 90_000 }, async (t) => {
+  await openPage(t, 'live report in view', async ({ page, errors }) => {
+    await connectWithStream(page, 24);
+    const results = page.locator('#results-body');
+    // Poses arrive while the results panel is below the fold.
+    await page.evaluate(() => window.scrollTo(0, 0));
+    let { off } = await clocked(page, { from: 0, speed: 20, seconds: 4 });
+    const poses = Number(await page.getByTestId('pose-count').textContent());
+    assert.ok(poses >= 3, `${poses} poses`);
+    assert.equal(await results.getAttribute('data-report'), null, 'no live report drawn out of view');
+    // In view, the live report is drawn while the data still flow.
+    await page.locator('#results').scrollIntoViewIfNeeded();
+    const streaming = clocked(page, { from: off, speed: 20, seconds: 3 });
+    await page.locator('#results-body[data-report="live"] [data-testid="result-sensor-1"]').waitFor({ timeout: 3000 });
+    ({ off } = await streaming);
+    assertNoErrors(assert, errors);
+  });
+});
