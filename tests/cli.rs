@@ -15,7 +15,6 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::OnceLock;
-use std::time::Duration;
 
 const BIN: &str = env!("CARGO_BIN_EXE_rodcal");
 
@@ -210,16 +209,12 @@ fn pose_table(skip: usize) -> Vec<u8> {
     s.into_bytes()
 }
 
-/// Peak resident set of a running process, KiB (Linux `/proc/<pid>/status` VmHWM).
-fn peak_rss_kib(pid: u32) -> Option<u64> {
-    let s = fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    s.lines().find(|l| l.starts_with("VmHWM:"))?.split_whitespace().nth(1)?.parse().ok()
-}
-
-/// Runs `rodcal args`, polling its peak RSS every 5 ms while it runs.
+/// Runs `rodcal args` and reads its peak resident set, KiB, from the
+/// kernel's accounting when it ends (`wait4`'s `ru_maxrss`; polling
+/// `/proc/<pid>/status` misses a process that ends within the first poll).
 fn rodcal_measured(args: &[&str], dir: &Path) -> (Out, Option<u64>) {
     let (o, e) = (dir.join("stdout"), dir.join("stderr"));
-    let mut child = Command::new(BIN)
+    let child = Command::new(BIN)
         .args(args)
         .env("RUST_BACKTRACE", "1")
         .stdin(Stdio::null())
@@ -227,29 +222,42 @@ fn rodcal_measured(args: &[&str], dir: &Path) -> (Out, Option<u64>) {
         .stderr(File::create(&e).expect("stderr file"))
         .spawn()
         .expect("run rodcal");
-    let mut peak: Option<u64> = None;
-    let status = loop {
-        if let Some(kib) = peak_rss_kib(child.id()) {
-            peak = Some(peak.map_or(kib, |p| p.max(kib)));
-        }
-        match child.try_wait().expect("wait for rodcal") {
-            Some(s) => break s,
-            None => std::thread::sleep(Duration::from_millis(5)),
-        }
-    };
+    let (code, peak) = wait_with_peak(child);
     let read = |p: &Path| String::from_utf8_lossy(&fs::read(p).unwrap_or_default()).into_owned();
-    (Out { code: status.code().unwrap_or(-1), stdout: read(&o), stderr: read(&e) }, peak)
+    (Out { code, stdout: read(&o), stderr: read(&e) }, peak)
 }
+
+/// The child's exit code (-1 when killed) and its peak RSS, KiB.
+#[cfg(target_os = "linux")]
+fn wait_with_peak(child: std::process::Child) -> (i32, Option<u64>) {
+    let pid = child.id() as libc::pid_t;
+    let mut status: libc::c_int = 0;
+    // SAFETY: `rusage` is plain data that wait4 fills in; the child is ours
+    // and not waited for elsewhere (the handle is dropped unwaited).
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    let r = unsafe { libc::wait4(pid, &mut status, 0, &mut usage) };
+    assert_eq!(r, pid, "wait4 on rodcal failed");
+    drop(child);
+    let code = if libc::WIFEXITED(status) { libc::WEXITSTATUS(status) } else { -1 };
+    (code, u64::try_from(usage.ru_maxrss).ok())
+}
+
+#[cfg(not(target_os = "linux"))]
+fn wait_with_peak(mut child: std::process::Child) -> (i32, Option<u64>) {
+    let status = child.wait().expect("wait for rodcal");
+    (status.code().unwrap_or(-1), None)
+}
+
 
 /// Memory bound of `rodcal solve` on a big input, MB.
 const MAX_RSS_MB: u64 = 64;
 
 fn assert_bounded(name: &str, peak: Option<u64>) {
     if !cfg!(target_os = "linux") {
-        println!("{name}: peak RSS not checked: /proc is Linux only");
+        println!("{name}: peak RSS not checked: read on Linux only");
         return;
     }
-    let kib = peak.unwrap_or_else(|| panic!("{name}: no VmHWM reading of the running process"));
+    let kib = peak.unwrap_or_else(|| panic!("{name}: no peak RSS from wait4"));
     println!("{name}: peak RSS {:.1} MB (bound {MAX_RSS_MB} MB)", kib as f64 / 1024.0);
     assert!(kib < MAX_RSS_MB * 1024, "{name}: peak RSS {kib} KiB ≥ {MAX_RSS_MB} MB: the file is not streamed");
 }
