@@ -367,6 +367,187 @@ impl GyroPairs {
     }
 }
 
+
+/// Unknowns of one row of the turn constraint (see [`TurnSums`]).
+pub const TURN_DIM: usize = 21;
+/// Packed upper triangle of a `TURN_DIM × TURN_DIM` matrix.
+pub const TURN_PACKED: usize = TURN_DIM * (TURN_DIM + 1) / 2;
+/// Length of one window of the turn constraint, ms: long enough that the
+/// field's rate from a straight-line fit over its samples is far above the
+/// magnetometer's noise, short enough that the turn in it stays small (the
+/// mean-rate form below is exact to `θ²/12` for a steady turn: 0.8 % at
+/// 90 °/s, which the rate ratio absorbs).
+pub const TURN_WINDOW_MS: f64 = 200.0;
+/// A gap between samples beyond this (ms) starts a new window.
+const TURN_MAX_GAP_MS: f64 = 100.0;
+/// Fewest samples in a window.
+const TURN_MIN_SAMPLES: u32 = 5;
+
+/// Index of `(i, j)`, `i <= j`, in a packed upper triangle of side `TURN_DIM`.
+pub fn turn_index(i: usize, j: usize) -> usize {
+    let (i, j) = if i <= j { (i, j) } else { (j, i) };
+    i * TURN_DIM - i * (i + 1) / 2 + j
+}
+
+/// One window's sums while it fills (times from its first sample, s).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct TurnWindow {
+    t0_ms: f64,
+    t_last_ms: f64,
+    n: u32,
+    st: f64,
+    stt: f64,
+    sr: [f64; 3],
+    str: [f64; 3],
+    sw: [f64; 3],
+}
+
+/// Sums for the gyroscope's constraint on a magnetometer's axes (Kok &
+/// Schön, "Magnetometer calibration using inertial sensors", IEEE Sensors J.
+/// 2016: a constant field seen from a turning sensor obeys
+/// `dm/dt = −ω × m` in the gyroscope's frame).
+///
+/// The calibrated field in the accelerometer/gyroscope frame is
+/// `a = A W (r − o) = M r − p` for the raw reading `r`, with the map `A`,
+/// the soft-iron matrix `W` and the offset `o` not known while the data
+/// arrive, so the constraint is kept in the unknowns
+/// `x = [vec M; s·vec M; s·p]` (21, `vec` by columns; `s` the ratio of the
+/// gyroscope's rate to the field's, 1 when the units and the sense agree):
+/// every window of [`TURN_WINDOW_MS`] gives three rows `L` of
+/// `M ṙ + s [ω]× (M r̄ − p) = 0` (ṙ the slope of a least-squares line through
+/// the window's raw field samples, `r̄` their mean, `ω` the mean rate in
+/// rad/s with the latest still gyroscope reading taken off as its bias), and
+/// `Σ L'L` is kept. Given `W`, `o` and `A` the cost is a quadratic form in
+/// `vec A`, see [`TurnSums::forms`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TurnSums {
+    /// Windows added.
+    pub n: u64,
+    /// `Σ L'L`, packed upper triangle ([`turn_index`]); raw field units²/s².
+    pub s: Vec<f64>,
+    #[serde(skip)]
+    window: Option<TurnWindow>,
+}
+
+impl Default for TurnSums {
+    fn default() -> Self {
+        TurnSums { n: 0, s: vec![0.0; TURN_PACKED], window: None }
+    }
+}
+
+impl TurnSums {
+    /// Adds one sample: time (ms), raw field, gyroscope rate (deg/s) and the
+    /// gyroscope's bias if one is known (deg/s). Windows turning slower than
+    /// `min_rate_dps` add nothing (the field barely changes in them).
+    pub fn add(&mut self, t_ms: f64, raw: &[f64; 3], rate: &[f64; 3], bias: Option<&[f64; 3]>, min_rate_dps: f64) {
+        if self.s.len() != TURN_PACKED {
+            *self = TurnSums::default();
+        }
+        let finite = |v: &[f64; 3]| v.iter().all(|x| x.is_finite() && x.abs() < 1e100);
+        if !t_ms.is_finite() || !finite(raw) || !finite(rate) {
+            self.window = None;
+            return;
+        }
+        let gap = self.window.as_ref().is_some_and(|w| !(t_ms > w.t_last_ms && t_ms - w.t_last_ms <= TURN_MAX_GAP_MS));
+        if gap {
+            self.window = None;
+        }
+        let w = self.window.get_or_insert(TurnWindow { t0_ms: t_ms, ..TurnWindow::default() });
+        let t = (t_ms - w.t0_ms) / 1000.0;
+        w.t_last_ms = t_ms;
+        w.n += 1;
+        w.st += t;
+        w.stt += t * t;
+        for i in 0..3 {
+            w.sr[i] += raw[i];
+            w.str[i] += t * raw[i];
+            w.sw[i] += rate[i];
+        }
+        if t_ms - w.t0_ms < TURN_WINDOW_MS {
+            return;
+        }
+        let w = *w;
+        self.window = None;
+        let n = w.n as f64;
+        let var_t = w.stt - w.st * w.st / n;
+        if w.n < TURN_MIN_SAMPLES || var_t <= 0.0 {
+            return;
+        }
+        let b = bias.copied().unwrap_or([0.0; 3]);
+        let omega_dps: [f64; 3] = std::array::from_fn(|i| w.sw[i] / n - b[i]);
+        if (omega_dps[0].powi(2) + omega_dps[1].powi(2) + omega_dps[2].powi(2)).sqrt() < min_rate_dps {
+            return;
+        }
+        let om = omega_dps.map(f64::to_radians);
+        let rdot: [f64; 3] = std::array::from_fn(|i| (w.str[i] - w.st * w.sr[i] / n) / var_t);
+        let rbar: [f64; 3] = std::array::from_fn(|i| w.sr[i] / n);
+        let cross = [[0.0, -om[2], om[1]], [om[2], 0.0, -om[0]], [-om[1], om[0], 0.0]];
+        for i in 0..3 {
+            // Row i: (ṙ' ⊗ I) vec M + [ω]× (r̄' ⊗ I) s·vec M − [ω]× s·p.
+            let mut idx = [0usize; 11];
+            let mut val = [0.0f64; 11];
+            let mut k = 0;
+            for j in 0..3 {
+                idx[k] = i + 3 * j;
+                val[k] = rdot[j];
+                k += 1;
+            }
+            for l in 0..3 {
+                if l == i {
+                    continue;
+                }
+                for j in 0..3 {
+                    idx[k] = 9 + l + 3 * j;
+                    val[k] = cross[i][l] * rbar[j];
+                    k += 1;
+                }
+                idx[k] = 18 + l;
+                val[k] = -cross[i][l];
+                k += 1;
+            }
+            for a in 0..k {
+                for b in a..k {
+                    self.s[turn_index(idx[a], idx[b])] += val[a] * val[b];
+                }
+            }
+        }
+        self.n += 1;
+    }
+
+    /// The full symmetric `Σ L'L`.
+    pub fn matrix(&self) -> nalgebra::SMatrix<f64, TURN_DIM, TURN_DIM> {
+        nalgebra::SMatrix::<f64, TURN_DIM, TURN_DIM>::from_fn(|i, j| self.s.get(turn_index(i, j)).copied().unwrap_or(0.0))
+    }
+
+    /// The cost `vec(A)' (G0 + 2s G1 + s² G2) vec(A)` as its three 9 × 9
+    /// forms `(G0, G1, G2)`, for the magnetometer fit `m = W (r − o)`.
+    pub fn forms(&self, w: &Matrix3<f64>, o: &Vector3<f64>) -> [nalgebra::SMatrix<f64, 9, 9>; 3] {
+        type M9 = nalgebra::SMatrix<f64, 9, 9>;
+        let s = self.matrix();
+        // vec(M) = vec(A W) = (W' ⊗ I) vec(A); p = A W o = ((W o)' ⊗ I) vec(A).
+        let wo = w * o;
+        let k1 = M9::from_fn(|r, c| {
+            // (W' ⊗ I)[(i + 3j), (k + 3l)] = W'[j, l] δ_ik = W[l, j] δ_ik.
+            let (i, j, k, l) = (r % 3, r / 3, c % 3, c / 3);
+            if i == k {
+                w[(l, j)]
+            } else {
+                0.0
+            }
+        });
+        let k2 = nalgebra::SMatrix::<f64, 3, 9>::from_fn(|i, c| if c % 3 == i { wo[c / 3] } else { 0.0 });
+        let mut pm = nalgebra::SMatrix::<f64, TURN_DIM, 9>::zeros();
+        let mut qm = nalgebra::SMatrix::<f64, TURN_DIM, 9>::zeros();
+        pm.fixed_view_mut::<9, 9>(0, 0).copy_from(&k1);
+        qm.fixed_view_mut::<9, 9>(9, 0).copy_from(&k1);
+        qm.fixed_view_mut::<3, 9>(18, 0).copy_from(&k2);
+        let g0 = pm.transpose() * s * pm;
+        let g1 = pm.transpose() * s * qm;
+        let g2 = qm.transpose() * s * qm;
+        [g0, (g1 + g1.transpose()) * 0.5, g2]
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

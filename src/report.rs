@@ -348,7 +348,7 @@ warning_codes! {
     NoRotation = "no_rotation",
     /// A magnetometer's axes are labelled in another convention than its accelerometer's (a signed permutation, e.g. an MPU-9250's AK8963); the alignment corrects it. With `sensor`, or without when all sensors share it.
     AxisConvention = "axis_convention",
-    /// (with `quantity`, and `sensor` where not all share it) The values are far from any plausible Earth field or gravity in the protocol's units (µT, m/s²) but plausible after the `factor` (mG, G, nT; g, mg). Calibrated anyway in the units received.
+    /// (with `quantity`, and `sensor` where not all share it) The values are far from any plausible Earth field or gravity in the protocol's units (µT, m/s²) but plausible after the `factor` (mG, G, nT; g, mg); or a gyroscope's rates are not the rates at which the field turned in it, but are after the `factor` of a known unit (rad/s, raw counts). Calibrated anyway in the units received.
     UnitsSuspect = "units_suspect",
     /// (with `sensor`, `poses`, `angle_deg`) The sensor's rotation against the reference changed in a step between two poses: its mount moved. The rotation given is that of the latest mounting.
     SensorMoved = "sensor_moved",
@@ -404,6 +404,12 @@ pub struct Alignment {
     pub residual_deg: f64,
     /// Poses it rests on.
     pub poses: usize,
+    /// Windows of the gyroscope's turning (200 ms each, `dm/dt = −ω × m`)
+    /// that took part beside the poses; 0 when the poses alone made it.
+    pub gyro_windows: u64,
+    /// The gyroscope's rate over the rate at which the field turned, at
+    /// this map (1 when their units and sense agree); absent without turning.
+    pub gyro_rate_ratio: Option<f64>,
 }
 
 /// `sensors[].moved`: the sensor's mount turned during the session.

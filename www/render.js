@@ -216,7 +216,7 @@ export function intrinsic(entry) {
 
 /** The magnetometer's axes against its accelerometer's (`x_acc = A x_mag`). */
 function alignment(al) {
-  if (!al) return el('p', { class: 'muted small', 'data-testid': 'alignment-none', text: 'Alignment to the accelerometer: not determined (6 poses or more are needed).' });
+  if (!al) return el('p', { class: 'muted small', 'data-testid': 'alignment-none', text: 'Alignment to the accelerometer: not determined (6 poses or more, or the rod turning, are needed).' });
   return el(
     'div',
     { class: 'alignment', 'data-testid': 'alignment', 'data-applied': String(Boolean(al.applied)), 'data-proper': String(Boolean(al.proper)) },
@@ -226,6 +226,7 @@ function alignment(al) {
       al.convention ? ['convention', el('span', { 'data-testid': 'alignment-convention', text: al.convention })] : null,
       ['handedness', al.proper ? 'proper (a rotation)' : 'a reflection (left-handed)'],
       ['dip residual', num(al.residual_deg, 3, '°')],
+      ['from', `${al.poses} poses${al.gyro_windows > 0 ? ` and ${al.gyro_windows} turning windows of the gyroscope` : ''}`],
       ['used', al.applied ? 'yes: the field vectors are put into the accelerometer frame' : 'no: too uncertain to improve on the identity'],
     ]),
     matrix(al.matrix, 'Magnetometer-to-accelerometer alignment matrix'),

@@ -52,6 +52,98 @@ pub struct AlignmentFit {
     pub uncertainty_deg: f64,
     /// Poses used.
     pub poses: usize,
+    /// Windows of the gyroscope's turn constraint that took part (0 when the
+    /// poses alone made the fit).
+    pub gyro_windows: u64,
+    /// The gyroscope's rate over the rate at which the field turned, at
+    /// the fit (1 when their units and sense agree); `None` without turns.
+    pub gyro_rate_ratio: Option<f64>,
+}
+
+type M9 = nalgebra::SMatrix<f64, 9, 9>;
+type V9 = nalgebra::SVector<f64, 9>;
+
+/// The gyroscope's part of the fit: the turn constraint `dm/dt = −ω × m`
+/// ([`crate::motion::TurnSums`]) as a cost `vec(A)' G(s) vec(A)` for one
+/// magnetometer calibration, `G(s) = G0 + 2s G1 + s² G2`.
+#[derive(Debug, Clone, Copy)]
+pub struct TurnTerm {
+    forms: [M9; 3],
+    /// Windows behind it.
+    pub windows: u64,
+}
+
+fn vec9(a: &Matrix3<f64>) -> V9 {
+    V9::from_column_slice(a.as_slice())
+}
+
+impl TurnTerm {
+    /// The term for the calibration `m = W (raw − o)`; `None` with fewer
+    /// windows than `min_windows`.
+    pub fn new(t: &crate::motion::TurnSums, w: &Matrix3<f64>, o: &Vector3<f64>, min_windows: u64) -> Option<TurnTerm> {
+        if t.n < min_windows.max(1) {
+            return None;
+        }
+        let forms = t.forms(w, o);
+        forms.iter().all(|f| f.iter().all(|x| x.is_finite())).then_some(TurnTerm { forms, windows: t.n })
+    }
+
+    fn g(&self, s: f64) -> M9 {
+        self.forms[0] + self.forms[1] * (2.0 * s) + self.forms[2] * (s * s)
+    }
+
+    /// Sum of squares of the constraint at `A` with rate ratio `s`.
+    pub fn cost(&self, a: &Matrix3<f64>, s: f64) -> f64 {
+        let v = vec9(a);
+        v.dot(&(self.g(s) * v)).max(0.0)
+    }
+
+    /// The rate ratio that fits `A` best: `s = −a'G1a / a'G2a`.
+    pub fn rate_ratio(&self, a: &Matrix3<f64>) -> Option<f64> {
+        let v = vec9(a);
+        let den = v.dot(&(self.forms[2] * v));
+        let s = -v.dot(&(self.forms[1] * v)) / den;
+        (den > 0.0 && s.is_finite()).then_some(s)
+    }
+
+    /// Gauss–Newton normal equations of the term in the turn `δ` of
+    /// `A = exp([δ]×) A`: `(J'GJ, J'Ga)` with `J = ∂vec(A)/∂δ`.
+    fn normal(&self, a: &Matrix3<f64>) -> (Matrix3<f64>, Vector3<f64>) {
+        let g = self.g(1.0);
+        let j = nalgebra::SMatrix::<f64, 9, 3>::from_columns(&[
+            vec9(&(Vector3::x().cross_matrix() * a)),
+            vec9(&(Vector3::y().cross_matrix() * a)),
+            vec9(&(Vector3::z().cross_matrix() * a)),
+        ]);
+        let gj = g * j;
+        (j.transpose() * gj, gj.transpose() * vec9(a))
+    }
+
+    /// Degrees of freedom of its residual: three rows a window, three angles.
+    fn dof(&self) -> f64 {
+        (3 * self.windows).saturating_sub(3).max(1) as f64
+    }
+
+    /// The map that fits the turns alone, from `start`, and its covariance
+    /// (radians²) with the residual's own scatter.
+    fn alone(&self, start: &Matrix3<f64>, iterations: usize) -> Option<(Matrix3<f64>, Matrix3<f64>)> {
+        let mut a = *start;
+        let mut h = Matrix3::zeros();
+        for _ in 0..iterations {
+            let (jtj, jtr) = self.normal(&a);
+            h = jtj;
+            let d = -(jtj.try_inverse()? * jtr);
+            if !d.iter().all(|x| x.is_finite()) {
+                return None;
+            }
+            a = Rotation3::new(d).matrix() * a;
+            if d.norm() < 1e-10 {
+                break;
+            }
+        }
+        let s2 = self.cost(&a, 1.0) / self.dof();
+        Some((a, h.try_inverse()? * s2))
+    }
 }
 
 /// Starts refined by Gauss–Newton (of the 24 proper ones, by residual).
@@ -97,11 +189,20 @@ pub fn nearest_permutation(a: &Matrix3<f64>) -> Matrix3<f64> {
 /// poses (`mags` in the magnetometer frame, `accs` in the accelerometer
 /// frame). `None` with fewer than `cfg.min_poses` usable pairs.
 pub fn fit(mags: &[Vector3<f64>], accs: &[Vector3<f64>], cfg: &AlignmentConfig) -> Option<AlignmentFit> {
+    fit_with_turns(mags, accs, None, cfg)
+}
+
+/// [`fit`], then with the gyroscope's turn constraint as well when `turns`
+/// is given and agrees with the poses: the two are weighted by the scatter
+/// of their own residuals, and a turn constraint whose rate ratio is not
+/// near 1 (other units, the other sense), or whose own map differs from the
+/// poses' by more than their uncertainties allow, is left out.
+pub fn fit_with_turns(mags: &[Vector3<f64>], accs: &[Vector3<f64>], turns: Option<&TurnTerm>, cfg: &AlignmentConfig) -> Option<AlignmentFit> {
     // (gravity, field) as unit vectors.
     let pairs: Vec<(Vector3<f64>, Vector3<f64>)> = crate::diagnose::unit_pairs(mags, accs).into_iter().map(|(m, a)| (a, m)).collect();
     let n = pairs.len();
     if n < cfg.min_poses.max(5) {
-        return None;
+        return turns.and_then(|t| turns_only(t, &pairs, cfg));
     }
     let sse_of = |a: &Matrix3<f64>, c: f64| pairs.iter().map(|(u, v)| (u.dot(&(a * v)) - c).powi(2)).sum::<f64>();
     // Rank the 24 proper starts by their residual with the best constant
@@ -173,11 +274,115 @@ pub fn fit(mags: &[Vector3<f64>], accs: &[Vector3<f64>], cfg: &AlignmentConfig) 
     let dof = (n - 4).max(1) as f64;
     let s2 = (sse / dof).max((cfg.residual_floor_rad * sin).powi(2));
     let cov = jtj.try_inverse().map(|inv| inv * s2);
-    let uncertainty_deg = match cov {
-        Some(p) if p[(0, 0)] + p[(1, 1)] + p[(2, 2)] >= 0.0 => (p[(0, 0)] + p[(1, 1)] + p[(2, 2)]).sqrt().to_degrees().min(180.0),
-        _ => 180.0,
+    let poses_only = AlignmentFit {
+        matrix: a,
+        cos_angle: c,
+        residual_rad: (sse / dof).sqrt() / sin,
+        uncertainty_deg: rms_angle_deg(cov.map(|p| p.fixed_view::<3, 3>(0, 0).into_owned())),
+        poses: n,
+        gyro_windows: 0,
+        gyro_rate_ratio: turns.and_then(|t| t.rate_ratio(&a)),
     };
-    Some(AlignmentFit { matrix: a, cos_angle: c, residual_rad: (sse / dof).sqrt() / sin, uncertainty_deg, poses: n })
+    let Some(t) = turns else { return Some(poses_only) };
+    // A gyroscope in other units or of the other sense fits with its own
+    // ratio; the constraint with ratio 1 would then pull the map astray.
+    let ratio_ok = poses_only.gyro_rate_ratio.is_some_and(|s| (s - 1.0).abs() <= cfg.max_rate_ratio_error);
+    let Some((a_turns, cov_turns)) = t.alone(&a, cfg.iterations).filter(|_| ratio_ok) else { return Some(poses_only) };
+    // The turns alone and the poses alone must agree within their errors
+    // (3σ of the difference, with a floor for the gyroscope's own scale
+    // errors): if not, one of them is not what it claims, and the poses,
+    // the model the rotations rest on, are kept.
+    let u_raw = rms_angle_deg(Some(cov_turns));
+    let u_turns = u_raw.max(cfg.turn_floor_deg);
+    let apart = rotation_angle_deg(&(a_turns * a.transpose()));
+    if apart > 3.0 * (poses_only.uncertainty_deg.powi(2) + u_turns.powi(2)).sqrt() {
+        return Some(poses_only);
+    }
+    // Both together, each weighted by its residual's scatter (the turns'
+    // inflated so that alone they are no surer than the floor).
+    let sg2 = (t.cost(&a_turns, 1.0) / t.dof()).max(1e-300) * (u_turns / u_raw.max(1e-12)).powi(2);
+    let mut a = a;
+    let mut c = c;
+    let mut h = Matrix4::zeros();
+    for _ in 0..cfg.iterations {
+        let mut jtj = Matrix4::zeros();
+        let mut jtr = Vector4::zeros();
+        for (u, v) in &pairs {
+            let w = a * v;
+            let g = w.cross(u);
+            let row = Vector4::new(g.x, g.y, g.z, -1.0);
+            jtj += row * row.transpose() / s2;
+            jtr += row * (u.dot(&w) - c) / s2;
+        }
+        let (gjj, gjr) = t.normal(&a);
+        let mut top = jtj.fixed_view_mut::<3, 3>(0, 0);
+        top += gjj / sg2;
+        let mut top = jtr.fixed_rows_mut::<3>(0);
+        top += gjr / sg2;
+        h = jtj;
+        let Some(step) = jtj.try_inverse().map(|inv| -(inv * jtr)) else { return Some(poses_only) };
+        if !step.iter().all(|x| x.is_finite()) {
+            return Some(poses_only);
+        }
+        let d = Vector3::new(step[0], step[1], step[2]);
+        a = Rotation3::new(d).matrix() * a;
+        c += step[3];
+        if d.norm() < 1e-10 {
+            break;
+        }
+    }
+    let a = match crate::solve::polar::polar(&a) {
+        Ok(p) if p.proper => p.rotation,
+        _ => a,
+    };
+    let sse = sse_of(&a, c);
+    Some(AlignmentFit {
+        matrix: a,
+        cos_angle: c,
+        residual_rad: (sse / dof).sqrt() / sin,
+        uncertainty_deg: rms_angle_deg(h.try_inverse().map(|p| p.fixed_view::<3, 3>(0, 0).into_owned())),
+        poses: n,
+        gyro_windows: t.windows,
+        gyro_rate_ratio: t.rate_ratio(&a),
+    })
+}
+
+/// With too few poses for the dip, the turns alone: the best of the 24
+/// proper signed permutations by the cost at rate ratio 1, refined. The dip's
+/// cosine comes from the poses there are (0 without any: no vote on the
+/// field's sign). `None` when the rate ratio is not near 1 at the result.
+fn turns_only(t: &TurnTerm, pairs: &[(Vector3<f64>, Vector3<f64>)], cfg: &AlignmentConfig) -> Option<AlignmentFit> {
+    let start = signed_permutations().iter().take(24).min_by(|x, y| t.cost(x, 1.0).total_cmp(&t.cost(y, 1.0)))?;
+    let (a, cov) = t.alone(start, cfg.iterations)?;
+    let a = match crate::solve::polar::polar(&a) {
+        Ok(p) if p.proper => p.rotation,
+        _ => a,
+    };
+    let ratio = t.rate_ratio(&a)?;
+    if (ratio - 1.0).abs() > cfg.max_rate_ratio_error {
+        return None;
+    }
+    let n = pairs.len();
+    let cos_angle = if n == 0 { 0.0 } else { pairs.iter().map(|(u, v)| u.dot(&(a * v))).sum::<f64>() / n as f64 };
+    let residual = if n < 2 { 0.0 } else { pairs.iter().map(|(u, v)| (u.dot(&(a * v)) - cos_angle).powi(2)).sum::<f64>() / (n - 1) as f64 };
+    let sin = (1.0 - cos_angle * cos_angle).max(1e-6).sqrt();
+    Some(AlignmentFit {
+        matrix: a,
+        cos_angle,
+        residual_rad: residual.sqrt() / sin,
+        uncertainty_deg: rms_angle_deg(Some(cov)).max(cfg.turn_floor_deg),
+        poses: n,
+        gyro_windows: t.windows,
+        gyro_rate_ratio: Some(ratio),
+    })
+}
+
+/// RMS angle of a turn with covariance `p` (radians²), degrees; 180 when unknown.
+fn rms_angle_deg(p: Option<Matrix3<f64>>) -> f64 {
+    match p {
+        Some(p) if p.trace() >= 0.0 && p.trace().is_finite() => p.trace().sqrt().to_degrees().min(180.0),
+        _ => 180.0,
+    }
 }
 
 /// The map in words: which magnetometer axis is which accelerometer axis.
@@ -234,7 +439,8 @@ pub(crate) fn estimate_all(inp: &Inputs, health: &SensorHealth, intr: &mut Intri
                 accs.push(af.apply(&v3(a)));
             }
         }
-        if let Some(f) = fit(&mags, &accs, &cfg.alignment) {
+        let turns = inp.mag_turn.get(s).and_then(|t| TurnTerm::new(t, &mf.m, &mf.fit.offset, cfg.alignment.min_turn_windows));
+        if let Some(f) = fit_with_turns(&mags, &accs, turns.as_ref(), &cfg.alignment) {
             fits.push((s, f));
         }
     }
@@ -242,7 +448,7 @@ pub(crate) fn estimate_all(inp: &Inputs, health: &SensorHealth, intr: &mut Intri
     // sign decides (the reference's on a tie); a sensor against it has the
     // improper map.
     let pos = fits.iter().filter(|(_, f)| f.cos_angle > 0.0).count();
-    let neg = fits.len() - pos;
+    let neg = fits.iter().filter(|(_, f)| f.cos_angle < 0.0).count();
     let reference_sign = fits.first().map(|(_, f)| f.cos_angle.signum()).unwrap_or(1.0);
     let sign = if pos > neg {
         1.0
@@ -252,7 +458,7 @@ pub(crate) fn estimate_all(inp: &Inputs, health: &SensorHealth, intr: &mut Intri
         reference_sign
     };
     for (_, f) in fits.iter_mut() {
-        if f.cos_angle.signum() != sign {
+        if f.cos_angle != 0.0 && f.cos_angle.signum() != sign {
             f.matrix = -f.matrix;
             f.cos_angle = -f.cos_angle;
         }
@@ -283,9 +489,13 @@ pub(crate) fn estimate_all(inp: &Inputs, health: &SensorHealth, intr: &mut Intri
                 applied,
                 residual_deg: f.residual_rad.to_degrees(),
                 poses: f.poses,
+                gyro_windows: f.gyro_windows,
+                gyro_rate_ratio: f.gyro_rate_ratio,
             });
         }
     }
+
+    gyro_units(&fits, warnings);
 
     // One warning for a convention every aligned sensor shares.
     let shared = conventions.len() > 1 && conventions.len() == fits.len() && conventions.iter().all(|c| c.1 == conventions[0].1);
@@ -305,6 +515,49 @@ pub(crate) fn estimate_all(inp: &Inputs, health: &SensorHealth, intr: &mut Intri
                 describe(&p)
             ),
         ));
+    }
+}
+
+/// Gyroscope scales firmware sends instead of deg/s, as deg/s per unit
+/// received: rad/s, and the raw counts of the InvenSense parts at each
+/// full-scale range (MPU-6050/MPU-9250 datasheets: 131, 65.5, 32.8 and
+/// 16.4 LSB per °/s at ±250, ±500, ±1000, ±2000 °/s).
+const GYRO_UNITS: [(&str, f64); 5] = [
+    ("rad/s", 57.295_779_513_082_32),
+    ("raw counts at ±250 °/s (131 per °/s)", 1.0 / 131.0),
+    ("raw counts at ±500 °/s (65.5 per °/s)", 1.0 / 65.5),
+    ("raw counts at ±1000 °/s (32.8 per °/s)", 1.0 / 32.8),
+    ("raw counts at ±2000 °/s (16.4 per °/s)", 1.0 / 16.4),
+];
+
+/// `units_suspect` for gyroscopes whose rates are not the rates at which
+/// the field turned in them: the turn constraint's ratio within 10 % of a
+/// unit firmware is known to send, on at least half the sensors that have
+/// a ratio (one firmware sends every sensor's rates; a field disturbed at
+/// one sensor moves its ratio to no unit in particular).
+fn gyro_units(fits: &[(usize, AlignmentFit)], warnings: &mut Vec<Warning>) {
+    let ratios: Vec<(usize, f64)> = fits.iter().filter_map(|(s, f)| Some((*s, f.gyro_rate_ratio?))).collect();
+    for (name, per_dps) in GYRO_UNITS {
+        let hits: Vec<(usize, f64)> = ratios.iter().copied().filter(|(_, r)| *r > 0.0 && (r / per_dps).ln().abs() < 1.1f64.ln()).collect();
+        if hits.is_empty() || 2 * hits.len() < ratios.len() {
+            continue;
+        }
+        let sensors: Vec<usize> = hits.iter().map(|h| h.0).collect();
+        let all = hits.len() == ratios.len() && ratios.len() > 1;
+        let who = if all { "every sensor's gyroscope".to_string() } else { format!("the gyroscope of sensor {}", fmt_list(&sensors)) };
+        let mean = hits.iter().map(|h| h.1.ln()).sum::<f64>() / hits.len() as f64;
+        let factor = (-mean).exp();
+        let mut w = warn(
+            WarningCode::UnitsSuspect,
+            (!all).then_some(sensors[0]),
+            Some(Quantity::Gyroscope),
+            format!(
+                "The rates of {who} are {factor:.4} times the rate at which the field turned in them, not deg/s: the firmware probably sends {name} (a factor of {:.4}). The rotations do not depend on the gyroscope's scale; the magnetometer's alignment is made from the poses alone. Convert the rates to deg/s for rates in deg/s.",
+                1.0 / per_dps
+            ),
+        );
+        w.factor = Some(1.0 / per_dps);
+        warnings.push(w);
     }
 }
 
@@ -375,6 +628,140 @@ mod tests {
         assert!(d.contains("are the accelerometer's y, x, −z"), "{d}");
         let nearly = mpu9250() * axis_angle(&Vector3::x(), 0.03);
         assert_eq!(nearly_perm(&nearly), mpu9250());
+    }
+
+    /// A sensor turning for `seconds` at 100 Hz about a slowly wandering
+    /// axis at about 60 °/s, its magnetometer with the map `a`
+    /// (`x_acc = a x_mag`), soft iron `w` and offset `o`: the turn sums, with
+    /// the gyroscope's numbers multiplied by `rate_scale`.
+    fn turning(a: &Matrix3<f64>, w: &Matrix3<f64>, o: &Vector3<f64>, seconds: f64, noise: f64, rate_scale: f64) -> crate::motion::TurnSums {
+        let b_world = Vector3::new(1.5, 20.0, -44.5);
+        let mut att = Matrix3::identity(); // body to world
+        let mut sums = crate::motion::TurnSums::default();
+        let mut x = 99u64;
+        let mut rnd = || {
+            x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let dt = 0.01;
+        let w_inv = w.try_inverse().expect("invertible");
+        let steps = (seconds / dt) as usize;
+        for i in 0..steps {
+            let t = i as f64 * dt;
+            let axis = Vector3::new((0.3 * t).sin(), (0.21 * t).cos(), 0.5 + 0.4 * (0.13 * t).sin()).normalize();
+            let omega = axis * 60f64.to_radians();
+            let field_body = att.transpose() * b_world;
+            let m_cal = a.transpose() * field_body;
+            let raw = w_inv * m_cal + o + Vector3::new(rnd(), rnd(), rnd()) * noise;
+            let rate = omega.map(f64::to_degrees) * rate_scale;
+            sums.add(t * 1000.0, &[raw.x, raw.y, raw.z], &[rate.x, rate.y, rate.z], None, 15.0);
+            att *= *Rotation3::new(omega * dt).matrix();
+        }
+        sums
+    }
+
+    #[test]
+    fn the_turns_find_the_map_the_poses_cannot() {
+        let cfg = AlignmentConfig::default();
+        let w = Matrix3::new(1.05, 0.02, 0.0, 0.02, 0.97, 0.01, 0.0, 0.01, 1.01);
+        let o = Vector3::new(12.0, -30.0, 5.0);
+        let truth = mpu9250() * axis_angle(&Vector3::new(0.3, -0.8, 0.5).normalize(), 1.8f64.to_radians());
+        let sums = turning(&truth, &w, &o, 30.0, 0.3, 1.0);
+        assert!(sums.n > 100, "{} windows", sums.n);
+        let t = TurnTerm::new(&sums, &w, &o, cfg.min_turn_windows).expect("turn term");
+        // At the true map the constraint holds with rate ratio 1; a turn of
+        // a degree away costs more.
+        let ratio = t.rate_ratio(&truth).expect("ratio");
+        assert!((ratio - 1.0).abs() < 0.01, "ratio {ratio}");
+        let off = axis_angle(&Vector3::x(), 1f64.to_radians()) * truth;
+        assert!(t.cost(&off, 1.0) > t.cost(&truth, 1.0));
+        // Three poses are too few for the dip; the turns alone find the
+        // MPU-9250's convention and the small turn on top of it.
+        let (m, acc) = poses(3, &truth, 0.02, 3);
+        assert!(fit(&m, &acc, &cfg).is_none());
+        let f = fit_with_turns(&m, &acc, Some(&t), &cfg).expect("fit from the turns");
+        assert_eq!(nearest_permutation(&f.matrix), mpu9250());
+        let err = rotation_angle_deg(&(f.matrix * truth.transpose()));
+        assert!(err < 0.3, "error {err}°");
+        assert!(f.uncertainty_deg >= cfg.turn_floor_deg && err < 3.0 * f.uncertainty_deg, "{err}° against {}°", f.uncertainty_deg);
+        assert_eq!(f.gyro_windows, sums.n);
+    }
+
+    #[test]
+    fn a_gyroscope_in_other_units_is_left_out() {
+        let cfg = AlignmentConfig::default();
+        let w = Matrix3::identity();
+        let o = Vector3::new(3.0, 4.0, -2.0);
+        let truth = axis_angle(&Vector3::new(0.6, 0.0, 0.8), 2f64.to_radians());
+        // Raw counts sent where deg/s belong (16.4 LSB per deg/s at ±2000 °/s):
+        // the rates are 16.4 times too large.
+        let sums = turning(&truth, &w, &o, 30.0, 0.3, 16.4);
+        let t = TurnTerm::new(&sums, &w, &o, 1).expect("turn term");
+        let ratio = t.rate_ratio(&truth).expect("ratio");
+        assert!((ratio * 16.4 - 1.0).abs() < 0.02, "ratio {ratio}");
+        let (m, acc) = poses(3, &truth, 0.02, 3);
+        assert!(fit_with_turns(&m, &acc, Some(&t), &cfg).is_none(), "no fit from a gyroscope in the wrong units");
+        // With poses enough, the poses alone decide and the ratio is reported.
+        let (m, acc) = poses(14, &truth, 0.02, 4);
+        let f = fit_with_turns(&m, &acc, Some(&t), &cfg).expect("fit");
+        assert_eq!(f.gyro_windows, 0);
+        assert!(f.gyro_rate_ratio.is_some_and(|r| r < 0.1));
+        assert_eq!(f.matrix, fit(&m, &acc, &cfg).expect("poses alone").matrix);
+    }
+
+    #[test]
+    fn turns_and_poses_together_beat_the_poses_alone() {
+        let cfg = AlignmentConfig::default();
+        let w = Matrix3::new(0.98, 0.01, 0.0, 0.01, 1.03, 0.0, 0.0, 0.0, 1.0);
+        let o = Vector3::new(-8.0, 2.0, 15.0);
+        let truth = axis_angle(&Vector3::new(-0.2, 0.9, 0.4).normalize(), 1.5f64.to_radians());
+        let sums = turning(&truth, &w, &o, 60.0, 0.3, 1.0);
+        let t = TurnTerm::new(&sums, &w, &o, cfg.min_turn_windows).expect("turn term");
+        let (mut sq_alone, mut sq_both) = (0.0, 0.0);
+        for seed in 0..12 {
+            let (m, acc) = poses(6, &truth, 0.3, 100 + seed);
+            let alone = fit(&m, &acc, &cfg).expect("poses alone");
+            let both = fit_with_turns(&m, &acc, Some(&t), &cfg).expect("both");
+            sq_alone += rotation_angle_deg(&(alone.matrix * truth.transpose())).powi(2);
+            sq_both += rotation_angle_deg(&(both.matrix * truth.transpose())).powi(2);
+            assert!(both.uncertainty_deg <= alone.uncertainty_deg + 1e-12);
+        }
+        assert!(sq_both < 0.7 * sq_alone, "RMS {:.3}° with the turns, {:.3}° without", (sq_both / 12.0).sqrt(), (sq_alone / 12.0).sqrt());
+    }
+
+    #[test]
+    fn gyroscope_units_are_named_only_when_the_sensors_agree_on_one() {
+        let fit_with = |ratio: f64| AlignmentFit {
+            matrix: Matrix3::identity(),
+            cos_angle: -0.8,
+            residual_rad: 0.0,
+            uncertainty_deg: 0.1,
+            poses: 14,
+            gyro_windows: 0,
+            gyro_rate_ratio: Some(ratio),
+        };
+        let mut w = Vec::new();
+        // A field disturbed at one sensor: its ratio is no unit; the rest are 1.
+        let fits: Vec<(usize, AlignmentFit)> = (0..6).map(|s| (s, fit_with(if s == 5 { 0.43 } else { 1.0 + 0.01 * s as f64 }))).collect();
+        gyro_units(&fits, &mut w);
+        assert!(w.is_empty(), "{w:?}");
+        // One sensor near 1/16.4 by chance is not the firmware's unit.
+        let fits: Vec<(usize, AlignmentFit)> = (0..6).map(|s| (s, fit_with(if s == 2 { 0.06 } else { 1.0 }))).collect();
+        gyro_units(&fits, &mut w);
+        assert!(w.is_empty(), "{w:?}");
+        // Every sensor in raw counts at ±2000 °/s: one warning for the rod.
+        let fits: Vec<(usize, AlignmentFit)> = (0..6).map(|s| (s, fit_with(1.0 / 16.4 * (1.0 + 0.01 * s as f64)))).collect();
+        gyro_units(&fits, &mut w);
+        assert_eq!(w.len(), 1, "{w:?}");
+        assert_eq!(w[0].code, WarningCode::UnitsSuspect);
+        assert_eq!(w[0].sensor, None);
+        assert!(w[0].message.contains("16.4 per °/s"), "{}", w[0].message);
+        assert_eq!(w[0].factor, Some(16.4));
+        // One IMU in rad/s.
+        let mut w = Vec::new();
+        gyro_units(&[(0, fit_with(57.0))], &mut w);
+        assert_eq!(w.len(), 1);
+        assert!(w[0].message.contains("rad/s"), "{}", w[0].message);
     }
 
     fn nearly_perm(a: &Matrix3<f64>) -> Matrix3<f64> {

@@ -186,6 +186,20 @@ pub struct AlignmentConfig {
     pub residual_floor_rad: f64,
     /// Gauss–Newton iterations from each starting permutation.
     pub iterations: usize,
+    /// Fewest windows of the gyroscope's turn constraint that take part
+    /// (each 200 ms of turning faster than the motion rate threshold).
+    pub min_turn_windows: u64,
+    /// The turn constraint takes part only while the gyroscope's rate over
+    /// the field's is within this of 1 (a gyroscope in rad/s read as deg/s
+    /// is off by a factor of 57).
+    pub max_rate_ratio_error: f64,
+    /// Smallest uncertainty credited to the turns alone, degrees: the
+    /// gyroscope's scale errors, which rodcal does not calibrate, bound what
+    /// many windows can average away. In the simulator, per-axis scale
+    /// errors of up to 1 % leave 0.17° RMS in the turns-alone map on
+    /// noise-free data; MEMS datasheets allow ±3 % (MPU-9250: sensitivity
+    /// scale factor tolerance ±3 %), hence 0.5°.
+    pub turn_floor_deg: f64,
 }
 
 impl Default for AlignmentConfig {
@@ -196,6 +210,9 @@ impl Default for AlignmentConfig {
             convention_within_deg: 5.0,
             residual_floor_rad: 1e-4,
             iterations: 12,
+            min_turn_windows: 20,
+            max_rate_ratio_error: 0.1,
+            turn_floor_deg: 0.5,
         }
     }
 }

@@ -81,6 +81,15 @@ pub(crate) struct Intrinsics {
 }
 
 impl Intrinsics {
+    /// Variance of the alignment put on sensor `s`'s field vectors, rad²
+    /// (its RMS angle error squared; 0 when none was applied).
+    pub fn applied_alignment_variance(&self, s: usize) -> f64 {
+        match (self.align.get(s), self.align_fit.get(s).and_then(|f| f.as_ref())) {
+            (Some(a), Some(f)) if *a == f.matrix => f.uncertainty_deg.to_radians().powi(2),
+            _ => 0.0,
+        }
+    }
+
     /// A raw magnetometer vector of sensor `s`, calibrated and in its
     /// accelerometer's frame.
     pub fn mag_in_acc_frame(&self, s: usize, raw: &Vector3<f64>) -> Option<Vector3<f64>> {

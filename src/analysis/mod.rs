@@ -69,6 +69,9 @@ pub struct Inputs<'a> {
     /// Voxel-thinned still accelerometer samples per sensor.
     pub acc_thin: &'a [Thinned],
     pub gyro: &'a GyroPairs,
+    /// Per sensor: the gyroscope's constraint on the magnetometer's axes
+    /// (may be empty: then only the poses align them).
+    pub mag_turn: &'a [crate::motion::TurnSums],
     /// Separate stretches of turning that fed `gyro` (its independent pieces).
     pub gyro_segments: u64,
     /// Per sensor: magnetometer, accelerometer, gyroscope health.

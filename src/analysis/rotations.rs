@@ -210,7 +210,21 @@ pub(crate) fn solve_all(
         };
         if let Some((r, kk, how)) = &mag_prep {
             let dirs = if *how == "calibrated" { r } else { &mr };
-            qrots.extend(vector_rotation(Quantity::Magnetometer, r, kk, dirs, how, mag_floor));
+            let mut qr = vector_rotation(Quantity::Magnetometer, r, kk, dirs, how, mag_floor);
+            // An applied alignment's own error turns every field vector of
+            // its sensor alike: it does not average out over the poses, so
+            // it is added to the rotation's covariance, not to the noise.
+            let align_var = intr.applied_alignment_variance(reference) + intr.applied_alignment_variance(k);
+            if let Some(q) = qr.as_mut().filter(|_| *how == "calibrated" && align_var > 0.0) {
+                if let Some(cov) = q.info.try_inverse() {
+                    let widened = cov + Matrix3::identity() * (align_var / 3.0);
+                    if let Some(info) = widened.try_inverse() {
+                        q.sums = q.sums.scaled(cov.trace() / widened.trace());
+                        q.info = info;
+                    }
+                }
+            }
+            qrots.extend(qr);
         }
         // Gravity is the same in every pose: what the calibrated |g| still
         // varies by is the accelerometer model's own error (a sphere of a

@@ -112,6 +112,13 @@ impl Engine {
             if let Some(a) = &s.acc {
                 self.health[k][1].add(a);
             }
+            if let (Some(m), Some(g)) = (&s.mag, &s.gyro) {
+                // The latest still reading of this gyroscope is its bias.
+                let bias = self.poses.last().and_then(|p| p.sensor(k)).and_then(|sp| sp.gyro);
+                if let Some(t) = self.mag_turn.get_mut(k) {
+                    t.add(s.t_ms, m, g, bias.as_ref(), self.cfg.motion.min_rate_dps);
+                }
+            }
             if let Some(g) = &s.gyro {
                 self.health[k][2].add(g);
                 turning |= (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt() >= self.cfg.motion.min_rate_dps;

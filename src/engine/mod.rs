@@ -21,7 +21,7 @@ use crate::analysis::{self, Inputs, MagFit, MIN_MOTION_POINTS};
 use crate::analysis::SolveConfig;
 use crate::diagnose::{Health, Status};
 use crate::error::{Error, ErrorKind, Result};
-use crate::motion::{GyroPairs, MotionConfig, Thinned};
+use crate::motion::{GyroPairs, MotionConfig, Thinned, TurnSums};
 use crate::pose::{Cycle, CycleBuilder, Pose, PoseConfig, PoseDetector, PoseSource, SensorPose};
 use crate::protocol::{Format, ParseStats, Parser, ParserConfig, PoseRow, Record, Sample};
 use crate::report::{InputSummary, Report};
@@ -120,6 +120,8 @@ pub struct Engine {
     mag_thin: Vec<Thinned>,
     acc_thin: Vec<Thinned>,
     gyro: GyroPairs,
+    /// Per sensor: the gyroscope's constraint on the magnetometer's axes.
+    mag_turn: Vec<TurnSums>,
     gyro_segments: u64,
     gyro_turning: bool,
     health: Vec<[Health; 3]>,
@@ -186,6 +188,7 @@ impl Engine {
             mag_thin: (0..MAX_SENSORS).map(|_| Thinned::new(cfg.motion.mag_voxel_ut, cfg.motion.max_voxels)).collect(),
             acc_thin: (0..MAX_SENSORS).map(|_| Thinned::new(cfg.motion.acc_voxel, cfg.motion.max_acc_voxels)).collect(),
             gyro: GyroPairs::new(),
+            mag_turn: vec![TurnSums::default(); MAX_SENSORS],
             gyro_segments: 0,
             gyro_turning: false,
             health: vec![[Health::default(); 3]; MAX_SENSORS],

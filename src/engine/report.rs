@@ -50,6 +50,7 @@ impl Engine {
             mag_thin: &self.mag_thin,
             acc_thin: &self.acc_thin,
             gyro: &self.gyro,
+            mag_turn: &self.mag_turn,
             gyro_segments: self.gyro_segments,
             health: &self.health,
             input,

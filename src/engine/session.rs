@@ -15,6 +15,9 @@ pub struct Session {
     mag_thin: Vec<Thinned>,
     acc_thin: Vec<Thinned>,
     gyro: GyroPairs,
+    /// Absent in sessions saved before it existed.
+    #[serde(default)]
+    mag_turn: Vec<TurnSums>,
     gyro_segments: u64,
     health: Vec<[Health; 3]>,
     stats: ParseStats,
@@ -48,6 +51,7 @@ impl Engine {
             mag_thin: self.mag_thin.clone(),
             acc_thin: self.acc_thin.clone(),
             gyro: self.gyro.clone(),
+            mag_turn: self.mag_turn.clone(),
             gyro_segments: self.gyro_segments,
             health: self.health.clone(),
             stats: self.parse_stats(),
@@ -76,6 +80,9 @@ impl Engine {
         e.mag_thin = s.mag_thin;
         e.acc_thin = s.acc_thin;
         e.gyro = s.gyro;
+        if s.mag_turn.len() == MAX_SENSORS && s.mag_turn.iter().all(|t| t.s.len() == crate::motion::TURN_PACKED) {
+            e.mag_turn = s.mag_turn;
+        }
         e.gyro_segments = s.gyro_segments;
         e.health = s.health;
         e.base_stats = s.stats;

@@ -275,6 +275,9 @@ pub struct SimConfig {
     pub mag_units: MagUnits,
     /// The unit the long and wide formats write the accelerometer in.
     pub acc_units: AccUnits,
+    /// Gyroscope units per deg/s in the long and wide formats: 1 for deg/s,
+    /// 16.4 for an InvenSense part's raw counts at ±2000 °/s.
+    pub gyro_units_per_dps: f64,
     /// A sensor whose mount turns during the session.
     pub slip: Option<SlipConfig>,
     /// A quantity of a sensor that sends only zeros.
@@ -320,6 +323,7 @@ impl Default for SimConfig {
             mag_axes: MagAxes::Same,
             mag_units: MagUnits::MicroTesla,
             acc_units: AccUnits::MetresPerSecond2,
+            gyro_units_per_dps: 1.0,
             slip: None,
             dead: None,
             saturated: None,
@@ -463,10 +467,11 @@ impl SimConfig {
             )));
         }
         check_range("mag_alignment_deg", self.mag_alignment_deg, 0.0, 180.0, "deg")?;
+        check_range("gyro_units_per_dps", self.gyro_units_per_dps, 1e-3, 1e3, "units per deg/s")?;
         if self.format == SimFormat::MotioncalRaw
-            && (self.mag_units != MagUnits::default() || self.acc_units != AccUnits::default())
+            && (self.mag_units != MagUnits::default() || self.acc_units != AccUnits::default() || self.gyro_units_per_dps != 1.0)
         {
-            return Err(bad("mag_units and acc_units apply to the long and wide formats; MotionCal Raw: lines have fixed scales".into()));
+            return Err(bad("mag_units, acc_units and gyro_units_per_dps apply to the long and wide formats; MotionCal Raw: lines have fixed scales".into()));
         }
         if let Some(sl) = &self.slip {
             if sl.sensor >= self.sensors {

@@ -190,6 +190,9 @@ impl Simulator {
         if c.acc_units != AccUnits::MetresPerSecond2 {
             out.acc = scale(out.acc, c.acc_units.per_ms2());
         }
+        if c.gyro_units_per_dps != 1.0 {
+            out.gyro = scale(out.gyro, c.gyro_units_per_dps);
+        }
         out
     }
 
