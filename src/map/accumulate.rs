@@ -26,14 +26,12 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use super::basis::Basis;
+use super::basis::{harmonics, Basis};
 use super::{MapKind, Sample};
 use crate::error::{Error, ErrorKind, Result};
 
-/// Samples per block of the table's matrix product.
+/// Columns (vertical lines of samples) per block of the tables' matrix products.
 const BLOCK: usize = 128;
-
-
 
 /// The normal equations of one model: `Φ'Φ θ = Φ'y` before the prior.
 #[derive(Debug, Clone)]
@@ -48,6 +46,24 @@ pub struct NormalEquations {
     pub n_obs: usize,
 }
 
+/// The samples of one vertical line (one rod position: the same `x, y`,
+/// one sample per sensor height) summed along `z` before they enter the
+/// tables: the `x` and `y` factors are shared, so the line adds one column
+/// to each product instead of one per sample.
+#[derive(Debug, Clone, Default)]
+struct Line {
+    /// Its floor position, m (bit-equal for every sample of the line).
+    xy: [f64; 2],
+    /// Samples in it.
+    n: usize,
+    /// `Σ_i cos(r θ3_i)`, `r = 0..=2 J3`: the table's `z` factor.
+    cz: Vec<f64>,
+    /// For each pattern and each of its `K` values `y_k` (or 1), the sum
+    /// over the line of `y_k · w(j3 θ3_i)`, `j3 = 0..=J3` (`w` the pattern's
+    /// `z` factor): `K` blocks of `J3 + 1`.
+    wz: Vec<Vec<f64>>,
+}
+
 /// Running sums over the samples of a map.
 #[derive(Debug, Clone)]
 pub struct Accumulator {
@@ -58,19 +74,24 @@ pub struct Accumulator {
     /// `(p Q + q) R + r`).
     table: DMatrix<f64>,
     /// The right-hand sides by the same product structure: for each factor
-    /// pattern `t`, `gt[t] = Σ_i R_t,i L_t,i'`, a `(J2' J3') × (K J1')` matrix
-    /// (`J' = J + 1`) of sums of `u(j1) v(j2) w(j3)` times a value or 1
-    /// (see [`Accumulator::g`]).
+    /// pattern `t`, `gt[t] = Σ_lines R_t L_t'`, a `(K J2' J3') × J1'` matrix
+    /// (`J' = J + 1`; row `(k J2' + j2) J3' + j3`, column `j1`) of sums of
+    /// `y_k u(j1) v(j2) w(j3)` (`y_k` a value or 1; see [`Accumulator::g`]).
     gt: Vec<DMatrix<f64>>,
     ysum: [f64; 3],
     yy: [f64; 3],
     n: usize,
-    // Block buffers.
+    /// Lines that went into the tables.
+    lines: usize,
+    // Block buffers: one column (or row) per line.
     c1: DMatrix<f64>,
     c23t: DMatrix<f64>,
     lf: Vec<DMatrix<f64>>,
     rf: Vec<DMatrix<f64>>,
     filled: usize,
+    /// The line being summed (`n == 0`: none), with the `x`, `y` factors of
+    /// its position.
+    line: Line,
     s: [Vec<f64>; 3],
     c: [Vec<f64>; 3],
 }
@@ -79,25 +100,36 @@ impl Accumulator {
     pub fn new(basis: Basis, kind: MapKind) -> Accumulator {
         let dims = basis.max_index.map(|j| 2 * j + 1);
         let jp = basis.max_index.map(|j| j + 1);
-        // Vector: three patterns (one a component), each [y_c·u, u] (K = 2);
-        // heading-free: one, [y0·s0, y1·s0, y2·s0, s0] (K = 4).
-        let (patterns, k) = if kind == MapKind::Vector { (3, 2) } else { (1, 4) };
+        let (patterns, k) = Self::patterns(kind);
         Accumulator {
             table: DMatrix::zeros(dims[1] * dims[2], dims[0]),
-            gt: (0..patterns).map(|_| DMatrix::zeros(jp[1] * jp[2], k * jp[0])).collect(),
+            gt: (0..patterns).map(|_| DMatrix::zeros(k * jp[1] * jp[2], jp[0])).collect(),
             ysum: [0.0; 3],
             yy: [0.0; 3],
             n: 0,
+            lines: 0,
             c1: DMatrix::zeros(BLOCK, dims[0]),
             c23t: DMatrix::zeros(dims[1] * dims[2], BLOCK),
-            lf: (0..patterns).map(|_| DMatrix::zeros(BLOCK, k * jp[0])).collect(),
-            rf: (0..patterns).map(|_| DMatrix::zeros(jp[1] * jp[2], BLOCK)).collect(),
+            lf: (0..patterns).map(|_| DMatrix::zeros(BLOCK, jp[0])).collect(),
+            rf: (0..patterns).map(|_| DMatrix::zeros(k * jp[1] * jp[2], BLOCK)).collect(),
             filled: 0,
+            line: Line { xy: [0.0; 2], n: 0, cz: vec![0.0; dims[2]], wz: (0..patterns).map(|_| vec![0.0; k * jp[2]]).collect() },
             s: Default::default(),
             c: Default::default(),
             dims,
             basis,
             kind,
+        }
+    }
+
+    /// Factor patterns and values per pattern: vector: three patterns (one
+    /// a component), each `[y_c, 1]` (`K = 2`); heading-free: one,
+    /// `[y0, y1, y2, 1]` (`K = 4`).
+    fn patterns(kind: MapKind) -> (usize, usize) {
+        if kind == MapKind::Vector {
+            (3, 2)
+        } else {
+            (1, 4)
         }
     }
 
@@ -116,6 +148,8 @@ impl Accumulator {
 
     /// Adds one sample. A position outside the domain (where every
     /// eigenfunction vanishes) or a value that is not finite is refused.
+    /// Consecutive samples at the same `x, y` (a rod's sensors) share one
+    /// vertical line: the sums are the same, the work a sixth for a rod of six.
     pub fn add(&mut self, sample: &Sample) -> Result<()> {
         let x = sample.position_m;
         let y = sample.value_ut;
@@ -134,13 +168,62 @@ impl Accumulator {
                 ),
             ));
         }
+        let same = self.line.n > 0 && self.line.xy[0].to_bits() == x[0].to_bits() && self.line.xy[1].to_bits() == x[1].to_bits();
+        if !same {
+            self.close_line();
+            self.line.xy = [x[0], x[1]];
+        }
+        // cos(rθ3) for r = 0..=2 J3: the table's z factor; the same
+        // recurrence gives sin and cos up to J3 for the features. The x and
+        // y factors are the line's (when it is closed).
+        let t = self.basis.domain.phase(&x);
+        harmonics(t[2], self.dims[2] - 1, &mut self.s[2], &mut self.c[2]);
+        let (c, s) = (&self.c, &self.s);
+        let line = &mut self.line;
+        for (a, b) in line.cz.iter_mut().zip(&c[2]) {
+            *a += b;
+        }
+        let jz = self.basis.max_index[2] + 1;
+        let sum = |wz: &mut Vec<f64>, w: &[f64], ys: &[f64]| {
+            for (kk, yv) in ys.iter().enumerate() {
+                for (a, b) in wz[kk * jz..(kk + 1) * jz].iter_mut().zip(&w[..jz]) {
+                    *a += yv * b;
+                }
+            }
+        };
+        match self.kind {
+            MapKind::Vector => {
+                sum(&mut line.wz[0], &s[2], &[y[0], 1.0]);
+                sum(&mut line.wz[1], &s[2], &[y[1], 1.0]);
+                sum(&mut line.wz[2], &c[2], &[y[2], 1.0]);
+            }
+            MapKind::HeadingFree => sum(&mut line.wz[0], &s[2], &[y[0], y[1], y[2], 1.0]),
+        }
+        line.n += 1;
+        for q in 0..3 {
+            self.ysum[q] += y[q];
+            self.yy[q] += y[q] * y[q];
+        }
+        self.n += 1;
+        Ok(())
+    }
+
+    /// The line being summed into the block buffers (one column each), then
+    /// an empty line.
+    fn close_line(&mut self) {
+        if self.line.n == 0 {
+            return;
+        }
         let b = self.filled;
         let dims = self.dims;
-        // cos(pθ) for p = 0..=2J along each axis: the table's factors; the
-        // same recurrence gives sin and cos up to J for the features.
-        self.basis.trig_to(&x, &dims, &mut self.s, &mut self.c);
-        let c = &self.c;
-        let s = &self.s;
+        let jp = self.basis.max_index.map(|j| j + 1);
+        // The x and y factors of the line (its samples share them): cos(pθ)
+        // for p = 0..=2J, and sin, cos up to J.
+        let t = self.basis.domain.phase(&[self.line.xy[0], self.line.xy[1], self.basis.domain.center_m[2]]);
+        for d in 0..2 {
+            harmonics(t[d], dims[d] - 1, &mut self.s[d], &mut self.c[d]);
+        }
+        let (c, s) = (&self.c, &self.s);
         for p in 0..dims[0] {
             self.c1[(b, p)] = c[0][p];
         }
@@ -150,47 +233,43 @@ impl Accumulator {
             for q in 0..dims[1] {
                 let cq = c[1][q];
                 for k in 0..r {
-                    col[q * r + k] = cq * c[2][k];
+                    col[q * r + k] = cq * self.line.cz[k];
                 }
             }
         }
-        let jp = self.basis.max_index.map(|j| j + 1);
-        // (first-axis factor, second, third) of each pattern: cos for the
-        // differentiated axis, sin for the others.
-        let fill = |lf: &mut DMatrix<f64>, rf: &mut DMatrix<f64>, u: &[f64], v: &[f64], w: &[f64], ys: &[f64]| {
-            for (kk, yv) in ys.iter().enumerate() {
-                for a in 0..jp[0] {
-                    lf[(b, kk * jp[0] + a)] = yv * u[a];
-                }
+        let (_, kv) = Self::patterns(self.kind);
+        // (first-axis factor, second) of each pattern: cos for the
+        // differentiated axis, sin for the others; the third is in `wz`.
+        let fill = |lf: &mut DMatrix<f64>, rf: &mut DMatrix<f64>, u: &[f64], v: &[f64], wz: &[f64]| {
+            for a in 0..jp[0] {
+                lf[(b, a)] = u[a];
             }
             let mut col = rf.column_mut(b);
-            for q in 0..jp[1] {
-                for r in 0..jp[2] {
-                    col[q * jp[2] + r] = v[q] * w[r];
+            for kk in 0..kv {
+                for q in 0..jp[1] {
+                    for r in 0..jp[2] {
+                        col[(kk * jp[1] + q) * jp[2] + r] = v[q] * wz[kk * jp[2] + r];
+                    }
                 }
             }
         };
+        let (lf, rf, wz) = (&mut self.lf, &mut self.rf, &self.line.wz);
         match self.kind {
             MapKind::Vector => {
-                let (lf, rf) = (&mut self.lf, &mut self.rf);
-                fill(&mut lf[0], &mut rf[0], &c[0], &s[1], &s[2], &[y[0], 1.0]);
-                fill(&mut lf[1], &mut rf[1], &s[0], &c[1], &s[2], &[y[1], 1.0]);
-                fill(&mut lf[2], &mut rf[2], &s[0], &s[1], &c[2], &[y[2], 1.0]);
+                fill(&mut lf[0], &mut rf[0], &c[0], &s[1], &wz[0]);
+                fill(&mut lf[1], &mut rf[1], &s[0], &c[1], &wz[1]);
+                fill(&mut lf[2], &mut rf[2], &s[0], &s[1], &wz[2]);
             }
-            MapKind::HeadingFree => {
-                fill(&mut self.lf[0], &mut self.rf[0], &s[0], &s[1], &s[2], &[y[0], y[1], y[2], 1.0]);
-            }
+            MapKind::HeadingFree => fill(&mut lf[0], &mut rf[0], &s[0], &s[1], &wz[0]),
         }
-        for q in 0..3 {
-            self.ysum[q] += y[q];
-            self.yy[q] += y[q] * y[q];
-        }
+        self.line.n = 0;
+        self.line.cz.iter_mut().for_each(|v| *v = 0.0);
+        self.line.wz.iter_mut().for_each(|w| w.iter_mut().for_each(|v| *v = 0.0));
+        self.lines += 1;
         self.filled += 1;
-        self.n += 1;
         if self.filled == BLOCK {
             self.flush();
         }
-        Ok(())
     }
 
     /// Adds the block's products to the sums.
@@ -211,6 +290,12 @@ impl Accumulator {
         self.filled = 0;
     }
 
+    /// Everything summed so far into the tables.
+    fn settle(&mut self) {
+        self.close_line();
+        self.flush();
+    }
+
     /// Merges another accumulator of the same basis and kind into this one
     /// (sums of disjoint sample sets add).
     pub fn merge(&mut self, mut other: Accumulator) -> Result<()> {
@@ -220,8 +305,8 @@ impl Accumulator {
                 "accumulators of different bases cannot be merged",
             ));
         }
-        self.flush();
-        other.flush();
+        self.settle();
+        other.settle();
         self.table += &other.table;
         for (a, b) in self.gt.iter_mut().zip(&other.gt) {
             *a += b;
@@ -231,6 +316,7 @@ impl Accumulator {
             self.yy[q] += other.yy[q];
         }
         self.n += other.n;
+        self.lines += other.lines;
         Ok(())
     }
 
@@ -242,6 +328,8 @@ impl Accumulator {
         let jp = self.basis.max_index.map(|j| j + 1);
         let norm = self.basis.norm();
         let mut g = DMatrix::zeros(m, 4);
+        // Rows of one value's block of `gt`.
+        let kblock = jp[1] * jp[2];
         for (k, j) in self.basis.indices.iter().enumerate() {
             let (a, row) = (j[0] as usize, j[1] as usize * jp[2] + j[2] as usize);
             match self.kind {
@@ -249,12 +337,12 @@ impl Accumulator {
                     for c in 0..3 {
                         let f = -norm * self.basis.omega[k][c];
                         g[(k, 0)] += f * self.gt[c][(row, a)];
-                        g[(k, 1 + c)] = f * self.gt[c][(row, jp[0] + a)];
+                        g[(k, 1 + c)] = f * self.gt[c][(kblock + row, a)];
                     }
                 }
                 MapKind::HeadingFree => {
                     for q in 0..4 {
-                        g[(k, q)] = norm * self.gt[0][(row, q * jp[0] + a)];
+                        g[(k, q)] = norm * self.gt[0][(q * kblock + row, a)];
                     }
                 }
             }
@@ -314,7 +402,7 @@ impl Accumulator {
     /// The normal equations of each model: one for a vector map, three (for
     /// `b_total, b_vertical, b_horizontal`) for a heading-free one.
     pub fn normal_equations(&mut self) -> Vec<NormalEquations> {
-        self.flush();
+        self.settle();
         let m = self.basis.len();
         let n = self.n as f64;
         let g = self.g();
@@ -451,6 +539,49 @@ mod tests {
                 }
             })
             .collect()
+    }
+
+    /// Samples on vertical lines, as a rod gives them: `n` lines of six
+    /// heights, and some lines cut short or repeated at the same place after
+    /// another (a new line, not a continuation).
+    fn rod_samples(n: usize) -> Vec<Sample> {
+        let scattered = samples(n);
+        let mut out = Vec::new();
+        for (i, s) in scattered.iter().enumerate() {
+            let heights = if i % 7 == 3 { 2 } else { 6 };
+            for k in 0..heights {
+                let mut t = *s;
+                t.position_m[2] = 0.2 + 0.25 * k as f64;
+                t.value_ut[0] += 0.1 * k as f64;
+                t.value_ut[2] -= 0.3 * (k * i % 5) as f64;
+                out.push(t);
+            }
+            if i % 11 == 0 {
+                out.push(scattered[0]);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn vertical_lines_give_the_direct_sums() {
+        let data = rod_samples(60);
+        let dom = Domain::around(data.iter().map(|s| &s.position_m), &Default::default())
+            .expect("domain");
+        let basis = Basis::new(dom, 70).expect("basis");
+        for kind in [MapKind::Vector, MapKind::HeadingFree] {
+            let mut acc = Accumulator::new(basis.clone(), kind);
+            for s in &data {
+                acc.add(s).expect("add");
+            }
+            let got = acc.normal_equations();
+            assert!(acc.lines < data.len() / 4, "the lines are found: {} for {} samples", acc.lines, data.len());
+            for (g, w) in got.iter().zip(&direct(&basis, kind, &data)) {
+                assert!((&g.ata - &w.ata).amax() < 1e-9 * w.ata.amax(), "{kind:?}: ata off by {}", (&g.ata - &w.ata).amax());
+                assert!((&g.aty - &w.aty).amax() < 1e-9 * w.aty.amax(), "{kind:?}: aty");
+                assert!((g.yty - w.yty).abs() < 1e-9 * w.yty);
+            }
+        }
     }
 
     #[test]

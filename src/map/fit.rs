@@ -125,10 +125,11 @@ const CHOL_BLOCK: usize = 64;
 /// Blocked, right-looking, as LAPACK's `dpotrf` (E. Anderson et al., "LAPACK
 /// Users' Guide", 3rd ed., SIAM 1999, Sec. 3.4.1): for each block column,
 /// factor the diagonal block (nalgebra's Cholesky), solve the panel below it
-/// (`L21 = A21 L11'⁻¹`) and update the trailing matrix
-/// (`A22 −= L21 L21'`) with one matrix product, which nalgebra hands to
-/// matrixmultiply's blocked kernels. At `m = 1024` this is several times
-/// faster than nalgebra's unblocked factorisation (bench/RESULTS.md).
+/// (`L21 = A21 L11'⁻¹`, as a product with the inverse of the small
+/// triangle) and update the lower triangle of the trailing matrix
+/// (`A22 −= L21 L21'`, one product per block column below the diagonal, as
+/// `dsyrk` does: half the work of the whole square). Every product is
+/// nalgebra's, i.e. matrixmultiply's blocked kernels, at no size cost.
 pub fn cholesky(mut a: DMatrix<f64>) -> Result<DMatrix<f64>> {
     let n = a.nrows();
     let singular = || Error::new(ErrorKind::Singular, "the map's normal matrix is not positive definite");
@@ -142,15 +143,19 @@ pub fn cholesky(mut a: DMatrix<f64>) -> Result<DMatrix<f64>> {
         a.view_mut((k, k), (b, b)).copy_from(&l11);
         let rest = n - k - b;
         if rest > 0 {
-            // L21 = A21 L11'⁻¹, i.e. L11 L21' = A21'.
-            let mut l21t = a.view((k + b, k), (rest, b)).transpose();
-            if !l11.solve_lower_triangular_mut(&mut l21t) {
-                return Err(singular());
-            }
-            let l21 = l21t.transpose();
+            // L21 = A21 L11'⁻¹; L11⁻¹ by b triangular solves.
+            let inv = l11.solve_lower_triangular(&DMatrix::identity(b, b)).ok_or_else(singular)?;
+            let l21 = a.view((k + b, k), (rest, b)) * inv.transpose();
             a.view_mut((k + b, k), (rest, b)).copy_from(&l21);
-            let mut a22 = a.view_mut((k + b, k + b), (rest, rest));
-            a22.gemm(-1.0, &l21, &l21t, 1.0);
+            let l21t = l21.transpose();
+            // The lower triangle of A22 −= L21 L21', block column by block column.
+            let mut j = 0;
+            while j < rest {
+                let w = b.min(rest - j);
+                let mut c = a.view_mut((k + b + j, k + b + j), (rest - j, w));
+                c.gemm(-1.0, &l21.rows(j, rest - j), &l21t.columns(j, w), 1.0);
+                j += w;
+            }
         }
         k += b;
     }
