@@ -58,21 +58,29 @@ fn held_out_rmse_of_the_total_field_is_within_10_percent_of_the_exact_gp() {
 
 #[test]
 fn change_detection_flags_a_moved_dipole_and_not_a_fresh_survey() {
-    // Building 5 of this size is a known false alarm (docs/map.md, "Limits"):
-    // its unchanged resurvey gives a cluster of 6 outliers and the moved
-    // dipole 12 scattered ones, so no region threshold separates them.
-    for seed in [11, 2] {
-        let b = Building::random(seed, 5.0, 4.0).expect("building");
-        let train = survey(&b, 1, [0.0, 0.0]);
+    // Several buildings, each resurveyed between the first survey's points
+    // (where a map is at its weakest): of 5 × 4 m with four heights, and of
+    // 10 × 6 m with six, two whose unchanged resurveys were false alarms
+    // before the map's own error entered the verdict (docs/map.md, "Limits").
+    let four = vec![0.2, 0.6, 1.0, 1.4];
+    let six = Survey::default().heights_m;
+    let cases = [(11, 5.0, 4.0, &four), (2, 5.0, 4.0, &four), (3, 5.0, 4.0, &four), (4, 5.0, 4.0, &four), (1, 10.0, 6.0, &six), (8, 10.0, 6.0, &six)];
+    for (seed, w, d, heights) in cases {
+        let b = Building::random(seed, w, d).expect("building");
+        let run = |b: &Building, seed: u64, offset: [f64; 2]| -> Vec<Sample> {
+            let s = Survey { spacing_m: 0.5, offset_m: offset, heights_m: heights.clone(), noise_ut: 0.1, seed, ..Survey::default() };
+            s.run(b).expect("survey").into_iter().map(|t| t.sample).collect()
+        };
+        let train = run(&b, 1, [0.0, 0.0]);
         let map = fit_samples(&train, MapKind::Vector, None, &FitOptions::default()).expect("fit").map;
-        let fresh = survey(&b, 2, [0.25, 0.25]);
+        let fresh = run(&b, 2, [0.25, 0.25]);
         let same = compare(&map, &fresh, ChangeConfig::default()).expect("compare");
-        eprintln!("building {seed} unchanged: {same:?}");
+        eprintln!("building {seed} ({w} x {d} m) unchanged: {same:?}");
         assert!(!same.changed, "building {seed}: a fresh survey of the unchanged building was flagged: {same:?}");
-        assert!(same.mean_z2 < 2.0);
+        assert!(same.mean_z2 < 1.5);
         let k = b.strongest_floor_dipole().expect("a floor dipole");
         let moved = b.with_moved_dipole(k, [1.0, 0.0, 0.0]).expect("moved");
-        let after = survey(&moved, 3, [0.25, 0.25]);
+        let after = run(&moved, 3, [0.25, 0.25]);
         let diff = compare(&map, &after, ChangeConfig::default()).expect("compare");
         eprintln!("building {seed}, moved dipole {k} at {:?}: {diff:?}", b.dipoles[k].position_m);
         assert!(diff.changed, "building {seed}: the moved dipole was not flagged: {diff:?}");
@@ -81,5 +89,12 @@ fn change_detection_flags_a_moved_dipole_and_not_a_fresh_survey() {
         let p = b.dipoles[k].position_m;
         let near = |x: f64, y: f64| (r.center_m[0] - x).hypot(r.center_m[1] - y) < 1.5;
         assert!(near(p[0], p[1]) || near(p[0] + 1.0, p[1]), "building {seed}: region at {:?}, dipole at {p:?}", r.center_m);
+        // Without the map's own error the verdict is the old one: no weaker
+        // on the change, and (for the 10 × 6 m ones) a false alarm.
+        let plain = ChangeConfig { relative_model_error: 0.0, ..ChangeConfig::default() };
+        assert!(compare(&map, &after, plain).expect("compare").changed);
+        if w > 6.0 {
+            assert!(compare(&map, &fresh, plain).expect("compare").changed, "building {seed}: the old verdict's false alarm");
+        }
     }
 }

@@ -1,12 +1,26 @@
 //! Change detection: whether new samples agree with a map.
 //!
 //! Each new value `y` at `x` is standardised by the map's predictive
-//! distribution of a measurement there, `z = (y − μ(x)) / sqrt(s(x)² + σ_n²)`
-//! (`s` the map's standard deviation, `σ_n` its noise; Rasmussen & Williams,
-//! "Gaussian Processes for Machine Learning", 2006, eq. 2.24, the predictive
-//! distribution of a noisy target). With an unchanged field `z ~ N(0, 1)`:
-//! the mean of `z²` is about 1 and a sample has some value beyond 3σ with
-//! probability `1 − 0.9973³ ≈ 0.8 %` (three values a sample).
+//! distribution of a measurement there, widened by the map's own error:
+//! `z = (y − μ(x)) / sqrt(s(x)² + σ_n² + (κ a(x))²)` (`s` the map's
+//! standard deviation, `σ_n` its noise; Rasmussen & Williams, "Gaussian
+//! Processes for Machine Learning", 2006, eq. 2.24, the predictive
+//! distribution of a noisy target; `a(x) = |μ(x) − c|` the map's anomaly
+//! there, `c` its constant part, and `κ` [`ChangeConfig::relative_model_error`]).
+//! With an unchanged field `z` is at most about `N(0, 1)`: the mean of `z²`
+//! is 1 or less and a sample has some value beyond 3σ with probability at
+//! most `1 − 0.9973³ ≈ 0.8 %` (three values a sample).
+//!
+//! Why the `κ a` term: `s` is the error the map expects under its own prior,
+//! one stationary magnitude and length scale for the whole building. Next to
+//! a strong source (a dipole or a beam under the floor, seen by the lowest
+//! sensor) the field has more detail than that prior allows and than the
+//! survey's spacing resolves, and a fresh survey standing between the first
+//! one's points finds the map wrong there by far more than `s`: in simulated
+//! 10 × 6 m buildings at 0.2 m over a beam 0.4–0.5 µT against `s` ≈ 0.05 µT,
+//! next to a dipole 10 µT against 0.1 µT. Those clusters of `|z|` of 3 to 38
+//! were the false alarms. The map's error there grows with the anomaly it
+//! has to draw, so it is modelled as a fraction of it.
 //!
 //! The samples with a value beyond 3σ are grouped into regions: the floor is
 //! cut into square cells of `link_m` and neighbouring occupied cells (8-way)
@@ -30,17 +44,22 @@ pub struct ChangeConfig {
     pub sigma: f64,
     /// Side of the cells that link outliers into regions, m (0: the map's length scale).
     pub link_m: f64,
-    /// Outliers a region needs to count as a change. Unchanged fields give
-    /// small clusters too, near the strongest sources, where the field has
-    /// finer detail than the map's bounded length scale: 6 to 10 outliers in
-    /// fresh surveys of four of five simulated 10 × 6 m buildings (false
-    /// alarms at this threshold), against 21 to 111 for a dipole moved by
-    /// 1 m; a small survey's moved dipole gives as few as 12 (docs/map.md,
-    /// "Limits").
+    /// Outliers a region needs to count as a change.
     pub min_region_samples: usize,
     /// Fraction of samples with an outlier above which the field has changed
     /// everywhere (about 6 times what an unchanged field gives).
     pub max_fraction: f64,
+    /// `κ`: the map's own error, as a fraction of its anomaly there
+    /// (`|μ − c|`, µT, `c` the constant part), dimensionless; added in
+    /// quadrature to the predictive standard deviation (see the module).
+    /// Measured on fresh surveys of simulated buildings between the first
+    /// survey's points (docs/map.md, "Limits"): at 0.15 none of 17 unchanged
+    /// buildings (8 of 10 × 6 m, 5 of 5 × 4 m, 4 of 3 × 2 m) is flagged,
+    /// against 7 of 17 at 0 and 1 at 0.1 (clusters of 6 to 11 outliers next
+    /// to the strongest sources); a dipole moved by 1 m still gives regions
+    /// of 20 to 84 outliers in the 10 × 6 m buildings and 6 to 40 in the
+    /// 5 × 4 m ones; at 0.2 and more small surveys' moved dipoles are lost.
+    pub relative_model_error: f64,
 }
 
 impl Default for ChangeConfig {
@@ -50,6 +69,7 @@ impl Default for ChangeConfig {
             link_m: 0.0,
             min_region_samples: 6,
             max_fraction: 0.05,
+            relative_model_error: 0.15,
         }
     }
 }
@@ -109,11 +129,14 @@ pub struct Comparer<'a> {
     beyond: usize,
     z2: f64,
     cells: BTreeMap<(i64, i64), Cell>,
+    /// The map's constant part of each value, µT (the Earth's field `B0`, or each quantity's `c0`).
+    constant: [f64; 3],
+    vector: bool,
 }
 
 impl<'a> Comparer<'a> {
     pub fn new(map: &'a Map, cfg: ChangeConfig) -> Result<Comparer<'a>> {
-        if !(cfg.sigma > 0.0) || !(cfg.link_m >= 0.0) || !(cfg.max_fraction >= 0.0) {
+        if !(cfg.sigma > 0.0) || !(cfg.link_m >= 0.0) || !(cfg.max_fraction >= 0.0) || !(cfg.relative_model_error >= 0.0) || !cfg.relative_model_error.is_finite() {
             return Err(Error::new(
                 ErrorKind::BadConfig,
                 "change thresholds must be positive",
@@ -128,7 +151,16 @@ impl<'a> Comparer<'a> {
         } else {
             map.models[0].hyper.length_scale_m
         };
+        let vector = map.kind == super::MapKind::Vector;
+        let m = map.basis.len();
+        let constant = if vector {
+            [0, 1, 2].map(|k| map.models[0].weights.get(m + k).copied().unwrap_or(0.0))
+        } else {
+            [0, 1, 2].map(|k| map.models.get(k).and_then(|md| md.weights.get(m).copied()).unwrap_or(0.0))
+        };
         Ok(Comparer {
+            constant,
+            vector,
             predictor: Predictor::new(map),
             noise,
             cfg,
@@ -160,10 +192,12 @@ impl<'a> Comparer<'a> {
         };
         let mut z = [0.0; 3];
         let mut r2 = 0.0;
+        let anomaly = self.anomaly(&p.value_ut);
         for c in 0..3 {
             let r = s.value_ut[c] - p.value_ut[c];
             r2 += r * r;
-            z[c] = r / (p.sd_ut[c].powi(2) + self.noise[c].powi(2)).sqrt();
+            let e = self.cfg.relative_model_error * anomaly[c];
+            z[c] = r / (p.sd_ut[c].powi(2) + self.noise[c].powi(2) + e * e).sqrt();
             self.z2 += z[c] * z[c];
         }
         self.n += 1;
@@ -190,6 +224,18 @@ impl<'a> Comparer<'a> {
             c.resid += r2.sqrt();
         }
         Ok(Some(z))
+    }
+
+    /// The anomaly of each value, µT: for a vector map the length of
+    /// `μ − B0` for every component, for a heading-free one `|μ_q − c_q|`.
+    fn anomaly(&self, mu: &[f64; 3]) -> [f64; 3] {
+        let c = &self.constant;
+        if self.vector {
+            let a = ((mu[0] - c[0]).powi(2) + (mu[1] - c[1]).powi(2) + (mu[2] - c[2]).powi(2)).sqrt();
+            [a; 3]
+        } else {
+            [0, 1, 2].map(|k| (mu[k] - c[k]).abs())
+        }
     }
 
     /// The verdict.

@@ -372,7 +372,7 @@ fn compare(args: &[String]) -> Result<(), Fail> {
         return out(&(serde_json::to_string_pretty(&rep).map_err(|e| Fail::Output(e.to_string()))? + "\n"));
     }
     let mut t = format!(
-        "map compare: {} samples ({} outside the map's domain)\nbeyond 3 sigma: {:.2} % of the samples (about 0.8 % if nothing changed)\nmean z^2: {:.3} (about 1 if nothing changed)\n",
+        "map compare: {} samples ({} outside the map's domain)\nbeyond 3 sigma: {:.2} % of the samples (at most about 0.8 % if nothing changed)\nmean z^2: {:.3} (about 1 or less if nothing changed)\n",
         rep.samples,
         rep.outside_domain,
         100.0 * rep.beyond_3sigma_fraction,
