@@ -39,12 +39,6 @@ pub mod solve;
 pub mod survey;
 pub mod text;
 
-// Crate-private utilities: sorting and selection, and the small sorted map
-// whose type the public documents use.
-mod order;
-mod sorted_map;
-pub use sorted_map::SortedMap;
-
 pub use engine::{Engine, EngineConfig};
 pub use error::{Error, ErrorKind};
 

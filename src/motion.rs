@@ -9,7 +9,7 @@
 //!   their simultaneous gyroscope rates (`w_a = R w_b`), from which the
 //!   rotation is solved after each gyroscope's bias is known.
 //!
-//! May import: `pose` (cycles), `solve`, `order`, the crate's constants.
+//! May import: `pose` (cycles), `solve`, the crate's constants.
 
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
@@ -140,7 +140,7 @@ impl PartialEq for Cells {
 /// The voxels in key order (keys are unique, so the order is stable).
 fn sorted(c: &Cells) -> Vec<(&Key, &([f64; 3], u32))> {
     let mut v: Vec<_> = c.iter().collect();
-    crate::order::sort_by_less(&mut v, |a, b| a.0 < b.0);
+    v.sort_unstable_by_key(|e| e.0);
     v
 }
 

@@ -2,9 +2,9 @@
 //! header exports. Matrices are row-major and map sensor k's vectors into
 //! the reference frame, `x_ref = R x_k` (eq. 1). Units: µT, m/s², deg/s.
 //!
-//! May import: `protocol` (formats, reject reasons), `solve`, `sorted_map`.
+//! May import: `protocol` (formats, reject reasons), `solve`.
 
-use crate::sorted_map::SortedMap;
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
@@ -42,7 +42,7 @@ pub struct InputSummary {
     pub lines: u64,
     pub samples_per_sensor: Vec<u64>,
     pub rejected_lines: u64,
-    pub rejected_by_reason: SortedMap<RejectReason, u64>,
+    pub rejected_by_reason: BTreeMap<RejectReason, u64>,
     pub timestamps_synthesized: bool,
 }
 
@@ -65,7 +65,7 @@ pub struct SensorReport {
     pub by_quantity: ByQuantity,
     /// Angles between the per-quantity rotations, degrees, keyed
     /// `"magnetometer_accelerometer"` and the like.
-    pub disagreement_deg: SortedMap<String, f64>,
+    pub disagreement_deg: BTreeMap<String, f64>,
     /// Set when the sensor's mount moved during the session.
     #[serde(default)]
     pub moved: Option<Moved>,

@@ -10,7 +10,7 @@ use nalgebra::{Matrix3, Vector3};
 use crate::report::{ByQuantity, LeastSquaresPair, Moved, QuantityRotation, Rotation, SensorReport, Warning, WarningCode};
 use crate::solve::wahba::WahbaSums;
 use crate::solve::{angle_between_deg, arr, polar, rotation_angle_deg, rotation_axis, to_rows, v3};
-use crate::sorted_map::SortedMap;
+use std::collections::BTreeMap;
 
 use super::health::SensorHealth;
 use super::homogeneity::HomogeneityResult;
@@ -248,7 +248,7 @@ pub(crate) fn solve_all(
         }
 
         // Which go into the recommended rotation.
-        let mut dropped: SortedMap<&'static str, String> = SortedMap::new();
+        let mut dropped: BTreeMap<&'static str, String> = BTreeMap::new();
         for qr in &qrots {
             if qr.excitation[1] < cfg.min_excitation {
                 warnings.push(warn(
@@ -403,7 +403,7 @@ pub(crate) fn solve_all(
         }
 
         // Disagreement between the per-quantity rotations.
-        let mut disagreement = SortedMap::new();
+        let mut disagreement = BTreeMap::new();
         for i in 0..qrots.len() {
             for j in i + 1..qrots.len() {
                 let (a, b) = (&qrots[i], &qrots[j]);

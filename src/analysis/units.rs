@@ -44,7 +44,7 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
         return None;
     }
     let k = v.len() / 2;
-    crate::order::nth_smallest(&mut v, k)
+    Some(*v.select_nth_unstable_by(k, f64::total_cmp).1)
 }
 
 pub(crate) fn check(inp: &Inputs, health: &SensorHealth, intr: &Intrinsics, cfg: &SolveConfig, warnings: &mut Vec<Warning>) {

@@ -6,7 +6,7 @@
 use super::*;
 
 /// Pose-table pose number → index in `poses` (a later pose wins).
-pub(super) fn table_index(poses: &[Pose]) -> SortedMap<u32, usize> {
+pub(super) fn table_index(poses: &[Pose]) -> BTreeMap<u32, usize> {
     poses.iter().enumerate().filter(|(_, p)| p.source == PoseSource::Table).map(|(i, p)| (p.t_start_ms as u32, i)).collect()
 }
 

@@ -14,8 +14,7 @@
 //! diagnose, analysis, report); nothing in the core imports it.
 
 use std::cell::RefCell;
-use std::collections::VecDeque;
-use crate::sorted_map::SortedMap;
+use std::collections::{BTreeMap, VecDeque};
 use serde::{Deserialize, Serialize};
 use crate::analysis::{self, Inputs, MagFit, MIN_MOTION_POINTS};
 use crate::analysis::SolveConfig;
@@ -83,7 +82,7 @@ pub struct EngineStats {
     pub records: u64,
     pub samples_per_sensor: [u64; MAX_SENSORS],
     pub rejected_lines: u64,
-    pub rejected_by_reason: SortedMap<String, u64>,
+    pub rejected_by_reason: BTreeMap<String, u64>,
     pub format: Option<Format>,
     pub poses: usize,
     /// Poses found but not kept because [`MAX_POSES`] were held.
@@ -116,7 +115,7 @@ pub struct Engine {
     poses: Vec<Pose>,
     next_id: u32,
     /// Rows of a pose table, by pose number, until a pose is complete.
-    table: SortedMap<u32, usize>,
+    table: BTreeMap<u32, usize>,
     mag_thin: Vec<Thinned>,
     acc_thin: Vec<Thinned>,
     gyro: GyroPairs,
@@ -168,7 +167,7 @@ fn add_stats(a: &ParseStats, b: &ParseStats) -> ParseStats {
     }
     s.rejected_lines += b.rejected_lines;
     for (k, v) in &b.rejected_by_reason {
-        *s.rejected_by_reason.or_insert(*k, 0) += v;
+        *s.rejected_by_reason.entry(*k).or_insert(0) += v;
     }
     s.timestamps_synthesized |= b.timestamps_synthesized;
     s
@@ -184,7 +183,7 @@ impl Engine {
             detector: PoseDetector::new(cfg.pose),
             poses: Vec::with_capacity(MAX_POSES),
             next_id: 1,
-            table: SortedMap::new(),
+            table: BTreeMap::new(),
             mag_thin: (0..MAX_SENSORS).map(|_| Thinned::new(cfg.motion.mag_voxel_ut, cfg.motion.max_voxels)).collect(),
             acc_thin: (0..MAX_SENSORS).map(|_| Thinned::new(cfg.motion.acc_voxel, cfg.motion.max_acc_voxels)).collect(),
             gyro: GyroPairs::new(),

@@ -86,7 +86,7 @@ pub(super) fn count_fields(line: &[u8], sep: u8) -> usize {
 impl State {
     pub(super) fn reject(&mut self, reason: RejectReason) {
         self.stats.rejected_lines += 1;
-        *self.stats.rejected_by_reason.or_insert(reason, 0) += 1;
+        *self.stats.rejected_by_reason.entry(reason).or_insert(0) += 1;
     }
 
     pub(super) fn too_long_line(&mut self) {

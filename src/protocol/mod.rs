@@ -24,11 +24,11 @@
 //! - `number.rs`, `decimal.rs`: number fields read exactly as `str::parse::<f64>`.
 //! - `write.rs`: writing a sample as a canonical line.
 //!
-//! It may import `crate::sorted_map` and the crate's constants, nothing else
+//! It may import the crate's constants, nothing else
 //! of the crate: everything downstream (poses, engine, report) imports it.
 
 use serde::{Deserialize, Serialize};
-use crate::sorted_map::SortedMap;
+use std::collections::BTreeMap;
 
 use crate::MAX_SENSORS;
 
@@ -200,7 +200,7 @@ pub struct ParseStats {
     /// Lines rejected, all reasons.
     pub rejected_lines: u64,
     /// Lines rejected, by reason.
-    pub rejected_by_reason: SortedMap<RejectReason, u64>,
+    pub rejected_by_reason: BTreeMap<RejectReason, u64>,
     /// True when timestamps were synthesized (MotionCal lines carry none).
     pub timestamps_synthesized: bool,
 }

@@ -191,7 +191,7 @@ fn robust_mask(r: &[f64], mask: &[bool], cfg: &EllipsoidConfig) -> Vec<bool> {
         return mask.to_vec();
     }
     let k = abs.len() / 2;
-    let mad = crate::order::nth_smallest(&mut abs, k).unwrap_or(0.0) * 1.4826;
+    let mad = *abs.select_nth_unstable_by(k, f64::total_cmp).1 * 1.4826;
     let thr = (cfg.outlier_sigma * mad).max(cfg.outlier_floor_rel);
     r.iter().map(|v| v.abs() <= thr).collect()
 }
@@ -520,8 +520,11 @@ fn single_sample_sigma(r: &[f64], counts: Option<&[u32]>) -> f64 {
             None => r.iter().map(|r| r.abs()).collect(),
         }
     };
+    if v.is_empty() {
+        return 0.0;
+    }
     let k = v.len() / 2;
-    crate::order::nth_smallest(&mut v, k).unwrap_or(0.0) * 1.4826
+    *v.select_nth_unstable_by(k, f64::total_cmp).1 * 1.4826
 }
 
 /// Quality figures of `fit` on `points` (inliers only).

@@ -5,7 +5,7 @@
 //! - [`polar`]: polar decomposition `A = Q P` of a general matrix into rotation and symmetric stretch.
 //! - [`ellipsoid`]: hard/soft-iron and accelerometer bias/scale by ellipsoid fit.
 //!
-//! May import: nalgebra, `error`, `order`. Imported by the analysis, the
+//! May import: nalgebra, `error`. Imported by the analysis, the
 //! diagnosis, the motion accumulators and the engine.
 
 pub mod ellipsoid;
