@@ -7,7 +7,13 @@ use super::*;
 
 /// Pose-table pose number → index in `poses` (a later pose wins).
 pub(super) fn table_index(poses: &[Pose]) -> BTreeMap<u32, usize> {
-    poses.iter().enumerate().filter(|(_, p)| p.source == PoseSource::Table).map(|(i, p)| (p.t_start_ms as u32, i)).collect()
+    // Inserted one by one (as a row does in `consume`): `collect` would sort a
+    // copy first, a second copy of the standard sort in the wasm.
+    let mut index = BTreeMap::new();
+    for (i, p) in poses.iter().enumerate().filter(|(_, p)| p.source == PoseSource::Table) {
+        index.insert(p.t_start_ms as u32, i);
+    }
+    index
 }
 
 impl Engine {
@@ -175,13 +181,9 @@ impl Engine {
         match self.table.get(&row.pose).and_then(|&i| self.poses.get_mut(i)) {
             Some(p) => {
                 p.sensors.retain(|s| s.sensor != row.sensor);
-                p.sensors.push(sp);
-                // At most six: an insertion step keeps them in sensor order.
-                let mut j = p.sensors.len() - 1;
-                while j > 0 && p.sensors[j - 1].sensor > p.sensors[j].sensor {
-                    p.sensors.swap(j - 1, j);
-                    j -= 1;
-                }
+                // Kept in sensor order.
+                let at = p.sensors.partition_point(|s| s.sensor < sp.sensor);
+                p.sensors.insert(at, sp);
             }
             None => {
                 let t = row.pose as f64;

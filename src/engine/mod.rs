@@ -228,11 +228,15 @@ impl Engine {
             records: p.records,
             samples_per_sensor: p.samples_per_sensor,
             rejected_lines: p.rejected_lines,
-            rejected_by_reason: p
-                .rejected_by_reason
-                .iter()
-                .map(|(k, v)| (k.as_str().to_string(), *v))
-                .collect(),
+            rejected_by_reason: {
+                // Inserted one by one: `collect` would sort a copy first, a
+                // second copy of the standard sort in the wasm.
+                let mut by_name = BTreeMap::new();
+                for (k, v) in &p.rejected_by_reason {
+                    by_name.insert(k.as_str().to_string(), *v);
+                }
+                by_name
+            },
             format: self.parser.format().or(self.base_format),
             poses: self.poses.len(),
             poses_not_kept: self.poses_not_kept,
