@@ -17,7 +17,7 @@ SHELL := bash
 # and then its layers with NO_SETUP=1.
 SETUP := $(if $(NO_SETUP),,setup)
 
-.PHONY: help setup wasm dist serve test test-native test-wasm test-e2e test-fuzz bench clean distclean
+.PHONY: help setup wasm dist size serve test test-native test-wasm test-e2e test-fuzz bench clean distclean
 
 help:
 	@echo 'make serve      set up, build the wasm (release) and dist/, serve it on http://localhost:$(PORT)/ (PORT=... changes it)'
@@ -25,6 +25,7 @@ help:
 	@echo 'make setup      install what is missing: wasm32 target, wasm-bindgen CLI (version from Cargo.lock), Chromium, npm packages'
 	@echo 'make wasm       build the wasm module into www/pkg/ (settings in wasm-pack.toml)'
 	@echo 'make dist       build the static site into dist/, with the single file dist/rodcal.html'
+	@echo 'make size       build dist/ and check its gzip -9 weight against the budget (scripts/site-size.mjs)'
 	@echo 'make bench      run scripts/bench.sh'
 	@echo 'make clean      remove target/, www/pkg/, dist/, test-results/ (distclean: node_modules/ too)'
 
@@ -36,6 +37,10 @@ wasm: $(SETUP)
 
 dist: wasm
 	node scripts/build.mjs dist
+
+# What a first visit transfers, gzip -9, against the site's budget.
+size: dist
+	node scripts/site-size.mjs dist --check
 
 serve: dist
 	PORT=$(PORT) node scripts/serve.mjs dist

@@ -24,10 +24,10 @@
 import { spawn } from 'node:child_process';
 import fs from 'node:fs';
 import path from 'node:path';
-import zlib from 'node:zlib';
 import { fileURLToPath } from 'node:url';
 import { chromium } from 'playwright-core';
 import { CHROMIUM, CHROMIUM_ARGS } from '../tests/e2e/harness.mjs';
+import { siteSize } from '../scripts/site-size.mjs';
 
 const ROOT = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '..');
 const DIST = path.join(ROOT, 'dist');
@@ -67,42 +67,6 @@ const median = (xs) => {
   const n = s.length;
   return n % 2 ? s[(n - 1) / 2] : (s[n / 2 - 1] + s[n / 2]) / 2;
 };
-
-// ------------------------------------------------------------------ site size
-
-function walk(dir) {
-  return fs.readdirSync(dir, { withFileTypes: true }).flatMap((e) => {
-    const p = path.join(dir, e.name);
-    return e.isDirectory() ? walk(p) : e.isFile() ? [p] : [];
-  });
-}
-
-function siteSize() {
-  const files = walk(DIST)
-    .filter((p) => path.basename(p) !== 'rodcal.html')
-    .map((p) => {
-      const body = fs.readFileSync(p);
-      return {
-        file: path.relative(DIST, p),
-        bytes: body.length,
-        gzip9: zlib.gzipSync(body, { level: 9 }).length,
-        gzip6: zlib.gzipSync(body, { level: 6 }).length,
-        brotli: zlib.brotliCompressSync(body, { params: { [zlib.constants.BROTLI_PARAM_QUALITY]: 11 } }).length,
-      };
-    })
-    .sort((a, b) => b.gzip9 - a.gzip9);
-  const sum = (k) => files.reduce((a, f) => a + f[k], 0);
-  const single = fs.readFileSync(path.join(DIST, 'rodcal.html'));
-  return {
-    note: 'every file of dist/ except the single-file rodcal.html (the service worker precaches them all on the first visit)',
-    files,
-    bytes: sum('bytes'),
-    gzip9: sum('gzip9'),
-    gzip6: sum('gzip6'),
-    brotli: sum('brotli'),
-    single_file: { bytes: single.length, gzip9: zlib.gzipSync(single, { level: 9 }).length },
-  };
-}
 
 // ------------------------------------------------------------------ cold load
 
@@ -501,7 +465,7 @@ try {
   browser = await chromium.launch({ executablePath: CHROMIUM, headless: true, args: [...ARGS, '--enable-precise-memory-info', '--js-flags=--expose-gc'] });
   results.chromium = browser.version();
   if (want('load')) {
-    results.site = siteSize();
+    results.site = siteSize(DIST);
     log(`site: ${results.site.gzip9} B gzip -9`);
     results.load = await coldLoads(browser, server.url, 10);
     log(`cold load: ready median ${results.load.ready_ms_median?.toFixed(1)} ms`);

@@ -277,14 +277,16 @@ def main(work, out_json, out_md):
 
     # 4. The page.
     site = br["site"]
+    # The budget comes with the measurement (scripts/site-size.mjs, SITE_BUDGET_GZIP9).
+    budget = site["budget_gzip9"]
     row(
         "4",
-        f"page: total transfer size of the served site, gzip -9 ({len(site['files'])} files of dist/, wasm included)",
+        f"page: total transfer size of the served site, gzip -9 ({len(site['files'])} files of dist/: wasm, page and survey code)",
         fmt_b(site["gzip9"]),
-        "200 kB",
-        f"{site['gzip9'] / (200 * KB):.2f}",
-        "≤ 200 kB",
-        site["gzip9"] <= 200 * KB,
+        fmt_b(budget),
+        f"{site['gzip9'] / budget:.2f}",
+        f"≤ {fmt_b(budget)}",
+        site["gzip9"] <= budget,
     )
     ld = br["load"]
     row(
@@ -448,10 +450,12 @@ def main(work, out_json, out_md):
         "then, not part of this run): the exports became a crate of their own (wasm/, rodcal-wasm) compiled at "
         "opt-level \"z\" while the core stays at 2, so the generic serde and wasm-bindgen code they instantiate is "
         "compiled for size (−21 kB, report() and the stream as fast); the pretty JSON of `reportJson` re-indents the "
-        "compact text instead of being a second serialiser, with one heapsort and one quickselect instead of core's "
-        "sort and select (−6 kB) and one serialisation helper in the export crate (−4 kB); the parser's rare slow path "
-        "for numbers is a big-integer division instead of `str::parse` and its 11 KiB table (−13 kB); and the SVD is "
-        "the unordered one, with a sorted vector instead of `BTreeMap` for the small maps (−11 kB)."
+        "compact text instead of being a second serialiser, and one serialisation helper in the export crate (−4 kB); "
+        "the parser's rare slow path for numbers is a big-integer division instead of `str::parse` and its 11 KiB "
+        "table (−13 kB); and the SVD is the unordered one. A heapsort, a quickselect and a sorted vector that stood "
+        "in for the standard sort, selection and `BTreeMap` to save bytes are gone (the project does not rewrite std "
+        "to save bytes): the standard ones cost +17.5 kB, of which the voxels' stable sort and building two small "
+        "maps by insert instead of `collect` (which sorts a copy) took back 6.6 kB."
     )
     # Load.
     loads = [l for l in ld["loads"] if l["ready_ms"] is not None]
@@ -571,7 +575,7 @@ def main(work, out_json, out_md):
             "the native profile of the same path is the batch one above (the parser inlined into Engine::feed, then the "
             "pose cycle and the voxel thinning)."
         )
-    if missed("4", "page") and site["gzip9"] > 200 * KB:
+    if missed("4", "page") and site["gzip9"] > site["budget_gzip9"]:
         fixes.append(
             "**Site size.** The breakdown above names what is largest. Of what is left, the two deserialisations "
             "(`Engine.restore` of a session, `new Simulator(options)`) are the biggest single items; hand-written "
