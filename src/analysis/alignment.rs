@@ -154,19 +154,20 @@ pub fn signed_permutations() -> &'static [Matrix3<f64>; 48] {
     static ALL: std::sync::OnceLock<[Matrix3<f64>; 48]> = std::sync::OnceLock::new();
     ALL.get_or_init(|| {
         const PERMS: [[usize; 3]; 6] = [[0, 1, 2], [1, 2, 0], [2, 0, 1], [1, 0, 2], [0, 2, 1], [2, 1, 0]];
-        let mut all = Vec::with_capacity(48);
-        for p in PERMS {
-            for signs in 0..8u32 {
+        let all = PERMS.iter().flat_map(|p| {
+            (0..8u32).map(move |signs| {
                 let mut m = Matrix3::zeros();
                 for i in 0..3 {
                     m[(p[i], i)] = if signs >> i & 1 == 1 { -1.0 } else { 1.0 };
                 }
-                all.push(m);
-            }
-        }
-        all.sort_by_key(|m| m.determinant() < 0.0);
+                m
+            })
+        });
+        // The proper ones first, each half in the order made.
+        let (proper, improper): (Vec<_>, Vec<_>) = all.partition(|m| m.determinant() > 0.0);
         let mut out = [Matrix3::zeros(); 48];
-        out.copy_from_slice(&all);
+        out[..24].copy_from_slice(&proper);
+        out[24..].copy_from_slice(&improper);
         out
     })
 }
