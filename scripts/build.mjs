@@ -145,6 +145,10 @@ function buildWasm(dev) {
 
 // --- dist ----------------------------------------------------------------------
 
+// The page's module workers (made with `new Worker(url, {type: 'module'})`,
+// so no script tag names them): each is bundled into its own place in dist/.
+const WORKERS = ['survey/fitworker.js'];
+
 // Files of www/pkg that only editors and bundlers read.
 const SKIP = [/\.d\.ts$/, /(^|\/)package\.json$/, /(^|\/)\.[^/]*$/, /(^|\/)README\.md$/];
 
@@ -180,6 +184,7 @@ async function buildDist() {
   const sourceIndex = index;
   const before = walk(DIST).filter((f) => /\.(js|css)$/.test(f)).reduce((a, f) => a + fs.statSync(f).size, 0);
   const bundled = new Set();
+  const entries = [];
   for (const m of index.matchAll(/<script\b[^>]*>/gi)) {
     const src = attr(m[0], 'src');
     if (src === null || !isLocal(src)) continue;
@@ -190,7 +195,14 @@ async function buildDist() {
       fs.writeFileSync(file, minify(esbuild, code, 'js'));
       continue;
     }
-    const entry = path.join(WWW, stripQuery(src));
+    entries.push(path.join(WWW, stripQuery(src)));
+  }
+  // Module workers the page starts with new Worker(): bundled the same way.
+  for (const w of WORKERS) {
+    if (!fs.existsSync(path.join(WWW, w))) fail(`www/${w} is missing`);
+    entries.push(path.join(WWW, w));
+  }
+  for (const entry of entries) {
     const result = await esbuild.build({
       entryPoints: [entry],
       bundle: true,

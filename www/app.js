@@ -270,7 +270,7 @@ async function main() {
   } else {
     noteMissing('Engine');
   }
-  startDemo(rodcal, ingest);
+  startDemo(rodcal, ingest, () => survey);
   if (typeof rodcal.paperExample !== 'function') {
     noteMissing('paperExample');
     $('#paper').disabled = true;

@@ -31,6 +31,15 @@ export class DemoRod {
     this.resume();
   }
 
+  /** Start `sim`, a simulator already made (one with `next`, `done` and `free`: the survey walk). */
+  startWith(sim, speed) {
+    this.stop();
+    this.#free();
+    this.sim = sim;
+    this.speed = speed;
+    this.resume();
+  }
+
   resume() {
     if (!this.sim || this.running) return;
     this.last = performance.now();

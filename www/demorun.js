@@ -1,6 +1,9 @@
 // The Demo rod button: starts, pauses and resumes the simulated rod (www/demo.js
-// paces the wasm Simulator) from the demo form's values (www/demoform.js),
-// and says on the page what the demo is doing.
+// paces it) from the demo form's values (www/demoform.js), and says on the
+// page what the demo is doing. In Calibrate mode the rod is the wasm
+// Simulator, turned through its poses; in Survey mode it is the wasm
+// SurveyDemo, the same rod carried over a grid through the simulated
+// building and calibrated with its own simulated calibration.
 //
 // May import: dom.js, demo.js, demoform.js, engine.js, notice.js, state.js,
 // session.js, loop.js, connection.js.
@@ -17,14 +20,19 @@ import { setConnection, updateControls } from './connection.js';
 
 let rodcal = null;
 let demoAuto = false;
+let survey = () => null;
+/** The survey demo's DemoRod (made on its first use). */
+let surveyRod = null;
 
 /**
  * Makes the demo rod (sources.demo) that hands its bytes to `onBytes`, and
  * wires the Demo rod button and the speed; `rodcalModule`: the wasm module
- * (its Simulator, demoConfig, demoDefaults).
+ * (its Simulator, SurveyDemo, demoConfig, demoDefaults); `surveyMode()`:
+ * the Survey (www/survey/survey.js) once there is one.
  */
-export function startDemo(rodcalModule, onBytes) {
+export function startDemo(rodcalModule, onBytes, surveyMode = () => null) {
   rodcal = rodcalModule;
+  survey = surveyMode;
   if (typeof rodcal.Simulator === 'function') {
     sources.demo = new DemoRod(rodcal.Simulator, { onBytes, onState: onDemoState });
   } else {
@@ -34,7 +42,9 @@ export function startDemo(rodcalModule, onBytes) {
   $('#demo').addEventListener('click', toggleDemo);
   $('#sim-speed').addEventListener('change', () => {
     try {
-      sources.demo?.setSpeed(simOptions().speed);
+      const { speed } = simOptions();
+      sources.demo?.setSpeed(speed);
+      surveyRod?.setSpeed(speed);
     } catch (e) {
       message(`The demo speed did not change: ${errorText(e)}`, 'error');
     }
@@ -48,6 +58,10 @@ function simOptions() {
 }
 
 async function toggleDemo() {
+  if (survey()?.active) {
+    toggleSurveyDemo(survey());
+    return;
+  }
   const demo = sources.demo;
   if (!demo) {
     message('engine not available: Simulator', 'error');
@@ -108,6 +122,63 @@ function onDemoState(state, detail) {
   } else if (state === 'error') {
     setConnection('error', 'demo rod stopped');
     message(`The demo rod stopped: ${detail}`, 'error');
+  }
+  updateControls();
+}
+
+/** Survey mode's Demo rod: the walk through the simulated building, started, paused or resumed. */
+async function toggleSurveyDemo(s) {
+  if (typeof rodcal.SurveyDemo !== 'function') {
+    noteMissing('SurveyDemo');
+    message('engine not available: SurveyDemo', 'error');
+    return;
+  }
+  surveyRod ??= new DemoRod(null, { onBytes: (bytes) => s.ingest(bytes), onState: onSurveyDemoState });
+  s.onHide = () => surveyRod.stop();
+  if (surveyRod.running) {
+    surveyRod.stop();
+    return;
+  }
+  sources.demo?.stop();
+  if (sources.link?.connected) await sources.link.disconnect();
+  let plan;
+  try {
+    plan = simOptions();
+  } catch (e) {
+    message(`The demo rod did not start: ${errorText(e)}`, 'error');
+    return;
+  }
+  if (surveyRod.resumable) {
+    surveyRod.setSpeed(plan.speed);
+    surveyRod.resume();
+    return;
+  }
+  let walk = null;
+  try {
+    walk = new rodcal.SurveyDemo({ rod: plan.options });
+    s.startDemo(walk);
+  } catch (e) {
+    walk?.free();
+    message(`The survey demo did not start: ${errorText(e)}`, 'error');
+    return;
+  }
+  surveyRod.startWith(walk, plan.speed);
+}
+
+function onSurveyDemoState(state, detail) {
+  $('#demo').setAttribute('aria-pressed', state === 'running' ? 'true' : 'false');
+  if (state === 'running') {
+    setConnection('demo', 'demo rod surveying');
+    message('Demo rod surveying: the simulated rod, calibrated with its own simulated calibration, is carried over the grid of a simulated building and held still on each point. Press Demo rod again to pause.');
+  } else if (state === 'paused') {
+    setConnection('demo-paused', 'demo rod paused');
+    message('Survey demo paused. Press Demo rod in Survey mode to go on.');
+  } else if (state === 'done') {
+    setConnection('demo-done', 'demo rod finished');
+    message('The demo rod has stood on every grid point: the map is of the simulated building.');
+  } else if (state === 'error') {
+    setConnection('error', 'demo rod stopped');
+    message(`The survey demo stopped: ${detail}`, 'error');
   }
   updateControls();
 }

@@ -131,10 +131,22 @@ impl Simulator {
     pub(super) fn ideal(&self, kin: &Kin, k: usize) -> Meas {
         let s = &self.sensors[k];
         let p = add(PIVOT_WORLD_M, mv(kin.q, s.r_rod));
-        let b_rod = mtv(kin.q, self.field_at(p));
+        self.reading(kin, k, self.field_at(p), None)
+    }
+
+    /// The noise-free readings of sensor `k` (intrinsic errors included) for
+    /// the rod at `kin` in the world field `b_world` (µT, at the sensor);
+    /// `carried`: the rod's linear acceleration when it is carried (m/s²,
+    /// world frame), `None` when it only turns about its pivot.
+    pub(super) fn reading(&self, kin: &Kin, k: usize, b_world: V3, carried: Option<V3>) -> Meas {
+        let s = &self.sensors[k];
+        let b_rod = mtv(kin.q, b_world);
         let a_kin = add(cross(kin.a, s.r_rod), cross(kin.w, cross(kin.w, s.r_rod)));
         let up = [kin.q[2][0], kin.q[2][1], kin.q[2][2]];
-        let f_rod = add(scale(up, STANDARD_GRAVITY), a_kin);
+        let mut f_rod = add(scale(up, STANDARD_GRAVITY), a_kin);
+        if let Some(a) = carried {
+            f_rod = add(f_rod, mtv(kin.q, a));
+        }
         let mount = if kin.slipped { s.slipped_mount.unwrap_or(s.mount) } else { s.mount };
         let b_acc = mtv(mount, b_rod);
         // (Skipped when the identity, so a stream without faults keeps its bytes.)
@@ -198,6 +210,9 @@ impl Simulator {
 
     pub(super) fn write_header(&self, out: &mut Vec<u8>) {
         let c = &self.cfg;
+        if c.format == SimFormat::MotioncalRaw {
+            return;
+        }
         let motion = match c.motion {
             Motion::Random => "random",
             Motion::YawOnly => "yaw_only",
@@ -215,14 +230,19 @@ impl Simulator {
                 self.duration_ms() / 1000.0
             );
         };
+        comment(out);
+        self.write_columns(out);
+    }
+
+    /// The column header of the long and wide forms (none for MotionCal lines).
+    pub(super) fn write_columns(&self, out: &mut Vec<u8>) {
+        let c = &self.cfg;
         match c.format {
             SimFormat::Long => {
-                comment(out);
                 out.extend_from_slice(V1_HEADER.as_bytes());
                 out.push(b'\n');
             }
             SimFormat::Wide => {
-                comment(out);
                 out.extend_from_slice(b"t_ms");
                 for k in 0..c.sensors {
                     for q in ["ax", "ay", "az", "gx", "gy", "gz", "mx", "my", "mz"] {
@@ -238,10 +258,16 @@ impl Simulator {
     pub(super) fn write_cycle(&self, cycle: u64, out: &mut Vec<u8>) {
         let kin = self.kin_at(cycle as f64 / self.cfg.rate_hz);
         let t_ms = self.cycle_t_ms(cycle) as u64;
+        self.write_measured(t_ms, out, |k| self.measure(cycle, &kin, k));
+    }
+
+    /// The line(s) of one cycle at `t_ms` in the configured format, sensor
+    /// `k` reading `meas(k)`.
+    pub(super) fn write_measured(&self, t_ms: u64, out: &mut Vec<u8>, meas: impl Fn(usize) -> Meas) {
         match self.cfg.format {
             SimFormat::Long => {
                 for k in 0..self.sensors.len() {
-                    let m = self.measure(cycle, &kin, k);
+                    let m = meas(k);
                     push_u64(out, t_ms);
                     out.push(b',');
                     push_u64(out, k as u64);
@@ -252,13 +278,13 @@ impl Simulator {
             SimFormat::Wide => {
                 push_u64(out, t_ms);
                 for k in 0..self.sensors.len() {
-                    let m = self.measure(cycle, &kin, k);
+                    let m = meas(k);
                     push_meas(out, &m, !self.cfg.no_gyro);
                 }
                 out.push(b'\n');
             }
             SimFormat::MotioncalRaw => {
-                let m = self.measure(cycle, &kin, 0);
+                let m = meas(0);
                 out.extend_from_slice(b"Raw:");
                 let acc_k = MOTIONCAL_ACC_LSB_PER_G / STANDARD_GRAVITY;
                 let vals = [

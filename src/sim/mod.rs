@@ -34,9 +34,12 @@
 //! - `random.rs`: the counter-based random generator.
 //! - [`dmath`]: transcendental functions in IEEE basic operations.
 //! - `vecmath.rs`: small vector and quaternion helpers.
+//! - `walk.rs`: [`SurveyWalk`], the rod carried over a grid through a
+//!   simulated building (the page's survey demo).
 //!
 //! It may import `crate::protocol` (the line format it writes, the MotionCal
-//! scales), `crate::error` and the crate's constants; nothing downstream of
+//! scales), `crate::error`, `crate::map::building` (the walk's building) and
+//! the crate's constants; nothing downstream of
 //! the parser imports it but the tests, the CLI and the wasm surface.
 
 use std::fmt;
@@ -57,11 +60,13 @@ mod presets;
 mod random;
 mod truth;
 mod vecmath;
+mod walk;
 
 pub use config::*;
 pub use path::*;
 pub use presets::*;
 pub use truth::*;
+pub use walk::{SurveyWalk, WalkConfig};
 #[allow(unused_imports)]
 use emit::*;
 use random::*;

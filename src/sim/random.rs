@@ -18,6 +18,12 @@ pub(super) const STREAM_MAG_ALIGN: u64 = 6;
 
 pub(super) const STREAM_SLIP: u64 = 7;
 
+/// The survey walk's noise (walk.rs), apart from the calibration stream's.
+pub(super) const STREAM_WALK_NOISE: u64 = 8;
+
+/// The survey walk's headings on its points.
+pub(super) const STREAM_WALK_HEADING: u64 = 9;
+
 pub(super) fn symmetric_error(rng: &mut SplitMix64, e: f64) -> M3 {
     let d = [0; 3].map(|_| rng.symmetric(e));
     let o = [0; 3].map(|_| rng.symmetric(e / 2.0));

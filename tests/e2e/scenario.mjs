@@ -131,10 +131,10 @@ export async function drained(page) {
   );
 }
 
-/** Clicks the button and returns the download: { name, file, text }. */
-export async function download(page, buttonName, { keyboard = false } = {}) {
+/** Clicks the button and returns the download: { name, file, text }; `timeout`: ms to wait for it. */
+export async function download(page, buttonName, { keyboard = false, timeout = 15_000 } = {}) {
   const button = page.getByRole('button', { name: buttonName, exact: true });
-  const waiting = page.waitForEvent('download', { timeout: 15_000 });
+  const waiting = page.waitForEvent('download', { timeout });
   if (keyboard) {
     await button.focus();
     await page.keyboard.press('Enter');

@@ -12,6 +12,7 @@ import path from 'node:path';
 import { after, before, test } from 'node:test';
 import { assertNoErrors, openPage, serveDist, waitForText } from './harness.mjs';
 import { VIEWPORTS, cli, download, ready, run, scratch, shot } from './scenario.mjs';
+import { rodStream } from './survey-stream.mjs';
 
 let server;
 let dir;
@@ -46,64 +47,6 @@ after(() => {
   server?.close();
   if (dir) fs.rmSync(dir, { recursive: true, force: true });
 });
-
-const mul = (A, v) => A.map((r) => r[0] * v[0] + r[1] * v[1] + r[2] * v[2]);
-const T = (A) => [0, 1, 2].map((i) => [0, 1, 2].map((j) => A[j][i]));
-function inv(A) {
-  const [[a, b, c], [d, e, f], [g, h, i]] = A;
-  const det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g);
-  return [
-    [(e * i - f * h) / det, (c * h - b * i) / det, (b * f - c * e) / det],
-    [(f * g - d * i) / det, (a * i - c * g) / det, (c * d - a * f) / det],
-    [(d * h - e * g) / det, (b * g - a * h) / det, (a * e - b * d) / det],
-  ];
-}
-const add = (a, b) => a.map((x, k) => x + b[k]);
-
-/**
- * The raw rod stream (protocol v1 long form, 50 cycles a second) of a rod
- * standing upright (reference frame = world frame) for 2.2 s on each grid
- * point and carried for 0.6 s between them: each sensor's raw vectors are its
- * reference-frame vectors with the report's correction undone.
- */
-function rodStream(report, points, seed = 12345) {
-  const sensors = [];
-  for (const i of report.intrinsic) {
-    if (!i.magnetometer) continue;
-    const R = i.sensor === report.reference ? [[1, 0, 0], [0, 1, 0], [0, 0, 1]] : report.sensors.find((s) => s.sensor === i.sensor)?.rotation?.matrix;
-    if (!R) continue;
-    const m = i.magnetometer;
-    const A = m.alignment?.applied ? m.alignment.matrix : [[1, 0, 0], [0, 1, 0], [0, 0, 1]];
-    const acc = i.accelerometer ?? { bias: [0, 0, 0], scale: [[1, 0, 0], [0, 1, 0], [0, 0, 1]] };
-    sensors.push({
-      k: i.sensor,
-      mag: (b) => add(m.offset, mul(inv(m.soft_iron), mul(T(A), mul(T(R), b)))),
-      acc: (a) => add(acc.bias, mul(inv(acc.scale), mul(T(R), a))),
-    });
-  }
-  const noise = (s) => {
-    seed = (seed * 1103515245 + 12345) % 2147483648;
-    return s * (seed / 2147483648 - 0.5) * 2;
-  };
-  const lines = ['t_ms,sensor,ax,ay,az,gx,gy,gz,mx,my,mz'];
-  let t = 0;
-  const f = (v) => v.map((x) => x.toFixed(4)).join(',');
-  const cycle = (pos, moving) => {
-    for (const s of sensors) {
-      const p = pos[s.k];
-      const a = moving ? [1.5 * Math.sin(t / 50), 1.2 * Math.cos(t / 70), 9.80665] : [noise(0.01), noise(0.01), 9.80665 + noise(0.01)];
-      const g = moving ? [40, -30, 20] : [noise(0.05), noise(0.05), noise(0.05)];
-      const b = p.b.map((x) => x + noise(0.02));
-      lines.push(`${t},${s.k},${f(s.acc(a))},${f(g)},${f(s.mag(b))}`);
-    }
-    t += 20;
-  };
-  for (let i = 0; i < points.length; i++) {
-    for (let c = 0; c < 30; c++) cycle(points[i], true);
-    for (let c = 0; c < 110; c++) cycle(points[i], false);
-  }
-  return lines.join('\n') + '\n';
-}
 
 /** Differences between two JSON values, numbers equal to 1e-9 relative (1e-12 absolute). */
 function sameDoc(a, b, where, out) {

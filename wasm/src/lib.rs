@@ -461,3 +461,98 @@ impl WasmSurveyStream {
         Float64Array::from(self.rows.as_slice())
     }
 }
+
+// ---------------------------------------------------------------------------
+// The survey demo (rodcal::sim::SurveyWalk): the demo rod carried over a grid
+// through the simulated building, calibrated with its own simulated
+// calibration.
+
+/// Options of `SurveyDemo`, both optional.
+#[derive(serde::Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+struct SurveyDemoOptions {
+    /// The rod: any fields of `SimConfig` (`demoConfig(form).options`).
+    rod: Option<SimConfig>,
+    /// The walk: any fields of `WalkConfig` (building size and seed, grid
+    /// spacing, hold and move times).
+    walk: Option<rodcal::sim::WalkConfig>,
+}
+
+/// The survey demo, exported as `SurveyDemo`: `next`, `done` and `free` as
+/// `Simulator`'s, so the page paces it the same way.
+#[wasm_bindgen(js_name = SurveyDemo)]
+pub struct WasmSurveyDemo {
+    inner: rodcal::sim::SurveyWalk,
+    buf: Vec<u8>,
+}
+
+/// Public methods, exported to JavaScript.
+#[wasm_bindgen(js_class = SurveyDemo)]
+impl WasmSurveyDemo {
+    /// `options`: `{rod, walk}` (see above); throws on bad options.
+    #[wasm_bindgen(constructor)]
+    pub fn new(options: JsValue) -> Result<WasmSurveyDemo, JsError> {
+        let o: SurveyDemoOptions = if options.is_undefined() || options.is_null() {
+            SurveyDemoOptions::default()
+        } else {
+            serde_wasm_bindgen::from_value(options).map_err(|e| JsError::new(&format!("survey demo options: {e}")))?
+        };
+        let walk = rodcal::sim::SurveyWalk::new(o.rod.unwrap_or_default(), o.walk.unwrap_or_default()).map_err(err)?;
+        Ok(WasmSurveyDemo { inner: walk, buf: Vec::new() })
+    }
+
+    /// The rod's own calibration: its simulated calibration stream (the demo
+    /// rod of the same options) through an `Engine`, as `reportJson(0)`
+    /// writes it; what the page's Survey mode applies to the walk.
+    #[wasm_bindgen(js_name = calibrationReport)]
+    pub fn calibration_report(&self) -> Result<String, JsError> {
+        let mut sim = Simulator::new(self.inner.rod().config().clone()).map_err(err)?;
+        let mut engine = Engine::new(EngineConfig::new());
+        engine.feed(&sim.generate_all());
+        engine.finish();
+        Ok(rodcal::report::pretty_json(&json(&engine.report(0).map_err(err)?)?))
+    }
+
+    /// The walk's grid: `{width_m, depth_m, spacing_m, heights_m, points}`
+    /// (m; `points`: how many, serpentine rows along x from the corner (0, 0)).
+    pub fn plan(&self) -> Result<JsValue, JsError> {
+        #[derive(Serialize)]
+        struct Plan<'a> {
+            width_m: f64,
+            depth_m: f64,
+            spacing_m: f64,
+            heights_m: &'a [f64],
+            points: usize,
+        }
+        let c = self.inner.config();
+        to_js(&Plan { width_m: c.width_m, depth_m: c.depth_m, spacing_m: c.spacing_m, heights_m: self.inner.heights_m(), points: self.inner.positions().len() })
+    }
+
+    /// The building's true field at `points` (rows of 3, m): rows of 3,
+    /// `bx, by, bz` (µT, the building's frame, z up).
+    #[wasm_bindgen(js_name = trueField)]
+    pub fn true_field(&self, points: &[f64]) -> Result<Float64Array, JsError> {
+        if points.len() % 3 != 0 {
+            return Err(JsError::new("points: the array's length must be a multiple of 3"));
+        }
+        let b = self.inner.building();
+        let out: Vec<f64> = points.chunks_exact(3).flat_map(|x| b.field(&[x[0], x[1], x[2]])).collect();
+        Ok(Float64Array::from(out.as_slice()))
+    }
+
+    /// The protocol bytes of the next `ms` of simulated time.
+    pub fn next(&mut self, ms: f64) -> Uint8Array {
+        self.buf.clear();
+        self.inner.next_chunk(ms, &mut self.buf);
+        Uint8Array::from(self.buf.as_slice())
+    }
+
+    pub fn done(&self) -> bool {
+        self.inner.is_done()
+    }
+
+    #[wasm_bindgen(js_name = durationMs)]
+    pub fn duration_ms(&self) -> f64 {
+        self.inner.duration_ms()
+    }
+}

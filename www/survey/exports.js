@@ -3,7 +3,8 @@
 // back from that same text, so the page fits exactly what it exports), and
 // the grid of predictions `rodcal map grid` writes.
 //
-// May import: nothing (the FieldMap comes in as an argument).
+// May import: nothing (the FieldMap comes in as an argument); no DOM, so
+// the fit worker imports it too.
 
 /** Name of the exported samples, written into the map's provenance. */
 export const SAMPLES_NAME = 'survey-samples.csv';
@@ -35,6 +36,67 @@ export function samplesCsv(points, heights) {
     });
   }
   return lines.join('\n') + '\n';
+}
+
+/**
+ * Values per point in packPoints(): t_ms, x_m, y_m, the grid index (NaN: a
+ * point of a line or a positions file), then 6 sensors × 3 field
+ * components (µT, NaN: none).
+ */
+const PACKED = 22;
+const FIELDS_AT = 4;
+
+/**
+ * The points (in time order unless `sort` is false) as one Float64Array
+ * (PACKED values each): cheap to make, to post to the fit worker and to
+ * save, where the samples' CSV text or the point objects of thousands of
+ * points are not.
+ */
+export function packPoints(points, { sort = true } = {}) {
+  const list = sort ? [...points].sort((a, b) => a.t_ms - b.t_ms) : points;
+  const out = new Float64Array(list.length * PACKED).fill(NaN);
+  list.forEach((p, i) => {
+    const o = i * PACKED;
+    out[o] = p.t_ms;
+    out[o + 1] = p.x;
+    out[o + 2] = p.y;
+    if (Number.isFinite(p.i)) out[o + 3] = p.i;
+    p.fields.forEach((f, k) => f && out.set(f, o + FIELDS_AT + 3 * k));
+  });
+  return out;
+}
+
+/** The point objects ({ i, x, y, t_ms, fields }) of packPoints(points). */
+export function unpackPoints(packed) {
+  const out = [];
+  for (let o = 0; o < packed.length; o += PACKED) {
+    const fields = [];
+    for (let k = 0; k < 6; k++) {
+      const f = [...packed.subarray(o + FIELDS_AT + 3 * k, o + FIELDS_AT + 3 + 3 * k)];
+      fields.push(Number.isNaN(f[0]) ? null : f);
+    }
+    out.push({ i: Number.isNaN(packed[o + 3]) ? null : packed[o + 3], x: packed[o + 1], y: packed[o + 2], t_ms: packed[o], fields });
+  }
+  return out;
+}
+
+/**
+ * The rows sampleRows(samplesCsv(points, heights)) gives, made from
+ * packPoints(points) without the text: each value is the number the CSV
+ * text reads back as (positions and heights print exactly; the field
+ * values are rounded to 5 decimals as written).
+ */
+export function packedSampleRows(packed, heights) {
+  const rows = [];
+  for (let o = 0; o < packed.length; o += PACKED) {
+    for (let k = 0; k < 6; k++) {
+      const f = packed.subarray(o + FIELDS_AT + 3 * k, o + FIELDS_AT + 3 + 3 * k);
+      if (Number.isNaN(f[0]) || !Number.isFinite(heights[k])) continue;
+      const h = headingFree(f);
+      rows.push(packed[o + 1], packed[o + 2], heights[k], +f5(h[0]), +f5(h[1]), +f5(h[2]));
+    }
+  }
+  return new Float64Array(rows);
 }
 
 /** Rows of 6 (x, y, z m; |B|, vertical, horizontal µT) for FieldMap, read back from samplesCsv's text. */

@@ -19,9 +19,11 @@ import { $, el, setText, setHidden, download, fmt } from '../dom.js';
 import { FrameScheduler } from '../frame.js';
 import { drawPlan } from './plan.js';
 import { gridPositions, meanFields, linePoints, positionsFilePoints, ROW } from './positions.js';
-import { SAMPLES_NAME, samplesCsv, sampleRows, gridCsv } from './exports.js';
+import { SAMPLES_NAME, samplesCsv, sampleRows, packPoints, unpackPoints } from './exports.js';
 import { compareWith } from './compare.js';
-import { QUANTITIES, predictGrid, findAnomalies, anomalyRows, profileText } from './mapview.js';
+import { QUANTITIES, findAnomalies, anomalyRows, profileText } from './mapview.js';
+import { Fitter } from './fitter.js';
+import { gridSd } from './fitjob.js';
 
 /** A point is recorded once the rod has been still this long, ms. */
 const HOLD_MS = 1500;
@@ -60,10 +62,12 @@ export class Survey {
     this.skipped = new Set();
     this.run = null; // sums of the current still run
     this.armed = true;
-    this.map = null;
-    this.hyper = null;
-    this.fittedAt = null;
+    this.fitter = new Fitter(rodcal);
+    this.fitted = null; // { points, fitMs, at: Date, noise } of the map now shown
+    this.grid = null; // the map's predictions over the area (fitjob.js's grid())
     this.dirty = false;
+    /** Called when the Calibrate tab is shown instead (the survey demo pauses). */
+    this.onHide = null;
     this.frames = new FrameScheduler(() => this.#draw());
     this.#bind();
     this.#layout();
@@ -81,6 +85,31 @@ export class Survey {
     this.calibration = { text, source, report };
     if (save) this.#save();
     this.#showCalibration();
+  }
+
+  /**
+   * The survey demo's walk (a wasm SurveyDemo): the rod's own simulated
+   * calibration applied, the walk's grid and sensor heights as the plan, no
+   * points yet; its bytes then come in through ingest().
+   */
+  startDemo(walk) {
+    this.setCalibration(walk.calibrationReport(), "the demo rod's own simulated calibration");
+    const p = walk.plan();
+    $('#survey-width').value = String(p.width_m);
+    $('#survey-depth').value = String(p.depth_m);
+    $('#survey-spacing').value = String(p.spacing_m);
+    $('#survey-corner').value = 'sw';
+    $('#survey-heights').value = p.heights_m.join(',');
+    this.points = [];
+    this.skipped.clear();
+    this.kept = [];
+    this.rowCount = 0;
+    this.run = null;
+    this.armed = true;
+    this.fitter.reset();
+    this.#layout();
+    this.next = this.#nextIndex(0);
+    this.#changed();
   }
 
   #showCalibration() {
@@ -214,9 +243,9 @@ export class Survey {
     return sampleRows(csv);
   }
 
-  /** The map `rodcal map fit --heading-free` makes of the same samples (hyperparameters searched). */
-  fitFull(csv = this.samplesCsv()) {
-    return this.rodcal.FieldMap.fit(this.sampleRows(csv), { kind: 'heading_free', inputs: [SAMPLES_NAME] });
+  /** The map `rodcal map fit --heading-free` makes of the same samples (hyperparameters searched): its rodcal.map/1 text, fitted where the live map is (fitter.js). */
+  mapDocument() {
+    return this.fitter.document(packPoints(this.points), this.heights(), [SAMPLES_NAME]);
   }
 
   /** An earlier map to compare this survey with (its `rodcal.map/1` text). */
@@ -254,12 +283,7 @@ export class Survey {
    * for the exported map.
    */
   gridCsv() {
-    const m = this.fitFull();
-    try {
-      return gridCsv(m, Number($('#survey-height').value));
-    } finally {
-      m.free();
-    }
+    return this.fitter.gridCsv(packPoints(this.points), this.heights(), [SAMPLES_NAME], Number($('#survey-height').value));
   }
 
   #refitSoon() {
@@ -267,31 +291,48 @@ export class Survey {
     this.refitTimer = setTimeout(() => this.refit(), 50);
   }
 
-  /** Refits the live map: the hyperparameters are searched while points are few, then kept. */
+  /**
+   * Refits the live map (fitjob.js: the hyperparameters are searched while
+   * points are few, then kept), in the fit worker where there is one
+   * (fitter.js). One fit at a time: points that arrive meanwhile are in the
+   * next one.
+   */
   refit() {
-    const rows = this.sampleRows();
-    if (rows.length < 6 * 6 * 3) {
-      this.map?.free();
-      this.map = null;
-      this.frames.request({ force: true });
+    if (this.fitting) {
+      this.refitAgain = true;
       return;
     }
-    const t0 = performance.now();
-    let map;
-    try {
-      const opt = { kind: 'heading_free', basis: 256, search_basis: 128 };
-      const search = !this.hyper || rows.length / 6 > 2 * this.hyper.n;
-      map = search ? this.rodcal.FieldMap.fit(rows, opt) : this.rodcal.FieldMap.fitFixed(rows, this.hyper.h, opt);
-      if (search) this.hyper = { n: rows.length / 6, h: map.summary().models.map((m) => m.hyperparameters) };
-    } catch (e) {
-      setText($('#survey-fit'), `The map could not be fitted: ${e?.message ?? e}`);
-      return;
+    this.fitting = true;
+    const points = this.points.length;
+    this.fitter
+      .fit(packPoints(this.points), this.heights(), this.#gridView())
+      .then((r) => {
+        if (r.error) return setText($('#survey-fit'), `The map could not be fitted: ${r.error}`);
+        this.fitted = r.fitted ? { points, fitMs: r.fitMs, at: new Date(), noise: r.noise } : null;
+        this.#showGrid(r.fitted ? r.grid : null);
+      })
+      .catch((e) => setText($('#survey-fit'), `The map could not be fitted: ${e?.message ?? e}`))
+      .finally(() => {
+        this.fitting = false;
+        if (this.refitAgain) {
+          this.refitAgain = false;
+          this.refit();
+        }
+      });
+  }
+
+  /** What the heat map covers: the plan's area at the chosen height (m). */
+  #gridView() {
+    return { area: { width: this.area.width, depth: this.area.depth }, z: Number($('#survey-height').value) };
+  }
+
+  /** A grid of predictions from the fitter, drawn. */
+  #showGrid(grid) {
+    if (grid) {
+      grid.noise = this.fitted?.noise ?? [1, 1, 1];
+      grid.sd = (i, j, q) => gridSd(grid, i, j, q);
     }
-    this.map?.free();
-    this.map = map;
-    this.fitMs = performance.now() - t0;
-    this.fittedAt = new Date();
-    this.grid = null;
+    this.grid = grid;
     this.frames.request({ force: true });
   }
 
@@ -309,6 +350,7 @@ export class Survey {
       setHidden($('#survey'), !survey);
       setHidden($('main.layout'), survey);
       if (survey) this.frames.request({ force: true });
+      else this.onHide?.();
     };
     tabs[0].addEventListener('click', () => show(false));
     tabs[1].addEventListener('click', () => show(true));
@@ -338,8 +380,8 @@ export class Survey {
     $('#survey-plan-form').addEventListener('change', () => this.#layout());
     $('#survey-quantity').addEventListener('change', () => this.frames.request({ force: true }));
     $('#survey-height').addEventListener('change', () => {
-      this.grid = null;
-      this.frames.request({ force: true });
+      if (!this.fitted) return;
+      this.fitter.grid(this.#gridView()).then((g) => this.#showGrid(g), (e) => setText($('#survey-error'), `Not used: ${e?.message ?? e}`));
     });
     $('#survey-skip').addEventListener('click', () => {
       if (this.next < 0) return;
@@ -348,11 +390,7 @@ export class Survey {
       this.frames.request({ force: true });
     });
     $('#survey-export-map').addEventListener('click', () =>
-      this.#try(() => {
-        const m = this.fitFull();
-        download(`survey-map.json`, m.documentJson(), 'application/json');
-        m.free();
-      }),
+      this.#try(async () => download('survey-map.json', await this.mapDocument(), 'application/json')),
     );
     const earlier = $('#survey-earlier');
     earlier.addEventListener('change', async () => {
@@ -361,14 +399,14 @@ export class Survey {
       if (f) this.#try(async () => this.loadEarlier(await f.text(), f.name));
     });
     $('#survey-earlier-button').addEventListener('click', () => earlier.click());
-    $('#survey-export-grid').addEventListener('click', () => this.#try(() => download('survey-grid.csv', this.gridCsv(), 'text/csv')));
+    $('#survey-export-grid').addEventListener('click', () => this.#try(async () => download('survey-grid.csv', await this.gridCsv(), 'text/csv')));
     $('#survey-export-png').addEventListener('click', () => $('#survey-plan').toBlob((b) => b && download('survey-heatmap.png', b)));
     $('#survey-export-samples').addEventListener('click', () => download(SAMPLES_NAME, this.samplesCsv(), 'text/csv'));
     $('#survey-clear').addEventListener('click', () => {
       this.points = [];
       this.skipped.clear();
       this.next = 0;
-      this.hyper = null;
+      this.fitter.reset();
       this.#changed();
     });
     const canvas = $('#survey-plan');
@@ -437,11 +475,11 @@ export class Survey {
     setText($('#survey-count'), `${rec} point${rec === 1 ? '' : 's'} recorded${this.skipped.size ? `, ${this.skipped.size} skipped` : ''}; rod ${this.still ? 'still' : 'moving'}.`);
     setText(
       $('#survey-fit'),
-      this.map ? `Map refitted ${this.fittedAt.toLocaleTimeString()} on ${rec} points (${fmt(this.fitMs, 2)} ms); heading-free: |B|, vertical and horizontal only (no heading known).` : 'The map appears after 3 points.',
+      this.fitted
+        ? `Map refitted ${this.fitted.at.toLocaleTimeString()} on ${this.fitted.points} points (${fmt(this.fitted.fitMs, 2)} ms ${this.fitter.where}); heading-free: |B|, vertical and horizontal only (no heading known).`
+        : 'The map appears after 3 points.',
     );
     const qi = Number($('#survey-quantity').value);
-    const z = Number($('#survey-height').value);
-    if (this.map && !this.grid) this.grid = predictGrid(this.map, this.area, z, this.hyper?.h.map((h) => h.magnitude_ut));
     this.#anomalies(qi);
     this.view = drawPlan($('#survey-plan'), {
       area: this.area,
@@ -468,8 +506,25 @@ export class Survey {
   /** The six sensors' heights at the point under the cursor, from the model. */
   #profile() {
     const out = $('#survey-profile');
-    if (!this.map || !this.cursor) return setText(out, 'Point at the plan for the vertical profile.');
-    setText(out, profileText(this.map, this.cursor, this.heights(), Number($('#survey-quantity').value)));
+    if (!this.fitted || !this.cursor) return setText(out, 'Point at the plan for the vertical profile.');
+    // One prediction at a time; the cursor's latest place next.
+    if (this.profiling) {
+      this.profileAgain = true;
+      return;
+    }
+    this.profiling = true;
+    const [at, heights, q] = [this.cursor, this.heights(), Number($('#survey-quantity').value)];
+    this.fitter
+      .profile(at, heights)
+      .then((p) => p && setText(out, profileText(p, at, heights, q)))
+      .catch(() => {})
+      .finally(() => {
+        this.profiling = false;
+        if (this.profileAgain) {
+          this.profileAgain = false;
+          this.#profile();
+        }
+      });
   }
 
   // ------------------------------------------------------------ persistence
@@ -477,7 +532,8 @@ export class Survey {
   #save() {
     clearTimeout(this.saveTimer);
     this.saveTimer = setTimeout(() => {
-      const state = { calibration: this.calibration && { text: this.calibration.text, source: this.calibration.source }, points: this.points, skipped: [...this.skipped], area: this.area, heights: $('#survey-heights').value };
+      // The points packed (one Float64Array): a structured clone of thousands of point objects would block the page.
+      const state = { calibration: this.calibration && { text: this.calibration.text, source: this.calibration.source }, points: packPoints(this.points, { sort: false }), skipped: [...this.skipped], area: this.area, heights: $('#survey-heights').value };
       kv(this.store, 'readwrite', (o) => o.put(state, 'survey')).catch(() => {});
     }, 200);
   }
@@ -494,7 +550,8 @@ export class Survey {
     if (s.heights) $('#survey-heights').value = s.heights;
     this.#layout();
     if (s.calibration) this.#try(() => this.setCalibration(s.calibration.text, s.calibration.source, { save: false }));
-    this.points = s.points ?? [];
+    // Packed (packPoints), or the objects an earlier version saved.
+    this.points = s.points instanceof Float64Array ? unpackPoints(s.points) : (s.points ?? []);
     this.skipped = new Set(s.skipped ?? []);
     this.next = this.#nextIndex(0);
     this.#showCalibration();

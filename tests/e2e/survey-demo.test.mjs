@@ -1,0 +1,205 @@
+// Survey mode without a rod (issue 14): the Demo rod button walks the
+// simulated rod, calibrated with its own simulated calibration, over a grid
+// through the simulated building of `rodcal simulate building`; and the map's
+// refit runs off the page's main thread.
+import assert from 'node:assert/strict';
+import { spawnSync } from 'node:child_process';
+import fs from 'node:fs';
+import path from 'node:path';
+import { after, before, test } from 'node:test';
+import { assertNoErrors, openPage, serveDist, waitForText } from './harness.mjs';
+import { VIEWPORTS, cli, download, ready, run, scratch, shot } from './scenario.mjs';
+import { rodStream } from './survey-stream.mjs';
+
+let server;
+let dir;
+let reportText;
+
+before(async () => {
+  server = await serveDist();
+  dir = scratch();
+  const cal = path.join(dir, 'cal.csv');
+  fs.writeFileSync(cal, run(['simulate', '--seed', '3']));
+  reportText = run(['solve', cal, '--json']).toString('utf8');
+});
+
+after(() => {
+  server?.close();
+  if (dir) fs.rmSync(dir, { recursive: true, force: true });
+});
+
+async function showSurvey(page) {
+  await page.getByRole('tab', { name: 'Survey' }).click();
+  await page.locator('#survey').waitFor({ state: 'visible' });
+}
+
+/** `rodcal simulate building` rows: { x, y, z, b: [bx, by, bz] }. */
+function building(args) {
+  const csv = run(['simulate', 'building', '--noise', '0', ...args]).toString('utf8').trim().split('\n');
+  assert.equal(csv[0], 't_s,x_m,y_m,z_m,bx,by,bz');
+  return csv.slice(1).map((l) => {
+    const v = l.split(',').map(Number);
+    return { x: v[1], y: v[2], z: v[3], b: [v[4], v[5], v[6]] };
+  });
+}
+
+/** |B| of `map` (a rodcal.map/1 file) at the points of `truth` (`rodcal map predict`), against the true |B|: { rms, max, spread } in µT. */
+function totalError(mapFile, truth, name) {
+  const pts = path.join(dir, `${name}.csv`);
+  fs.writeFileSync(pts, 'x_m,y_m,z_m\n' + truth.map((p) => `${p.x},${p.y},${p.z}`).join('\n') + '\n');
+  const r = spawnSync(cli(), ['map', 'predict', mapFile, pts], { encoding: 'utf8' });
+  assert.equal(r.status, 0, r.stderr);
+  const rows = r.stdout.trim().split('\n');
+  assert.equal(rows[0], 'x_m,y_m,z_m,b_total,b_vertical,b_horizontal,sd_total,sd_vertical,sd_horizontal');
+  assert.equal(rows.length - 1, truth.length, `${name}: every point predicted`);
+  let s2 = 0;
+  let max = 0;
+  const totals = truth.map((p) => Math.hypot(...p.b));
+  rows.slice(1).forEach((row, i) => {
+    const e = Number(row.split(',')[3]) - totals[i];
+    s2 += e * e;
+    max = Math.max(max, Math.abs(e));
+  });
+  const mean = totals.reduce((a, b) => a + b, 0) / totals.length;
+  const spread = Math.sqrt(totals.reduce((a, b) => a + (b - mean) ** 2, 0) / totals.length);
+  return { rms: Math.sqrt(s2 / truth.length), max, spread };
+}
+
+test("Survey mode's Demo rod walks the simulated building: the map's |B| is the simulator's true field", { timeout: 240_000 }, async (t) => {
+  await openPage(
+    t,
+    'survey demo',
+    async ({ page, errors }) => {
+      await ready(page, server.url);
+      await page.locator('#sim-speed').selectOption('10');
+      await showSurvey(page);
+      await page.getByRole('button', { name: 'Demo rod' }).click();
+      await waitForText(page.getByTestId('survey-cal'), /^Calibration: the demo rod's own simulated calibration, \d+ poses, sensors 0, 1, 2, 3, 4, 5 corrected/);
+      const first = await waitForText(page.getByTestId('survey-status'), /^Next point \d+ of \d+ at /);
+      const n = Number(first.match(/ of (\d+) at/)[1]);
+      const plan = await page.evaluate(() => ['#survey-width', '#survey-depth', '#survey-spacing', '#survey-heights'].map((id) => document.querySelector(id).value));
+      t.diagnostic(`the demo's grid: ${plan[0]} × ${plan[1]} m every ${plan[2]} m, ${n} points, sensors at ${plan[3]} m`);
+      await waitForText(page.getByTestId('survey-fit'), /^Map refitted .* on \d+ points/, { timeout: 60_000 });
+      await page.evaluate(() => document.querySelector('#survey-h').scrollIntoView());
+      await shot(page, 'survey-demo-growing-1400x900');
+      await waitForText(page.getByTestId('message'), /^The demo rod has stood on every grid point/, { timeout: 120_000 });
+      await waitForText(page.getByTestId('survey-count'), new RegExp(`^${n} points recorded`));
+      await waitForText(page.getByTestId('survey-fit'), new RegExp(`^Map refitted .* on ${n} points`), { timeout: 60_000 });
+      await shot(page, 'survey-demo-1400x900');
+
+      // The exported map is fitted with \`rodcal map fit\`'s defaults (its hyperparameter search), in the worker.
+      const t0 = Date.now();
+      const map = await download(page, 'Export map', { timeout: 120_000 });
+      t.diagnostic(`Export map: ${((Date.now() - t0) / 1000).toFixed(1)} s`);
+      const mapFile = path.join(dir, 'demo-map.json');
+      fs.writeFileSync(mapFile, map.text, 'latin1');
+      // The true field of the same building (`rodcal simulate building`, seed
+      // and floor of the demo's walk) at the rod's sensors on every grid point,
+      // and half-way between the grid points (where the map interpolates).
+      const args = ['--seed', '5', '--width', plan[0], '--depth', plan[1], '--spacing', plan[2], '--heights', plan[3]];
+      const onGrid = building(args);
+      assert.equal(onGrid.length, 6 * n);
+      const between = building([...args, '--offset', String(plan[2] / 2) + ',' + String(plan[2] / 2)]).filter((p) => p.x < Number(plan[0]) && p.y < Number(plan[1]));
+      // The corrected samples: the true field, but for the calibration's errors.
+      const samples = await download(page, 'Export samples');
+      const rows = samples.utf8.trim().split('\n').slice(1).map((r) => r.split(',').map(Number));
+      assert.equal(rows.length, onGrid.length);
+      let s2 = 0;
+      let worst = 0;
+      for (const v of rows) {
+        const truth = onGrid.find((p) => p.x === v[1] && p.y === v[2] && p.z === v[3]);
+        assert.ok(truth, `no true field at ${v}`);
+        const e = v[4] - Math.hypot(...truth.b);
+        s2 += e * e;
+        worst = Math.max(worst, Math.abs(e));
+      }
+      const rms = Math.sqrt(s2 / rows.length);
+      t.diagnostic(`corrected samples' |B| against the true field: RMS ${rms.toFixed(3)} µT, largest ${worst.toFixed(3)} µT`);
+      // The rod's own calibration (hard iron up to 15 µT, gains to 5 %) leaves a few tenths of a µT.
+      assert.ok(rms < 0.4 && worst < 1, `the demo's corrected samples are off the true |B| by ${rms} µT RMS, ${worst} µT at most`);
+      // The best a map of this grid can do: \`rodcal map fit\` on the true samples.
+      const perfect = path.join(dir, 'perfect.csv');
+      fs.writeFileSync(perfect, run(['simulate', 'building', '--noise', '0', '--heading-free', ...args]));
+      const fit = spawnSync(cli(), ['map', 'fit', perfect, '--heading-free', '--out', path.join(dir, 'perfect-map.json')], { encoding: 'utf8' });
+      assert.equal(fit.status, 0, fit.stderr);
+      const a = totalError(mapFile, onGrid, 'on-grid');
+      const b = totalError(mapFile, between, 'between');
+      const bestA = totalError(path.join(dir, 'perfect-map.json'), onGrid, 'on-grid-perfect');
+      const bestB = totalError(path.join(dir, 'perfect-map.json'), between, 'between-perfect');
+      t.diagnostic(
+        `map |B| against the true field: at the samples RMS ${a.rms.toFixed(3)} µT, largest ${a.max.toFixed(3)} µT (a map of the true samples: RMS ${bestA.rms.toFixed(3)}, largest ${bestA.max.toFixed(3)}); ` +
+          `half-way between the grid points RMS ${b.rms.toFixed(3)} µT, largest ${b.max.toFixed(3)} µT (a map of the true samples: RMS ${bestB.rms.toFixed(3)}, largest ${bestB.max.toFixed(3)}); true |B| varies by ${a.spread.toFixed(2)} µT RMS over the samples`,
+      );
+      // The tolerance: the demo's map is within 10 % (+0.05 µT) of the best map
+      // this grid allows, at the samples and between them (the largest errors
+      // are near the floor, 0.05 m above dipoles 0.4–1 m under it, where a
+      // 0.5 m grid cannot resolve the field).
+      for (const [got, best, where] of [[a, bestA, 'at the samples'], [b, bestB, 'between the grid points']]) {
+        assert.ok(got.rms <= 1.1 * best.rms + 0.05, `the demo's map ${where}: RMS ${got.rms} µT against ${best.rms} µT for a map of the true samples`);
+      }
+      assertNoErrors(assert, errors);
+    },
+    { viewport: VIEWPORTS.laptop },
+  );
+});
+
+test('a refit of 5 000 points runs off the main thread: no long task blocks the page while it runs', { timeout: 300_000 }, async (t) => {
+  // A survey of 4 999 points of a 99 × 49 m building (every metre), saved as
+  // the page saves one; the 5 000th comes from the rod through the fake port.
+  const field = building(['--seed', '5', '--width', '99', '--depth', '49', '--spacing', '1']);
+  const heights = [0.2, 0.5, 0.8, 1.1, 1.4, 1.7];
+  const byPoint = [];
+  for (let i = 0; i < field.length; i += 6) byPoint.push(field.slice(i, i + 6));
+  assert.equal(byPoint.length, 5000);
+  const points = byPoint.slice(0, 4999).map((p, i) => ({ i, x: p[0].x, y: p[0].y, t_ms: i * 2800, fields: p.map((s) => s.b) }));
+  const state = { calibration: { text: reportText, source: 'report.json' }, points, skipped: [], area: { width: 99, depth: 49, spacing: 1, corner: 'sw' }, heights: heights.join(',') };
+  await openPage(
+    t,
+    'survey refit off the main thread',
+    async ({ page, errors }) => {
+      await ready(page, server.url);
+      await page.evaluate(
+        (state) =>
+          new Promise((resolve, reject) => {
+            const req = indexedDB.open('rodcal', 1);
+            req.onerror = () => reject(req.error);
+            req.onsuccess = () => {
+              const tx = req.result.transaction('kv', 'readwrite');
+              tx.objectStore('kv').put(state, 'survey');
+              tx.oncomplete = () => resolve();
+              tx.onerror = () => reject(tx.error);
+            };
+          }),
+        state,
+      );
+      await page.reload();
+      await page.locator('html[data-ready="1"]').waitFor({ state: 'attached', timeout: 20_000 });
+      await showSurvey(page);
+      await waitForText(page.getByTestId('survey-count'), /^4999 points recorded/);
+      await waitForText(page.getByTestId('survey-fit'), /^Map refitted .* on 4999 points/, { timeout: 180_000 });
+      await page.getByRole('button', { name: 'Connect', exact: true }).click();
+      await waitForText(page.getByTestId('connection'), /^connected/);
+      // Every task of 50 ms or more on the page's main thread from here on.
+      await page.evaluate(() => {
+        window.__longTasks = [];
+        new PerformanceObserver((list) => window.__longTasks.push(...list.getEntries().map((e) => e.duration))).observe({ type: 'longtask' });
+      });
+      const stream = rodStream(JSON.parse(reportText), [byPoint[4999]]).replace(/^(\d+),/gm, (_, ms) => `${Number(ms) + 5000 * 2800},`);
+      await page.evaluate((text) => window.__fakeSerial.push(new TextEncoder().encode(text)), stream);
+      await waitForText(page.getByTestId('survey-count'), /^5000 points recorded/, { timeout: 60_000 });
+      const fit = await waitForText(page.getByTestId('survey-fit'), /^Map refitted .* on 5000 points/, { timeout: 180_000 });
+      const fitMs = Number(fit.match(/\(([\d.]+) ms in a worker\)/)?.[1]);
+      const long = await page.evaluate(() => window.__longTasks);
+      const longest = Math.max(0, ...long);
+      t.diagnostic(`refit of 5000 points (30 000 samples): ${fitMs} ms in the worker; main-thread tasks over 50 ms meanwhile: ${long.length}, the longest ${longest.toFixed(0)} ms`);
+      // Generous (a busy test machine): a refit on the main thread would be one task as long as the fit itself.
+      assert.ok(longest < 250, `a main-thread task of ${longest} ms during the refit: ${fit}`);
+      assert.ok(Number.isFinite(fitMs), `the refit ran in a worker: ${fit}`);
+      assert.ok(longest < fitMs / 2, `a main-thread task of ${longest} ms during a refit of ${fitMs} ms`);
+      await page.evaluate(() => document.querySelector('#survey-h').scrollIntoView());
+      await shot(page, 'survey-5000-points-1400x900');
+      assertNoErrors(assert, errors);
+    },
+    { viewport: VIEWPORTS.laptop },
+  );
+});
