@@ -8,7 +8,7 @@
 //
 //   node bench/page-cost.mjs OUT.json
 //   PAGE_COST_WINDOW_S=10 node bench/page-cost.mjs OUT.json    (a shorter window, to try things)
-//   PAGE_COST_ONLY=rod-1x,rod-20x,rod-1x-hidden,survey-1x   some of the runs
+//   PAGE_COST_ONLY=rod-1x,rod-20x,rod-1x-hidden,survey-1x,survey-refit-5000   some of the runs
 //   PAGE_COST_TRACE=1     also a 5 s trace of the main thread, summed by event (where the time goes),
 //                         and one of the stream's stop (the exact report drawn)
 //   PAGE_COST_INIT='...'  a script run in the page before its own (experiments)
@@ -58,6 +58,7 @@ import path from 'node:path';
 import { fileURLToPath } from 'node:url';
 import { chromium } from 'playwright-core';
 import { CHROMIUM, CHROMIUM_ARGS, FAKE_SERIAL, serveDist } from '../tests/e2e/harness.mjs';
+import { surveyRefit } from './survey-refit.mjs';
 
 const ROOT = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '..');
 const OUT = path.resolve(process.argv[2] ?? path.join(ROOT, 'bench', 'work', 'page_cost.json'));
@@ -612,6 +613,17 @@ try {
         (o.survey ? `; survey: ${o.survey.points_recorded} of ${o.survey.grid_points} points recorded, last refit ${o.survey.fit_ms} ms` : '') +
         (o.after_return ? `; ${o.visibility}: ${o.frame_callbacks} frame callbacks, ${o.paints} paints, ${o.mutations.live + o.mutations.other} DOM mutations; back: ${o.after_return.paints} paints, lag ${o.after_return.lag_s.toFixed(2)} s` : ''),
     );
+  }
+  // The survey's refit (bench/survey-refit.mjs): the longest main-thread task while 5 000 points are refitted.
+  if (!only.length || only.includes('survey-refit-5000')) {
+    if (!fs.existsSync(CLI)) {
+      log(`survey refit 5000: skipped: the release CLI (${path.relative(ROOT, CLI)}) makes its inputs; cargo build --release --bin rodcal`);
+    } else {
+      log('survey refit 5000: a saved survey of 4999 points, the 5000th from the port');
+      const o = await surveyRefit(browser, server.url);
+      results.runs.push(o);
+      log(`survey refit 5000: the fit ${o.fit_ms} ms ${o.where}; ${o.long_tasks} main-thread tasks over 50 ms meanwhile, the longest ${o.longest_task_ms.toFixed(0)} ms`);
+    }
   }
 } finally {
   await browser?.close();

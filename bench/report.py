@@ -94,6 +94,18 @@ def page_cost_rows(pc, row):
                 "—",
                 None,
             )
+    sr = runs.get("survey refit 5000")
+    if sr:
+        row(
+            "7",
+            f"page cost, survey: the longest main-thread task (Long Tasks API; {sr['long_tasks']} over 50 ms) while a map of "
+            f"{sr['points']} points ({sr['samples']} samples) is refitted, the fit itself {sr['fit_ms'] or 0:.0f} ms {sr['where']} (bench/survey-refit.mjs)",
+            f"{sr['longest_task_ms']:.0f} ms" if sr["long_tasks"] else "none over 50 ms",
+            "—",
+            "—",
+            "≤ 50 ms",
+            sr["longest_task_ms"] <= 50,
+        )
     h = runs.get("rod 1x hidden")
     if h:
         drawn = h["frame_callbacks"] + h["paints"] + h["mutations"]["live"] + h["mutations"]["other"]

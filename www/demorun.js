@@ -23,6 +23,8 @@ let demoAuto = false;
 let survey = () => null;
 /** The survey demo's DemoRod (made on its first use). */
 let surveyRod = null;
+/** The survey demo is being calibrated (a second press waits for it). */
+let surveyStarting = false;
 
 /**
  * Makes the demo rod (sources.demo) that hands its bytes to `onBytes`, and
@@ -153,16 +155,42 @@ async function toggleSurveyDemo(s) {
     surveyRod.resume();
     return;
   }
+  if (surveyStarting) return;
+  surveyStarting = true;
   let walk = null;
   try {
     walk = new rodcal.SurveyDemo({ rod: plan.options });
-    s.startDemo(walk);
+    // Said (and painted) before the calibration takes the main thread for a moment.
+    message('Calibrating the demo rod with its own simulated calibration stream…');
+    await new Promise((resolve) => requestAnimationFrame(() => setTimeout(resolve, 0)));
+    s.startDemo(walk, ownCalibration(plan.options));
   } catch (e) {
     walk?.free();
     message(`The survey demo did not start: ${errorText(e)}`, 'error');
     return;
+  } finally {
+    surveyStarting = false;
   }
   surveyRod.startWith(walk, plan.speed);
+}
+
+/**
+ * The demo rod's own calibration: the calibration stream of the rod of
+ * `options` (a Simulator turned through its poses) through an Engine of its
+ * own, as reportJson(0) writes it. A second or so, once, when the survey
+ * demo starts.
+ */
+function ownCalibration(options) {
+  const sim = new rodcal.Simulator(options);
+  const engine = new rodcal.Engine();
+  try {
+    engine.feed(sim.next(sim.durationMs() + 1000));
+    engine.finish();
+    return engine.reportJson(0);
+  } finally {
+    sim.free();
+    engine.free();
+  }
 }
 
 function onSurveyDemoState(state, detail) {

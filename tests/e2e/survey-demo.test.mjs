@@ -5,11 +5,13 @@
 import assert from 'node:assert/strict';
 import { spawnSync } from 'node:child_process';
 import fs from 'node:fs';
+import os from 'node:os';
 import path from 'node:path';
 import { after, before, test } from 'node:test';
-import { assertNoErrors, openPage, serveDist, waitForText } from './harness.mjs';
+import { pathToFileURL } from 'node:url';
+import { DIST, assertNoErrors, openPage, serveDist, waitForText } from './harness.mjs';
 import { VIEWPORTS, cli, download, ready, run, scratch, shot } from './scenario.mjs';
-import { rodStream } from './survey-stream.mjs';
+import { largeSurvey, saveSurvey } from './survey-stream.mjs';
 
 let server;
 let dir;
@@ -130,12 +132,14 @@ test("Survey mode's Demo rod walks the simulated building: the map's |B| is the 
         `map |B| against the true field: at the samples RMS ${a.rms.toFixed(3)} µT, largest ${a.max.toFixed(3)} µT (a map of the true samples: RMS ${bestA.rms.toFixed(3)}, largest ${bestA.max.toFixed(3)}); ` +
           `half-way between the grid points RMS ${b.rms.toFixed(3)} µT, largest ${b.max.toFixed(3)} µT (a map of the true samples: RMS ${bestB.rms.toFixed(3)}, largest ${bestB.max.toFixed(3)}); true |B| varies by ${a.spread.toFixed(2)} µT RMS over the samples`,
       );
-      // The tolerance: the demo's map is within 10 % (+0.05 µT) of the best map
-      // this grid allows, at the samples and between them (the largest errors
-      // are near the floor, 0.05 m above dipoles 0.4–1 m under it, where a
-      // 0.5 m grid cannot resolve the field).
+      // The tolerance: the demo's map is as good as the best map this grid
+      // allows, with the calibration's error on top (added in quadrature), to
+      // 10 %, at the samples and between them. (The largest errors are near the
+      // floor, 0.05 m above dipoles 0.4–1 m under it, where a 0.5 m grid cannot
+      // resolve the field, for the best map too.)
       for (const [got, best, where] of [[a, bestA, 'at the samples'], [b, bestB, 'between the grid points']]) {
-        assert.ok(got.rms <= 1.1 * best.rms + 0.05, `the demo's map ${where}: RMS ${got.rms} µT against ${best.rms} µT for a map of the true samples`);
+        const limit = 1.1 * Math.hypot(best.rms, rms);
+        assert.ok(got.rms <= limit, `the demo's map ${where}: RMS ${got.rms} µT, more than ${limit} µT (a map of the true samples: ${best.rms} µT; the calibration: ${rms} µT)`);
       }
       assertNoErrors(assert, errors);
     },
@@ -146,32 +150,13 @@ test("Survey mode's Demo rod walks the simulated building: the map's |B| is the 
 test('a refit of 5 000 points runs off the main thread: no long task blocks the page while it runs', { timeout: 300_000 }, async (t) => {
   // A survey of 4 999 points of a 99 × 49 m building (every metre), saved as
   // the page saves one; the 5 000th comes from the rod through the fake port.
-  const field = building(['--seed', '5', '--width', '99', '--depth', '49', '--spacing', '1']);
-  const heights = [0.2, 0.5, 0.8, 1.1, 1.4, 1.7];
-  const byPoint = [];
-  for (let i = 0; i < field.length; i += 6) byPoint.push(field.slice(i, i + 6));
-  assert.equal(byPoint.length, 5000);
-  const points = byPoint.slice(0, 4999).map((p, i) => ({ i, x: p[0].x, y: p[0].y, t_ms: i * 2800, fields: p.map((s) => s.b) }));
-  const state = { calibration: { text: reportText, source: 'report.json' }, points, skipped: [], area: { width: 99, depth: 49, spacing: 1, corner: 'sw' }, heights: heights.join(',') };
+  const big = largeSurvey(reportText, (args) => run(['simulate', 'building', ...args]).toString('utf8'));
   await openPage(
     t,
     'survey refit off the main thread',
     async ({ page, errors }) => {
       await ready(page, server.url);
-      await page.evaluate(
-        (state) =>
-          new Promise((resolve, reject) => {
-            const req = indexedDB.open('rodcal', 1);
-            req.onerror = () => reject(req.error);
-            req.onsuccess = () => {
-              const tx = req.result.transaction('kv', 'readwrite');
-              tx.objectStore('kv').put(state, 'survey');
-              tx.oncomplete = () => resolve();
-              tx.onerror = () => reject(tx.error);
-            };
-          }),
-        state,
-      );
+      await saveSurvey(page, big.state);
       await page.reload();
       await page.locator('html[data-ready="1"]').waitFor({ state: 'attached', timeout: 20_000 });
       await showSurvey(page);
@@ -184,8 +169,7 @@ test('a refit of 5 000 points runs off the main thread: no long task blocks the 
         window.__longTasks = [];
         new PerformanceObserver((list) => window.__longTasks.push(...list.getEntries().map((e) => e.duration))).observe({ type: 'longtask' });
       });
-      const stream = rodStream(JSON.parse(reportText), [byPoint[4999]]).replace(/^(\d+),/gm, (_, ms) => `${Number(ms) + 5000 * 2800},`);
-      await page.evaluate((text) => window.__fakeSerial.push(new TextEncoder().encode(text)), stream);
+      await page.evaluate((text) => window.__fakeSerial.push(new TextEncoder().encode(text)), big.stream);
       await waitForText(page.getByTestId('survey-count'), /^5000 points recorded/, { timeout: 60_000 });
       const fit = await waitForText(page.getByTestId('survey-fit'), /^Map refitted .* on 5000 points/, { timeout: 180_000 });
       const fitMs = Number(fit.match(/\(([\d.]+) ms in a worker\)/)?.[1]);
@@ -202,4 +186,29 @@ test('a refit of 5 000 points runs off the main thread: no long task blocks the 
     },
     { viewport: VIEWPORTS.laptop },
   );
+});
+
+test('dist/rodcal.html from file:// (no worker can start there): the survey demo maps on the main thread', { timeout: 120_000 }, async (t) => {
+  const single = fs.mkdtempSync(path.join(os.tmpdir(), 'rodcal-single-'));
+  const file = path.join(single, 'rodcal.html');
+  fs.copyFileSync(path.join(DIST, 'rodcal.html'), file);
+  const url = pathToFileURL(file).href;
+  try {
+    await openPage(t, 'survey demo from file', async ({ page, errors, requests }) => {
+      await page.goto(url);
+      await page.locator('html[data-ready="1"]').waitFor({ state: 'attached', timeout: 20_000 });
+      await page.locator('#sim-speed').selectOption('10');
+      await showSurvey(page);
+      await page.getByRole('button', { name: 'Demo rod' }).click();
+      const fit = await waitForText(page.getByTestId('survey-fit'), /^Map refitted .* on \d+ points \([\d.]+ ms on the main thread\)/, { timeout: 60_000 });
+      t.diagnostic(fit);
+      await page.getByRole('button', { name: 'Demo rod' }).click();
+      await waitForText(page.getByTestId('message'), /^Survey demo paused/);
+      const others = requests.filter((r) => r !== url && !r.startsWith('data:') && !r.startsWith('blob:'));
+      assert.deepEqual(others, [], `the single file made requests besides itself:\n${others.join('\n')}`);
+      assertNoErrors(assert, errors);
+    });
+  } finally {
+    fs.rmSync(single, { recursive: true, force: true });
+  }
 });

@@ -60,3 +60,42 @@ export function rodStream(report, points, seed = 12345) {
   }
   return lines.join('\n') + '\n';
 }
+
+/**
+ * A survey of `n` − 1 grid points of a 99 × 49 m building (every metre,
+ * 5000 points, `rodcal simulate building` seed 5, noise-free), as the page
+ * saves one, with `reportText` as its calibration; and the last point's
+ * six sensors ({ b } each), for the rod to record through the port.
+ * `simulate(args)`: runs `rodcal simulate building ARGS` and returns its CSV text.
+ */
+export function largeSurvey(reportText, simulate, n = 5000) {
+  const csv = simulate(['--seed', '5', '--width', '99', '--depth', '49', '--spacing', '1', '--noise', '0']).trim().split('\n').slice(1);
+  const field = csv.map((l) => {
+    const v = l.split(',').map(Number);
+    return { x: v[1], y: v[2], z: v[3], b: [v[4], v[5], v[6]] };
+  });
+  const byPoint = [];
+  for (let i = 0; i < field.length && byPoint.length < n; i += 6) byPoint.push(field.slice(i, i + 6));
+  const points = byPoint.slice(0, n - 1).map((p, i) => ({ i, x: p[0].x, y: p[0].y, t_ms: i * 2800, fields: p.map((s) => s.b) }));
+  const state = { calibration: { text: reportText, source: 'report.json' }, points, skipped: [], area: { width: 99, depth: 49, spacing: 1, corner: 'sw' }, heights: '0.2,0.5,0.8,1.1,1.4,1.7' };
+  const stream = rodStream(JSON.parse(reportText), [byPoint[n - 1]]).replace(/^(\d+),/gm, (_, ms) => `${Number(ms) + n * 2800},`);
+  return { state, stream, points: n };
+}
+
+/** Puts a saved survey `state` into the page's store (IndexedDB "rodcal", store "kv", key "survey"), as the page saves one. */
+export function saveSurvey(page, state) {
+  return page.evaluate(
+    (state) =>
+      new Promise((resolve, reject) => {
+        const req = indexedDB.open('rodcal', 1);
+        req.onerror = () => reject(req.error);
+        req.onsuccess = () => {
+          const tx = req.result.transaction('kv', 'readwrite');
+          tx.objectStore('kv').put(state, 'survey');
+          tx.oncomplete = () => resolve();
+          tx.onerror = () => reject(tx.error);
+        };
+      }),
+    state,
+  );
+}

@@ -464,8 +464,9 @@ impl WasmSurveyStream {
 
 // ---------------------------------------------------------------------------
 // The survey demo (rodcal::sim::SurveyWalk): the demo rod carried over a grid
-// through the simulated building, calibrated with its own simulated
-// calibration.
+// through the simulated building. Its own calibration is the page's to make:
+// the calibration stream of a Simulator of the same options through an
+// Engine (the exports above), so nothing of either is compiled twice.
 
 /// Options of `SurveyDemo`, both optional.
 #[derive(serde::Deserialize, Default)]
@@ -501,18 +502,6 @@ impl WasmSurveyDemo {
         Ok(WasmSurveyDemo { inner: walk, buf: Vec::new() })
     }
 
-    /// The rod's own calibration: its simulated calibration stream (the demo
-    /// rod of the same options) through an `Engine`, as `reportJson(0)`
-    /// writes it; what the page's Survey mode applies to the walk.
-    #[wasm_bindgen(js_name = calibrationReport)]
-    pub fn calibration_report(&self) -> Result<String, JsError> {
-        let mut sim = Simulator::new(self.inner.rod().config().clone()).map_err(err)?;
-        let mut engine = Engine::new(EngineConfig::new());
-        engine.feed(&sim.generate_all());
-        engine.finish();
-        Ok(rodcal::report::pretty_json(&json(&engine.report(0).map_err(err)?)?))
-    }
-
     /// The walk's grid: `{width_m, depth_m, spacing_m, heights_m, points}`
     /// (m; `points`: how many, serpentine rows along x from the corner (0, 0)).
     pub fn plan(&self) -> Result<JsValue, JsError> {
@@ -526,18 +515,6 @@ impl WasmSurveyDemo {
         }
         let c = self.inner.config();
         to_js(&Plan { width_m: c.width_m, depth_m: c.depth_m, spacing_m: c.spacing_m, heights_m: self.inner.heights_m(), points: self.inner.positions().len() })
-    }
-
-    /// The building's true field at `points` (rows of 3, m): rows of 3,
-    /// `bx, by, bz` (µT, the building's frame, z up).
-    #[wasm_bindgen(js_name = trueField)]
-    pub fn true_field(&self, points: &[f64]) -> Result<Float64Array, JsError> {
-        if points.len() % 3 != 0 {
-            return Err(JsError::new("points: the array's length must be a multiple of 3"));
-        }
-        let b = self.inner.building();
-        let out: Vec<f64> = points.chunks_exact(3).flat_map(|x| b.field(&[x[0], x[1], x[2]])).collect();
-        Ok(Float64Array::from(out.as_slice()))
     }
 
     /// The protocol bytes of the next `ms` of simulated time.

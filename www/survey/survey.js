@@ -89,11 +89,11 @@ export class Survey {
 
   /**
    * The survey demo's walk (a wasm SurveyDemo): the rod's own simulated
-   * calibration applied, the walk's grid and sensor heights as the plan, no
-   * points yet; its bytes then come in through ingest().
+   * calibration (`reportText`) applied, the walk's grid and sensor heights
+   * as the plan, no points yet; its bytes then come in through ingest().
    */
-  startDemo(walk) {
-    this.setCalibration(walk.calibrationReport(), "the demo rod's own simulated calibration");
+  startDemo(walk, reportText) {
+    this.setCalibration(reportText, "the demo rod's own simulated calibration");
     const p = walk.plan();
     $('#survey-width').value = String(p.width_m);
     $('#survey-depth').value = String(p.depth_m);
