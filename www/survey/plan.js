@@ -7,6 +7,14 @@
 
 const M = { l: 44, r: 70, t: 14, b: 34 };
 
+/** A canvas of `w` × `h` pixels for an image drawn scaled onto the plan. */
+function cellCanvas(w, h) {
+  const c = document.createElement('canvas');
+  c.width = w;
+  c.height = h;
+  return c;
+}
+
 /** A perceptually ordered ramp (dark blue → teal → yellow), t in 0..1. */
 function ramp(t) {
   const stops = [
@@ -58,6 +66,9 @@ export function drawPlan(canvas, { area, plan, points, skipped, next, grid, quan
     lo = Math.min(...vals);
     hi = Math.max(...vals);
     if (!(hi > lo)) hi = lo + 1;
+    // One pixel a cell (row 0 at the top: the largest y), drawn scaled up
+    // with no smoothing: one image instead of a fill a cell.
+    const img = new ImageData(nx, ny);
     for (let j = 0; j < ny; j++) {
       for (let i = 0; i < nx; i++) {
         const v = mean[(j * nx + i) * 3 + quantity];
@@ -65,10 +76,14 @@ export function drawPlan(canvas, { area, plan, points, skipped, next, grid, quan
         const [r, gg, b] = ramp((v - lo) / (hi - lo));
         // Fading: opaque where the posterior sd is small against the prior magnitude.
         const a = Math.max(0.08, 1 - sd(i, j, quantity) / (noise[quantity] || 1));
-        g.fillStyle = `rgba(${r},${gg},${b},${a.toFixed(2)})`;
-        g.fillRect(X(i * step - step / 2), Y(j * step + step / 2), step * s + 0.5, step * s + 0.5);
+        img.data.set([r, gg, b, Math.round(a * 255)], ((ny - 1 - j) * nx + i) * 4);
       }
     }
+    const cells = cellCanvas(nx, ny);
+    cells.getContext('2d').putImageData(img, 0, 0);
+    g.imageSmoothingEnabled = false;
+    g.drawImage(cells, X(-step / 2), Y((ny - 1) * step + step / 2), nx * step * s, ny * step * s);
+    g.imageSmoothingEnabled = true;
   }
   // Axes with ticks, metres.
   g.strokeStyle = '#333';
@@ -101,23 +116,30 @@ export function drawPlan(canvas, { area, plan, points, skipped, next, grid, quan
   g.lineTo(X(0) + 32, Y(0) - 18);
   g.stroke();
   g.fillText('x', X(0) + 42, Y(0) - 18);
-  // The grid, recorded and skipped points, the next one.
+  // The grid, recorded and skipped points, the next one: one path of each
+  // kind (a grid of thousands of points is a few draws, not thousands).
   const done = new Set(points.map((p) => p.i));
+  const [open, recorded, crossed] = [new Path2D(), new Path2D(), new Path2D()];
   for (const [i, [x, y]] of plan.entries()) {
-    g.beginPath();
+    const [px, py] = [X(x), Y(y)];
     if (skipped.has(i)) {
-      g.strokeStyle = '#a00';
-      g.moveTo(X(x) - 3, Y(y) - 3);
-      g.lineTo(X(x) + 3, Y(y) + 3);
-      g.moveTo(X(x) + 3, Y(y) - 3);
-      g.lineTo(X(x) - 3, Y(y) + 3);
-      g.stroke();
-      continue;
+      crossed.moveTo(px - 3, py - 3);
+      crossed.lineTo(px + 3, py + 3);
+      crossed.moveTo(px + 3, py - 3);
+      crossed.lineTo(px - 3, py + 3);
+    } else {
+      const r = done.has(i) ? 3 : 1.5;
+      const path = done.has(i) ? recorded : open;
+      path.moveTo(px + r, py);
+      path.arc(px, py, r, 0, 2 * Math.PI);
     }
-    g.arc(X(x), Y(y), done.has(i) ? 3 : 1.5, 0, 2 * Math.PI);
-    g.fillStyle = done.has(i) ? '#000' : '#888';
-    g.fill();
   }
+  g.fillStyle = '#888';
+  g.fill(open);
+  g.fillStyle = '#000';
+  g.fill(recorded);
+  g.strokeStyle = '#a00';
+  g.stroke(crossed);
   if (next >= 0 && plan[next]) {
     const [x, y] = plan[next];
     g.strokeStyle = '#d40';
@@ -157,11 +179,12 @@ export function drawPlan(canvas, { area, plan, points, skipped, next, grid, quan
   if (grid) {
     const x0 = W - M.r + 14;
     const h = H - M.t - M.b;
-    for (let k = 0; k < h; k++) {
-      const [r, gg, b] = ramp(1 - k / h);
-      g.fillStyle = `rgb(${r},${gg},${b})`;
-      g.fillRect(x0, M.t + k, 12, 1);
-    }
+    const rows = Math.max(1, Math.round(h));
+    const scale = new ImageData(1, rows);
+    for (let k = 0; k < rows; k++) scale.data.set([...ramp(1 - k / rows), 255], k * 4);
+    const column = cellCanvas(1, rows);
+    column.getContext('2d').putImageData(scale, 0, 0);
+    g.drawImage(column, x0, M.t, 12, h);
     g.fillStyle = '#222';
     g.textAlign = 'left';
     g.fillText(hi.toFixed(1), x0 + 15, M.t + 9);
