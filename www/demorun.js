@@ -159,7 +159,7 @@ async function toggleSurveyDemo(s) {
   surveyStarting = true;
   let walk = null;
   try {
-    walk = new rodcal.SurveyDemo({ rod: plan.options });
+    walk = new rodcal.SurveyDemo(plan.options);
     // Said (and painted) before the calibration takes the main thread for a moment.
     message('Calibrating the demo rod with its own simulated calibration stream…');
     await new Promise((resolve) => requestAnimationFrame(() => setTimeout(resolve, 0)));

@@ -138,6 +138,7 @@ impl Simulator {
     /// the rod at `kin` in the world field `b_world` (µT, at the sensor);
     /// `carried`: the rod's linear acceleration when it is carried (m/s²,
     /// world frame), `None` when it only turns about its pivot.
+    #[inline(never)] // one copy for the simulator and the survey walk
     pub(super) fn reading(&self, kin: &Kin, k: usize, b_world: V3, carried: Option<V3>) -> Meas {
         let s = &self.sensors[k];
         let b_rod = mtv(kin.q, b_world);
@@ -173,6 +174,7 @@ impl Simulator {
         self.measure_from(cycle, m, k)
     }
 
+    #[inline(never)] // one copy for the simulator and the survey walk
     pub(super) fn measure_from(&self, cycle: u64, m: Meas, k: usize) -> Meas {
         fn pick(out: &mut Meas, q: SimQuantity) -> &mut V3 {
             match q {
@@ -258,12 +260,13 @@ impl Simulator {
     pub(super) fn write_cycle(&self, cycle: u64, out: &mut Vec<u8>) {
         let kin = self.kin_at(cycle as f64 / self.cfg.rate_hz);
         let t_ms = self.cycle_t_ms(cycle) as u64;
-        self.write_measured(t_ms, out, |k| self.measure(cycle, &kin, k));
+        self.write_measured(t_ms, out, &|k| self.measure(cycle, &kin, k));
     }
 
     /// The line(s) of one cycle at `t_ms` in the configured format, sensor
-    /// `k` reading `meas(k)`.
-    pub(super) fn write_measured(&self, t_ms: u64, out: &mut Vec<u8>, meas: impl Fn(usize) -> Meas) {
+    /// `k` reading `meas(k)`. (A `dyn` closure: the simulator and the survey
+    /// walk share one copy of the writer in the wasm module.)
+    pub(super) fn write_measured(&self, t_ms: u64, out: &mut Vec<u8>, meas: &dyn Fn(usize) -> Meas) {
         match self.cfg.format {
             SimFormat::Long => {
                 for k in 0..self.sensors.len() {

@@ -188,7 +188,7 @@ impl SurveyWalk {
     fn write_cycle(&self, cycle: u64, out: &mut Vec<u8>) {
         let st = self.state_at(cycle as f64 / self.rod.cfg.rate_hz);
         let t_ms = self.rod.cycle_t_ms(cycle) as u64;
-        self.rod.write_measured(t_ms, out, |k| {
+        self.rod.write_measured(t_ms, out, &|k| {
             let h = self.rod.cfg.heights_m[k];
             let b = self.building.field(&[st.floor_m[0], st.floor_m[1], h]);
             let m = self.rod.reading(&st.kin, k, b, st.carried);

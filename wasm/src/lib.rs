@@ -468,17 +468,6 @@ impl WasmSurveyStream {
 // the calibration stream of a Simulator of the same options through an
 // Engine (the exports above), so nothing of either is compiled twice.
 
-/// Options of `SurveyDemo`, both optional.
-#[derive(serde::Deserialize, Default)]
-#[serde(default, deny_unknown_fields)]
-struct SurveyDemoOptions {
-    /// The rod: any fields of `SimConfig` (`demoConfig(form).options`).
-    rod: Option<SimConfig>,
-    /// The walk: any fields of `WalkConfig` (building size and seed, grid
-    /// spacing, hold and move times).
-    walk: Option<rodcal::sim::WalkConfig>,
-}
-
 /// The survey demo, exported as `SurveyDemo`: `next`, `done` and `free` as
 /// `Simulator`'s, so the page paces it the same way.
 #[wasm_bindgen(js_name = SurveyDemo)]
@@ -490,15 +479,17 @@ pub struct WasmSurveyDemo {
 /// Public methods, exported to JavaScript.
 #[wasm_bindgen(js_class = SurveyDemo)]
 impl WasmSurveyDemo {
-    /// `options`: `{rod, walk}` (see above); throws on bad options.
+    /// `rod`: any fields of `SimConfig` (`demoConfig(form).options`), as
+    /// for `Simulator`; the walk is `WalkConfig::default()` (a 4 × 3 m grid
+    /// every 0.5 m through the building of seed 5). Throws on bad options.
     #[wasm_bindgen(constructor)]
-    pub fn new(options: JsValue) -> Result<WasmSurveyDemo, JsError> {
-        let o: SurveyDemoOptions = if options.is_undefined() || options.is_null() {
-            SurveyDemoOptions::default()
+    pub fn new(rod: JsValue) -> Result<WasmSurveyDemo, JsError> {
+        let cfg: SimConfig = if rod.is_undefined() || rod.is_null() {
+            SimConfig::default()
         } else {
-            serde_wasm_bindgen::from_value(options).map_err(|e| JsError::new(&format!("survey demo options: {e}")))?
+            serde_wasm_bindgen::from_value(rod).map_err(|e| JsError::new(&format!("demo rod options: {e}")))?
         };
-        let walk = rodcal::sim::SurveyWalk::new(o.rod.unwrap_or_default(), o.walk.unwrap_or_default()).map_err(err)?;
+        let walk = rodcal::sim::SurveyWalk::new(cfg, rodcal::sim::WalkConfig::default()).map_err(err)?;
         Ok(WasmSurveyDemo { inner: walk, buf: Vec::new() })
     }
 
