@@ -24,8 +24,16 @@ use crate::MAX_SENSORS;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct PoseConfig {
-    /// Largest gyroscope rate of a still sensor, in deg/s (above typical MEMS biases).
+    /// Largest gyroscope rate of a still sensor, in deg/s, counted from its
+    /// rate at rest (its bias: the mean rate of its latest pose) and from its
+    /// own running mean (so a rate that jumps is motion at once).
     pub gyro_still_dps: f64,
+    /// Largest rate at rest a gyroscope may have before its first pose
+    /// tells its bias, deg/s: MEMS zero-rate offsets reach ±5 °/s
+    /// (MPU-9250 datasheet, ZRO initial tolerance), hence 10. A slow steady
+    /// turn below it is still seen by the accelerometer's and the
+    /// magnetometer's drift.
+    pub gyro_max_rest_dps: f64,
     /// Largest deviation of the accelerometer from its running mean, in m/s².
     pub acc_still: f64,
     /// Time constant of that running mean, in ms.
@@ -51,6 +59,7 @@ impl Default for PoseConfig {
     fn default() -> Self {
         PoseConfig {
             gyro_still_dps: 3.0,
+            gyro_max_rest_dps: 10.0,
             acc_still: 0.25,
             acc_mean_ms: 200.0,
             min_still_ms: 1000.0,
@@ -233,6 +242,10 @@ const ACC_UNITS: [f64; 3] = [1.0, 1.0 / crate::STANDARD_GRAVITY, 1000.0 / crate:
 /// A typical raw magnetometer length, µT (Earth's field plus hard iron).
 const TYPICAL_FIELD_UT: f64 = 50.0;
 
+fn dist3(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
 fn len3(v: &[f64; 3]) -> f64 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
@@ -253,6 +266,10 @@ pub struct PoseDetector {
     last_t: Option<f64>,
     /// Whether each sensor's gyroscope ever read non-zero (hobby streams send zeros).
     gyro_alive: [bool; MAX_SENSORS],
+    /// Running mean of each gyroscope, deg/s.
+    gyro_mean: [Option<[f64; 3]>; MAX_SENSORS],
+    /// Each gyroscope's rate at rest (the mean of its latest pose), deg/s.
+    gyro_rest: [Option<[f64; 3]>; MAX_SENSORS],
     /// Start of the current still run.
     run_start: Option<f64>,
     /// Cycles of the current run not yet older than `trim_ms`.
@@ -279,6 +296,8 @@ impl PoseDetector {
             run_ref: None,
             last_t: None,
             gyro_alive: [false; MAX_SENSORS],
+            gyro_mean: [None; MAX_SENSORS],
+            gyro_rest: [None; MAX_SENSORS],
             run_start: None,
             pending: VecDeque::new(),
             committed: [SensorSums::default(); MAX_SENSORS],
@@ -314,8 +333,15 @@ impl PoseDetector {
     }
 
     fn sample_still(&self, s: &Sample, k: usize) -> bool {
-        if let Some(g) = &s.gyro {
-            if self.gyro_alive[k] && (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt() > self.cfg.gyro_still_dps {
+        if let Some(g) = s.gyro.filter(|_| self.gyro_alive[k]) {
+            // Steady (near its running mean) and at its rest rate (or, before
+            // the first pose, at a plausible one).
+            let mean = self.gyro_mean[k].unwrap_or(g);
+            let (rest, within) = match self.gyro_rest[k] {
+                Some(r) => (r, self.cfg.gyro_still_dps),
+                None => ([0.0; 3], self.cfg.gyro_max_rest_dps),
+            };
+            if dist3(&g, &mean) > self.cfg.gyro_still_dps || dist3(&g, &rest) > within {
                 return false;
             }
         }
@@ -338,6 +364,7 @@ impl PoseDetector {
             ended = self.end_run();
             self.acc_mean = [None; MAX_SENSORS];
             self.mag_mean = [None; MAX_SENSORS];
+            self.gyro_mean = [None; MAX_SENSORS];
         }
         let dt = gap.filter(|g| *g >= 0.0 && *g <= self.cfg.max_gap_ms).unwrap_or(0.0);
         for (k, s) in c.samples.iter().enumerate() {
@@ -366,6 +393,9 @@ impl PoseDetector {
         for (k, s) in c.samples.iter().enumerate() {
             if let Some(a) = s.as_ref().and_then(|s| s.acc) {
                 self.acc_mean[k] = Some(ema(self.acc_mean[k], a));
+            }
+            if let Some(g) = s.as_ref().and_then(|s| s.gyro).filter(|g| g.iter().all(|x| x.abs() < 1e5)) {
+                self.gyro_mean[k] = Some(ema(self.gyro_mean[k], g));
             }
             // A reading no magnetometer can give (a glitch) must not drag the
             // running mean away for seconds.
@@ -456,6 +486,11 @@ impl PoseDetector {
         if sensors.is_empty() {
             return None;
         }
+        for sp in &sensors {
+            if let (Some(g), Some(rest)) = (sp.gyro, self.gyro_rest.get_mut(sp.sensor as usize)) {
+                *rest = Some(g);
+            }
+        }
         Some((sensors, t0, t1))
     }
 
@@ -485,6 +520,16 @@ impl PoseDetector {
     /// Resets the gyroscope liveness and running state (new session).
     pub fn reset(&mut self) {
         *self = PoseDetector::new(self.cfg);
+    }
+
+    /// Takes the gyroscope rates at rest from a pose (a restored session's
+    /// latest), as a pose found here would set them.
+    pub fn learn_rest(&mut self, pose: &Pose) {
+        for sp in &pose.sensors {
+            if let (Some(g), Some(rest)) = (sp.gyro, self.gyro_rest.get_mut(sp.sensor as usize)) {
+                *rest = Some(g);
+            }
+        }
     }
 }
 
@@ -563,6 +608,57 @@ mod tests {
         }
         out.extend(d.end_run());
         out
+    }
+
+    /// Holds of 3 s, a move, `turn` for 2 s at a steady rate (deg/s) with
+    /// the accelerometer and magnetometer as in the hold, another move; all
+    /// with gyroscope bias `bias`: the poses found.
+    fn biased(bias: [f64; 3], holds: usize, turn: [f64; 3]) -> usize {
+        let mut d = PoseDetector::new(PoseConfig::default());
+        let mut cb = CycleBuilder::new(5.0);
+        let mut n = 0;
+        let mut t = 0.0;
+        let add = |g: [f64; 3]| [g[0] + bias[0], g[1] + bias[1], g[2] + bias[2]];
+        let mut feed = |t: f64, acc: [f64; 3], g: [f64; 3], n: &mut usize, d: &mut PoseDetector, cb: &mut CycleBuilder| {
+            for k in 0..6 {
+                if let Some(c) = cb.push(sample(t, k, acc, g)) {
+                    *n += d.push(&c).is_some() as usize;
+                }
+            }
+        };
+        for h in 0..holds {
+            let acc = [0.1 * h as f64, 0.0, 9.8];
+            for _ in 0..300 {
+                feed(t, acc, add([0.0; 3]), &mut n, &mut d, &mut cb);
+                t += 10.0;
+            }
+            for _ in 0..100 {
+                feed(t, [3.0, 1.0, 9.0], add([40.0, 0.0, 0.0]), &mut n, &mut d, &mut cb);
+                t += 10.0;
+            }
+            for _ in 0..200 {
+                feed(t, acc, add(turn), &mut n, &mut d, &mut cb);
+                t += 10.0;
+            }
+            for _ in 0..100 {
+                feed(t, [3.0, 1.0, 9.0], add([0.0, 40.0, 0.0]), &mut n, &mut d, &mut cb);
+                t += 10.0;
+            }
+        }
+        n + d.end_run().is_some() as usize
+    }
+
+    #[test]
+    fn a_gyroscope_biased_within_its_datasheet_still_finds_poses() {
+        // An MPU-9250's zero-rate offset may be 5 °/s: absolute rates would
+        // never be still. Each hold is a pose; the steady turns are not
+        // (the accelerometer and magnetometer do not show them here: only
+        // the rate away from the rest rate does, once a pose has told it).
+        let bias = [4.0, -2.5, 1.5];
+        assert_eq!(biased(bias, 5, [0.0; 3]), 10, "the holds and the still stretches between the moves");
+        assert_eq!(biased(bias, 5, [4.0, 0.0, 0.0]), 5, "a steady 4 °/s turn off the rest rate is motion");
+        // Beyond any MEMS offset the rate is motion, pose or not.
+        assert_eq!(biased([25.0, 0.0, 0.0], 5, [0.0; 3]), 0);
     }
 
     #[test]

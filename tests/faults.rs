@@ -133,6 +133,16 @@ const FAULTS: &[Fault] = &[
         align_judged: true,
     },
     Fault {
+        name: "gyro_bias",
+        what: "gyroscope zero-rate offsets up to 6 °/s per axis (an MPU-9250 allows ±5)",
+        set: &[POSES, "gyro_bias_dps=6"],
+        expect: &[],
+        also: &[],
+        no_rotation: &[],
+        tol_deg: 0.1,
+        align_judged: true,
+    },
+    Fault {
         name: "acc_in_g",
         what: "accelerometers sent in g",
         set: &[POSES, "acc_units=\"g\""],

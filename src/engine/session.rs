@@ -89,6 +89,9 @@ impl Engine {
         e.base_format = s.format;
         e.n_cycles = s.cycles;
         e.table = table_index(&e.poses);
+        if let Some(p) = e.poses.last() {
+            e.detector.learn_rest(p);
+        }
         Ok(e)
     }
 }
