@@ -68,7 +68,9 @@ export class Survey {
     this.dirty = false;
     /** Called when the Calibrate tab is shown instead (the survey demo pauses). */
     this.onHide = null;
-    this.frames = new FrameScheduler(() => this.#draw());
+    /** The plan and the anomaly table show a state not drawn yet (points, plan, map). */
+    this.planStale = true;
+    this.frames = new FrameScheduler((now, { returned }) => this.#draw(returned));
     this.#bind();
     this.#layout();
     this.#restore();
@@ -186,6 +188,7 @@ export class Survey {
 
   #changed() {
     this.dirty = true;
+    this.planStale = true;
     this.#save();
     this.#refitSoon();
     if (this.earlier) this.#try(() => this.compare());
@@ -469,7 +472,8 @@ export class Survey {
     this.frames.request({ force: true });
   }
 
-  #draw() {
+  /** `full`: everything (a forced frame); else the texts, and the plan when it is stale. */
+  #draw(full = true) {
     const rec = this.points.length;
     setText($('#survey-status'), this.next >= 0 ? `Next point ${this.next + 1} of ${this.plan.length} at x ${this.plan[this.next][0]} m, y ${this.plan[this.next][1]} m: hold the rod still there for ${HOLD_MS / 1000} s.` : 'Every grid point is recorded or skipped.');
     setText($('#survey-count'), `${rec} point${rec === 1 ? '' : 's'} recorded${this.skipped.size ? `, ${this.skipped.size} skipped` : ''}; rod ${this.still ? 'still' : 'moving'}.`);
@@ -479,6 +483,16 @@ export class Survey {
         ? `Map refitted ${this.fitted.at.toLocaleTimeString()} on ${this.fitted.points} points (${fmt(this.fitted.fitMs, 2)} ms ${this.fitter.where}); heading-free: |B|, vertical and horizontal only (no heading known).`
         : 'The map appears after 3 points.',
     );
+    // The plan's canvas and the anomaly table only when what they show
+    // changed: a forced frame (a refit, a click, the quantity, a resize) or
+    // points recorded. The frames the stream asks for (the rod's still or
+    // moving, with every chunk of bytes) leave them as they are.
+    if (full || this.planStale) this.#drawPlan();
+    this.#profile();
+  }
+
+  #drawPlan() {
+    this.planStale = false;
     const qi = Number($('#survey-quantity').value);
     this.#anomalies(qi);
     this.view = drawPlan($('#survey-plan'), {
@@ -492,7 +506,6 @@ export class Survey {
       label: QUANTITIES[qi],
       changes: this.changes,
     });
-    this.#profile();
   }
 
   /** Strongest anomalies: local extrema of the deviation from the map's median, listed as a table. */
