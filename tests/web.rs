@@ -4,7 +4,7 @@
 //! page makes, on the values the page reads.
 
 use js_sys::{Array, Float64Array, Reflect, Uint8Array};
-use rodcal_wasm::{paper_example, version, WasmEngine, WasmSimulator};
+use rodcal_wasm::{paper_example, version, WasmEngine, WasmSimulator, WasmSurveyDemo, WasmSurveyStream};
 use wasm_bindgen::{JsCast, JsValue};
 use wasm_bindgen_test::*;
 
@@ -172,4 +172,44 @@ fn field_map_fit_predict_compare() {
     assert_eq!(get(&rep, "changed").as_bool(), Some(false));
     assert!(WasmFieldMap::fit(&samples[..5], JsValue::UNDEFINED).is_err());
     assert!(WasmFieldMap::from_json("{}").is_err());
+}
+
+/// The survey demo (SurveyDemo): its walk, corrected with the rod's own
+/// calibration (a Simulator of the same options through an Engine, as the
+/// page makes it), gives the building's field on still cycles.
+#[wasm_bindgen_test]
+fn survey_demo_walk_corrected_with_its_own_calibration() {
+    let opts = r#"{"seed": 3, "poses": 13, "hold_s": 2.0, "move_s": 1.5, "gain_error": 0.05, "hard_iron_ut": 15}"#;
+    let mut s = sim(opts);
+    let mut e = WasmEngine::new();
+    e.feed(&s.next(s.duration_ms() + 1000.0).to_vec());
+    e.finish();
+    let report = e.report_json(0).map_err(JsValue::from).expect("report");
+    let mut demo = WasmSurveyDemo::new(js_sys::JSON::parse(opts).expect("json")).map_err(JsValue::from).expect("survey demo");
+    let plan = demo.plan().map_err(JsValue::from).expect("plan");
+    assert_eq!(num(&plan, "points"), 63.0);
+    assert_eq!(Array::from(&get(&plan, "heights_m")).length(), 6);
+    let mut stream = WasmSurveyStream::new(&report).map_err(JsValue::from).expect("survey stream");
+    let (mut still, mut total) = (0, 0);
+    for _ in 0..40 {
+        let rows = stream.feed(&demo.next(250.0).to_vec()).to_vec();
+        for r in rows.chunks_exact(21) {
+            total += 1;
+            if r[1] != 1.0 {
+                continue;
+            }
+            still += 1;
+            // The building's field: about 50 µT, its vertical part down (z up).
+            for k in 0..6 {
+                let b = &r[3 + 3 * k..6 + 3 * k];
+                let m = (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt();
+                assert!(m > 30.0 && m < 70.0 && b[2] < 0.0, "sensor {k}: {b:?}");
+            }
+        }
+    }
+    assert!(total > 400 && still > 100, "{still} still cycles of {total}");
+    assert!(!demo.done());
+    let bad = WasmSurveyDemo::new(js_sys::JSON::parse(r#"{"sensors": 0}"#).expect("json"));
+    let msg = bad.err().map(JsValue::from).and_then(|e| Reflect::get(&e, &"message".into()).ok()).and_then(|m| m.as_string());
+    assert!(msg.is_some_and(|m| !m.is_empty()), "a bad rod is an error with a message");
 }
