@@ -58,6 +58,7 @@ import path from 'node:path';
 import { fileURLToPath } from 'node:url';
 import { chromium } from 'playwright-core';
 import { CHROMIUM, CHROMIUM_ARGS, FAKE_SERIAL, serveDist } from '../tests/e2e/harness.mjs';
+import { rodStream } from '../tests/e2e/survey-stream.mjs';
 import { surveyRefit } from './survey-refit.mjs';
 
 const ROOT = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '..');
@@ -89,7 +90,7 @@ function cli(args) {
 
 /**
  * The survey run's inputs, as the e2e survey test makes them
- * (tests/e2e/survey.test.mjs): a calibration report (`rodcal simulate` and
+ * (tests/e2e/survey.test.mjs, tests/e2e/survey-stream.mjs): a calibration report (`rodcal simulate` and
  * `rodcal solve --json`), the true field of the simulated building on the
  * grid (`rodcal simulate building`), and the raw stream of that rod standing
  * upright on each grid point for 2.2 s and carried for 0.6 s between them,
@@ -112,63 +113,11 @@ function surveyInputs() {
     // Six rows a grid point (one per height, the page's default heights), in the grid's order.
     const points = [];
     for (let i = 0; i + 6 <= rows.length; i += 6) points.push(rows.slice(i, i + 6).map((v) => ({ b: [v[4], v[5], v[6]] })));
-    return { reportText, points: points.length, ...rodStream(report, points) };
+    // 140 cycles of 20 ms a point (survey-stream.mjs).
+    return { reportText, points: points.length, text: rodStream(report, points), duration_ms: points.length * 140 * 20 };
   } finally {
     fs.rmSync(dir, { recursive: true, force: true });
   }
-}
-
-/** The rod's raw stream on the survey's points (see surveyInputs), and its length in ms. */
-function rodStream(report, points) {
-  const mul = (A, v) => A.map((r) => r[0] * v[0] + r[1] * v[1] + r[2] * v[2]);
-  const T = (A) => [0, 1, 2].map((i) => [0, 1, 2].map((j) => A[j][i]));
-  const inv = (A) => {
-    const [[a, b, c], [d, e, f], [g, h, i]] = A;
-    const det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g);
-    return [
-      [(e * i - f * h) / det, (c * h - b * i) / det, (b * f - c * e) / det],
-      [(f * g - d * i) / det, (a * i - c * g) / det, (c * d - a * f) / det],
-      [(d * h - e * g) / det, (b * g - a * h) / det, (a * e - b * d) / det],
-    ];
-  };
-  const add = (a, b) => a.map((x, k) => x + b[k]);
-  const I = [[1, 0, 0], [0, 1, 0], [0, 0, 1]];
-  const sensors = [];
-  for (const i of report.intrinsic) {
-    if (!i.magnetometer) continue;
-    const R = i.sensor === report.reference ? I : report.sensors.find((x) => x.sensor === i.sensor)?.rotation?.matrix;
-    if (!R) continue;
-    const m = i.magnetometer;
-    const A = m.alignment?.applied ? m.alignment.matrix : I;
-    const acc = i.accelerometer ?? { bias: [0, 0, 0], scale: I };
-    sensors.push({
-      k: i.sensor,
-      mag: (b) => add(m.offset, mul(inv(m.soft_iron), mul(T(A), mul(T(R), b)))),
-      acc: (a) => add(acc.bias, mul(inv(acc.scale), mul(T(R), a))),
-    });
-  }
-  let seed = 12345;
-  const noise = (x) => {
-    seed = (seed * 1103515245 + 12345) % 2147483648;
-    return x * (seed / 2147483648 - 0.5) * 2;
-  };
-  const lines = ['t_ms,sensor,ax,ay,az,gx,gy,gz,mx,my,mz'];
-  let t = 0;
-  const f = (v) => v.map((x) => x.toFixed(4)).join(',');
-  const cycle = (pos, moving) => {
-    for (const s of sensors) {
-      const a = moving ? [1.5 * Math.sin(t / 50), 1.2 * Math.cos(t / 70), 9.80665] : [noise(0.01), noise(0.01), 9.80665 + noise(0.01)];
-      const g = moving ? [40, -30, 20] : [noise(0.05), noise(0.05), noise(0.05)];
-      const b = pos[s.k].b.map((x) => x + noise(0.02));
-      lines.push(`${t},${s.k},${f(s.acc(a))},${f(g)},${f(s.mag(b))}`);
-    }
-    t += 20;
-  };
-  for (const pos of points) {
-    for (let c = 0; c < 30; c++) cycle(pos, true);
-    for (let c = 0; c < 110; c++) cycle(pos, false);
-  }
-  return { text: lines.join('\n') + '\n', duration_ms: t };
 }
 
 /** Counters the page itself cannot see: installed before the page's scripts. */
