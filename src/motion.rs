@@ -514,37 +514,75 @@ impl TurnSums {
         self.n += 1;
     }
 
-    /// The full symmetric `Σ L'L`.
-    pub fn matrix(&self) -> nalgebra::SMatrix<f64, TURN_DIM, TURN_DIM> {
-        nalgebra::SMatrix::<f64, TURN_DIM, TURN_DIM>::from_fn(|i, j| self.s.get(turn_index(i, j)).copied().unwrap_or(0.0))
+    /// `Σ L'L` at `(i, j)` (symmetric).
+    fn at(&self, i: usize, j: usize) -> f64 {
+        self.s.get(turn_index(i, j)).copied().unwrap_or(0.0)
     }
 
     /// The cost `vec(A)' (G0 + 2s G1 + s² G2) vec(A)` as its three 9 × 9
-    /// forms `(G0, G1, G2)`, for the magnetometer fit `m = W (r − o)`.
-    pub fn forms(&self, w: &Matrix3<f64>, o: &Vector3<f64>) -> [nalgebra::SMatrix<f64, 9, 9>; 3] {
-        type M9 = nalgebra::SMatrix<f64, 9, 9>;
-        let s = self.matrix();
-        // vec(M) = vec(A W) = (W' ⊗ I) vec(A); p = A W o = ((W o)' ⊗ I) vec(A).
+    /// forms `(G0, G1, G2)` (column-major), for the magnetometer fit
+    /// `m = W (r − o)`: with `x = [P + s Q] vec(A)`, `G0 = P'ΣP`,
+    /// `G1 = (P'ΣQ + Q'ΣP)/2`, `G2 = Q'ΣQ`, where `vec(M) = (W' ⊗ I) vec(A)`
+    /// and `p = A W o = ((W o)' ⊗ I) vec(A)`.
+    pub fn forms(&self, w: &Matrix3<f64>, o: &Vector3<f64>) -> [[f64; 81]; 3] {
         let wo = w * o;
-        let k1 = M9::from_fn(|r, c| {
-            // (W' ⊗ I)[(i + 3j), (k + 3l)] = W'[j, l] δ_ik = W[l, j] δ_ik.
-            let (i, j, k, l) = (r % 3, r / 3, c % 3, c / 3);
-            if i == k {
-                w[(l, j)]
-            } else {
-                0.0
+        // P: vec(M) in rows 0..9; Q: vec(M) in rows 9..18 and p in 18..21.
+        // (W' ⊗ I)[(i + 3j), (k + 3l)] = W[l, j] δ_ik; ((Wo)' ⊗ I)[i, (k + 3l)] = (Wo)_l δ_ik.
+        let mut pm = [[0.0f64; 9]; TURN_DIM];
+        let mut qm = [[0.0f64; 9]; TURN_DIM];
+        for r in 0..9 {
+            let (i, j) = (r % 3, r / 3);
+            for l in 0..3 {
+                pm[r][i + 3 * l] = w[(l, j)];
+                qm[9 + r][i + 3 * l] = w[(l, j)];
             }
-        });
-        let k2 = nalgebra::SMatrix::<f64, 3, 9>::from_fn(|i, c| if c % 3 == i { wo[c / 3] } else { 0.0 });
-        let mut pm = nalgebra::SMatrix::<f64, TURN_DIM, 9>::zeros();
-        let mut qm = nalgebra::SMatrix::<f64, TURN_DIM, 9>::zeros();
-        pm.fixed_view_mut::<9, 9>(0, 0).copy_from(&k1);
-        qm.fixed_view_mut::<9, 9>(9, 0).copy_from(&k1);
-        qm.fixed_view_mut::<3, 9>(18, 0).copy_from(&k2);
-        let g0 = pm.transpose() * s * pm;
-        let g1 = pm.transpose() * s * qm;
-        let g2 = qm.transpose() * s * qm;
-        [g0, (g1 + g1.transpose()) * 0.5, g2]
+        }
+        for i in 0..3 {
+            for l in 0..3 {
+                qm[18 + i][i + 3 * l] = wo[l];
+            }
+        }
+        // Σ·B, then A'(Σ·B).
+        let times = |b: &[[f64; 9]; TURN_DIM]| -> Vec<[f64; 9]> {
+            (0..TURN_DIM)
+                .map(|r| {
+                    let mut row = [0.0; 9];
+                    for (c, bc) in b.iter().enumerate() {
+                        let src = self.at(r, c);
+                        if src != 0.0 {
+                            for (x, y) in row.iter_mut().zip(bc) {
+                                *x += src * y;
+                            }
+                        }
+                    }
+                    row
+                })
+                .collect()
+        };
+        let congruence = |a: &[[f64; 9]; TURN_DIM], sb: &[[f64; 9]]| -> [f64; 81] {
+            let mut g = [0.0; 81];
+            for (ar, sr) in a.iter().zip(sb) {
+                for i in 0..9 {
+                    if ar[i] != 0.0 {
+                        for j in 0..9 {
+                            g[i + 9 * j] += ar[i] * sr[j];
+                        }
+                    }
+                }
+            }
+            g
+        };
+        let (sp, sq) = (times(&pm), times(&qm));
+        let g0 = congruence(&pm, &sp);
+        let g1 = congruence(&pm, &sq);
+        let g2 = congruence(&qm, &sq);
+        let mut g1s = [0.0; 81];
+        for i in 0..9 {
+            for j in 0..9 {
+                g1s[i + 9 * j] = 0.5 * (g1[i + 9 * j] + g1[j + 9 * i]);
+            }
+        }
+        [g0, g1s, g2]
     }
 }
 

@@ -84,7 +84,7 @@ impl TurnTerm {
         if t.n < min_windows.max(1) {
             return None;
         }
-        let forms = t.forms(w, o);
+        let forms = t.forms(w, o).map(|f| M9::from_column_slice(&f));
         forms.iter().all(|f| f.iter().all(|x| x.is_finite())).then_some(TurnTerm { forms, windows: t.n })
     }
 
