@@ -619,7 +619,7 @@ mod tests {
         let mut n = 0;
         let mut t = 0.0;
         let add = |g: [f64; 3]| [g[0] + bias[0], g[1] + bias[1], g[2] + bias[2]];
-        let mut feed = |t: f64, acc: [f64; 3], g: [f64; 3], n: &mut usize, d: &mut PoseDetector, cb: &mut CycleBuilder| {
+        let feed = |t: f64, acc: [f64; 3], g: [f64; 3], n: &mut usize, d: &mut PoseDetector, cb: &mut CycleBuilder| {
             for k in 0..6 {
                 if let Some(c) = cb.push(sample(t, k, acc, g)) {
                     *n += d.push(&c).is_some() as usize;

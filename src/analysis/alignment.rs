@@ -233,33 +233,9 @@ pub fn fit_with_turns(mags: &[Vector3<f64>], accs: &[Vector3<f64>], turns: Optio
     let first = starts[0].0;
     let mut best: Option<(f64, Matrix3<f64>, f64, Matrix4<f64>)> = None;
     for (_, start) in starts.into_iter().take(REFINED_STARTS).filter(|(sse, _)| *sse <= 4.0 * first + 1e-12) {
-        let mut a = start;
-        let mut c = pairs.iter().map(|(u, v)| u.dot(&(a * v))).sum::<f64>() / n as f64;
-        let mut jtj = Matrix4::zeros();
-        for _ in 0..cfg.iterations {
-            jtj = Matrix4::zeros();
-            let mut jtr = Vector4::zeros();
-            for (u, v) in &pairs {
-                let w = a * v;
-                let g = w.cross(u);
-                let row = Vector4::new(g.x, g.y, g.z, -1.0);
-                let r = u.dot(&w) - c;
-                jtj += row * row.transpose();
-                jtr += row * r;
-            }
-            // A touch of damping keeps a start far from the optimum stable.
-            let damped = jtj + Matrix4::identity() * 1e-9 * jtj.trace().max(1e-300);
-            let Some(step) = damped.try_inverse().map(|inv| -(inv * jtr)) else { break };
-            if !step.iter().all(|x| x.is_finite()) {
-                break;
-            }
-            let d = Vector3::new(step[0], step[1], step[2]);
-            a = Rotation3::new(d).matrix() * a;
-            c += step[3];
-            if d.norm() < 1e-10 {
-                break;
-            }
-        }
+        let a = start;
+        let c = pairs.iter().map(|(u, v)| u.dot(&(a * v))).sum::<f64>() / n as f64;
+        let (a, c, jtj, _) = refine(&pairs, a, c, 1.0, None, cfg.iterations);
         let sse = sse_of(&a, c);
         if sse.is_finite() && best.as_ref().is_none_or(|b| sse < b.0) {
             best = Some((sse, a, c, jtj));
@@ -302,35 +278,9 @@ pub fn fit_with_turns(mags: &[Vector3<f64>], accs: &[Vector3<f64>], turns: Optio
     // Both together, each weighted by its residual's scatter (the turns'
     // inflated so that alone they are no surer than the floor).
     let sg2 = (t.cost(&a_turns, 1.0) / t.dof()).max(1e-300) * (u_turns / u_raw.max(1e-12)).powi(2);
-    let mut a = a;
-    let mut c = c;
-    let mut h = Matrix4::zeros();
-    for _ in 0..cfg.iterations {
-        let mut jtj = Matrix4::zeros();
-        let mut jtr = Vector4::zeros();
-        for (u, v) in &pairs {
-            let w = a * v;
-            let g = w.cross(u);
-            let row = Vector4::new(g.x, g.y, g.z, -1.0);
-            jtj += row * row.transpose() / s2;
-            jtr += row * (u.dot(&w) - c) / s2;
-        }
-        let (gjj, gjr) = t.normal(&a);
-        let mut top = jtj.fixed_view_mut::<3, 3>(0, 0);
-        top += gjj / sg2;
-        let mut top = jtr.fixed_rows_mut::<3>(0);
-        top += gjr / sg2;
-        h = jtj;
-        let Some(step) = jtj.try_inverse().map(|inv| -(inv * jtr)) else { return Some(poses_only) };
-        if !step.iter().all(|x| x.is_finite()) {
-            return Some(poses_only);
-        }
-        let d = Vector3::new(step[0], step[1], step[2]);
-        a = Rotation3::new(d).matrix() * a;
-        c += step[3];
-        if d.norm() < 1e-10 {
-            break;
-        }
+    let (a, c, h, converged) = refine(&pairs, a, c, s2, Some((t, sg2)), cfg.iterations);
+    if !converged {
+        return Some(poses_only);
     }
     let a = match crate::solve::polar::polar(&a) {
         Ok(p) if p.proper => p.rotation,
@@ -346,6 +296,52 @@ pub fn fit_with_turns(mags: &[Vector3<f64>], accs: &[Vector3<f64>], turns: Optio
         gyro_windows: t.windows,
         gyro_rate_ratio: t.rate_ratio(&a),
     })
+}
+
+/// Gauss–Newton on `A = exp([δ]×) A` and `c` from `(a, c)`: the dip's rows
+/// `uᵢ'Avᵢ − c` with variance `s2`, and the turn term with variance `sg2`
+/// when given. The map, the dip, the normal matrix `J'J` (weighted) and
+/// whether every step could be taken (a singular or non-finite step stops
+/// it where it is).
+fn refine(
+    pairs: &[(Vector3<f64>, Vector3<f64>)],
+    mut a: Matrix3<f64>,
+    mut c: f64,
+    s2: f64,
+    turns: Option<(&TurnTerm, f64)>,
+    iterations: usize,
+) -> (Matrix3<f64>, f64, Matrix4<f64>, bool) {
+    let mut jtj = Matrix4::zeros();
+    for _ in 0..iterations {
+        jtj = Matrix4::zeros();
+        let mut jtr = Vector4::zeros();
+        for (u, v) in pairs {
+            let w = a * v;
+            let g = w.cross(u);
+            let row = Vector4::new(g.x, g.y, g.z, -1.0);
+            jtj += row * row.transpose() / s2;
+            jtr += row * (u.dot(&w) - c) / s2;
+        }
+        if let Some((t, sg2)) = turns {
+            let (gjj, gjr) = t.normal(&a);
+            let mut top = jtj.fixed_view_mut::<3, 3>(0, 0);
+            top += gjj / sg2;
+            let mut top = jtr.fixed_rows_mut::<3>(0);
+            top += gjr / sg2;
+        }
+        // A touch of damping keeps a start far from the optimum stable.
+        let damped = jtj + Matrix4::identity() * 1e-9 * jtj.trace().max(1e-300);
+        let Some(step) = damped.try_inverse().map(|inv| -(inv * jtr)).filter(|s| s.iter().all(|x| x.is_finite())) else {
+            return (a, c, jtj, false);
+        };
+        let d = Vector3::new(step[0], step[1], step[2]);
+        a = Rotation3::new(d).matrix() * a;
+        c += step[3];
+        if d.norm() < 1e-10 {
+            break;
+        }
+    }
+    (a, c, jtj, true)
 }
 
 /// With too few poses for the dip, the turns alone: the best of the 24
