@@ -7,32 +7,16 @@
 
 use std::fs;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
 use serde_json::Value;
 
-const BIN: &str = env!("CARGO_BIN_EXE_rodcal");
 const HEIGHTS: [f64; 6] = [0.2, 0.5, 0.8, 1.1, 1.4, 1.7];
 
+mod common;
+use common::{ok, run, text};
+
 fn dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("rodcal-survey-{}-{name}", std::process::id()));
-    let _ = fs::remove_dir_all(&d);
-    fs::create_dir_all(&d).expect("temp dir");
-    d
-}
-
-fn run(args: &[&str]) -> Output {
-    Command::new(BIN).args(args).output().expect("run rodcal")
-}
-
-fn text(o: &[u8]) -> String {
-    String::from_utf8_lossy(o).into_owned()
-}
-
-fn ok(args: &[&str]) -> String {
-    let o = run(args);
-    assert!(o.status.success(), "{args:?} failed: {}", text(&o.stderr));
-    text(&o.stdout)
+    common::temp_dir("survey", name)
 }
 
 /// Fails with exit 1 and a message that contains `want`.

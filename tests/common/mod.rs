@@ -79,3 +79,31 @@ pub fn parse_chunks(cfg: ParserConfig, chunks: &[&[u8]]) -> (Vec<Record>, ParseS
     assert!(p.buffer_capacity() <= cfg.max_line_bytes + 1, "line buffer grew to {}", p.buffer_capacity());
     (out, p.stats().clone(), p.format())
 }
+
+/// The `rodcal` binary the integration tests run.
+pub const BIN: &str = env!("CARGO_BIN_EXE_rodcal");
+
+/// A fresh, empty temporary folder for one test (`prefix` names the test file).
+pub fn temp_dir(prefix: &str, name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("rodcal-{prefix}-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}
+
+/// `rodcal args`, its output captured.
+pub fn run(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(BIN).args(args).output().expect("run rodcal")
+}
+
+/// Bytes as text (lossy).
+pub fn text(o: &[u8]) -> String {
+    String::from_utf8_lossy(o).into_owned()
+}
+
+/// `rodcal args`, which must succeed: its stdout.
+pub fn ok(args: &[&str]) -> String {
+    let o = run(args);
+    assert!(o.status.success(), "{args:?} failed: {}", text(&o.stderr));
+    text(&o.stdout)
+}
