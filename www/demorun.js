@@ -53,6 +53,16 @@ export function startDemo(rodcalModule, onBytes, surveyMode = () => null) {
   });
 }
 
+/** simOptions(), or null after saying why the demo rod cannot start. */
+function planOrSay() {
+  try {
+    return simOptions();
+  } catch (e) {
+    message(`The demo rod did not start: ${errorText(e)}`, 'error');
+    return null;
+  }
+}
+
 /** The form's values, kept in the settings, and the Simulator options and speed they stand for. */
 function simOptions() {
   settings.demo = readDemoForm();
@@ -79,13 +89,8 @@ async function toggleDemo() {
     newSession();
   }
   if (sources.link?.connected) await sources.link.disconnect();
-  let plan;
-  try {
-    plan = simOptions();
-  } catch (e) {
-    message(`The demo rod did not start: ${errorText(e)}`, 'error');
-    return;
-  }
+  const plan = planOrSay();
+  if (!plan) return;
   const { options, speed, auto } = plan;
   demoAuto = auto;
   settings.source = 'demo';
@@ -143,13 +148,8 @@ async function toggleSurveyDemo(s) {
   }
   sources.demo?.stop();
   if (sources.link?.connected) await sources.link.disconnect();
-  let plan;
-  try {
-    plan = simOptions();
-  } catch (e) {
-    message(`The demo rod did not start: ${errorText(e)}`, 'error');
-    return;
-  }
+  const plan = planOrSay();
+  if (!plan) return;
   if (surveyRod.resumable) {
     surveyRod.setSpeed(plan.speed);
     surveyRod.resume();
