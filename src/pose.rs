@@ -522,6 +522,11 @@ impl PoseDetector {
         *self = PoseDetector::new(self.cfg);
     }
 
+    /// Sensor `k`'s gyroscope rate at rest (the mean of its latest pose), deg/s.
+    pub fn rest_rate(&self, k: usize) -> Option<[f64; 3]> {
+        self.gyro_rest.get(k).copied().flatten()
+    }
+
     /// Takes the gyroscope rates at rest from a pose (a restored session's
     /// latest), as a pose found here would set them.
     pub fn learn_rest(&mut self, pose: &Pose) {

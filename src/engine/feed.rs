@@ -119,8 +119,8 @@ impl Engine {
                 self.health[k][1].add(a);
             }
             if let (Some(m), Some(g)) = (&s.mag, &s.gyro) {
-                // The latest still reading of this gyroscope is its bias.
-                let bias = self.poses.last().and_then(|p| p.sensor(k)).and_then(|sp| sp.gyro);
+                // The gyroscope's rate at rest is its bias.
+                let bias = self.detector.rest_rate(k);
                 if let Some(t) = self.mag_turn.get_mut(k) {
                     t.add(s.t_ms, m, g, bias.as_ref(), self.cfg.motion.min_rate_dps);
                 }
