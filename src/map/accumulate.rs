@@ -359,7 +359,7 @@ impl Accumulator {
     /// `Σ_i ∇ϕ_j(x_i) · ∇ϕ_k(x_i)` from the table, for every pair.
     fn gram(&self, scalar: bool) -> DMatrix<f64> {
         let m = self.basis.len();
-        let norm2 = self.basis.norm().powi(2) / 8.0;
+        let norm2 = self.basis.norm() * self.basis.norm() / 8.0;
         let mut out = DMatrix::zeros(m, m);
         for jj in 0..m {
             let j = self.basis.indices[jj];

@@ -189,7 +189,8 @@ impl Basis {
             for j1 in 1..=a {
                 for j2 in 1..=b {
                     for j3 in 1..=c {
-                        let lam = w(0, j1).powi(2) + w(1, j2).powi(2) + w(2, j3).powi(2);
+                        let (a1, a2, a3) = (w(0, j1), w(1, j2), w(2, j3));
+                        let lam = a1 * a1 + a2 * a2 + a3 * a3;
                         if lam <= radius * radius {
                             cand.push((lam, [j1 as u16, j2 as u16, j3 as u16]));
                         }
@@ -310,11 +311,12 @@ impl Basis {
 }
 
 /// `sin(jθ)` and `cos(jθ)` for `j = 0..=n` by the angle-addition recurrence
-/// (one `sin_cos` per axis, rounding grows about linearly in `j`).
+/// (one `sincos` per axis, rounding grows about linearly in `j`). The sine
+/// and cosine are the `libm` crate's, natively as in wasm (see [`super`]).
 pub fn harmonics(theta: f64, n: usize, s: &mut Vec<f64>, c: &mut Vec<f64>) {
     s.clear();
     c.clear();
-    let (s1, c1) = theta.sin_cos();
+    let (s1, c1) = libm::sincos(theta);
     s.push(0.0);
     c.push(1.0);
     for j in 1..=n {
@@ -328,7 +330,8 @@ pub fn harmonics(theta: f64, n: usize, s: &mut Vec<f64>, c: &mut Vec<f64>) {
 /// `σ² exp(−r²/(2l²))` at `ω² = omega2` (rad²/m²): `σ² (2π l²)^(3/2) exp(−ω² l² / 2)`.
 pub fn se_spectral_density(sigma2: f64, length_m: f64, omega2: f64) -> f64 {
     let l2 = length_m * length_m;
-    sigma2 * (2.0 * std::f64::consts::PI * l2).powf(1.5) * (-0.5 * omega2 * l2).exp()
+    let v = 2.0 * std::f64::consts::PI * l2;
+    sigma2 * (v * v.sqrt()) * libm::exp(-0.5 * omega2 * l2)
 }
 
 #[cfg(test)]

@@ -102,8 +102,8 @@ pub fn prior_sd(basis: &Basis, kind: MapKind, hyper: &Hyper, cfg: &FitConfig) ->
     let m = basis.len();
     let l = hyper.length_scale_m;
     let sigma2 = match kind {
-        MapKind::Vector => (hyper.magnitude_ut * l).powi(2),
-        MapKind::HeadingFree => hyper.magnitude_ut.powi(2),
+        MapKind::Vector => (hyper.magnitude_ut * l) * (hyper.magnitude_ut * l),
+        MapKind::HeadingFree => hyper.magnitude_ut * hyper.magnitude_ut,
     };
     let lin = if kind == MapKind::Vector { 3 } else { 1 };
     let mut sd = DVector::zeros(m + lin);
@@ -211,14 +211,14 @@ pub(crate) fn solve(
     let quad = v.norm_squared();
     let mut alpha = v;
     chol.tr_solve_lower_triangular_mut(&mut alpha);
-    let logdet: f64 = 2.0 * (0..big).map(|k| chol[(k, k)].ln()).sum::<f64>();
+    let logdet: f64 = 2.0 * (0..big).map(|k| libm::log(chol[(k, k)])).sum::<f64>();
     let n = ne.n_obs as f64;
     let resid = (ne.yty - quad).max(0.0);
     let ll = -0.5
-        * ((n - big as f64) * s2.ln()
+        * ((n - big as f64) * libm::log(s2)
             + logdet
             + resid / s2
-            + n * (2.0 * std::f64::consts::PI).ln());
+            + n * libm::log(2.0 * std::f64::consts::PI));
     if !ll.is_finite() {
         return Err(Error::new(
             ErrorKind::NotFinite,

@@ -107,7 +107,7 @@ fn start(samples: &[Sample], q: Option<usize>, domain: &Domain, l_min: f64) -> H
         let mean = samples.iter().map(|s| s.value_ut[c]).sum::<f64>() / n;
         var += samples
             .iter()
-            .map(|s| (s.value_ut[c] - mean).powi(2))
+            .map(|s| (s.value_ut[c] - mean) * (s.value_ut[c] - mean))
             .sum::<f64>()
             / n;
     }
@@ -217,25 +217,25 @@ pub fn search(
         };
         let h0 = start(&sub, q, domain, l_min);
         let to_hyper = |x: &[f64; 3]| Hyper {
-            magnitude_ut: x[0].exp().clamp(1e-4, 1e5),
-            length_scale_m: x[1].exp().clamp(l_min, l_max),
-            noise_ut: x[2].exp().clamp(1e-4, 1e4),
+            magnitude_ut: libm::exp(x[0]).clamp(1e-4, 1e5),
+            length_scale_m: libm::exp(x[1]).clamp(l_min, l_max),
+            noise_ut: libm::exp(x[2]).clamp(1e-4, 1e4),
         };
         let mut objective = |x: &[f64; 3]| -> f64 {
             let h = to_hyper(x);
             // Outside the bounds: the bound's value plus a slope back in.
-            let out = (x[1] - h.length_scale_m.ln()).abs()
-                + (x[0] - h.magnitude_ut.ln()).abs()
-                + (x[2] - h.noise_ut.ln()).abs();
+            let out = (x[1] - libm::log(h.length_scale_m)).abs()
+                + (x[0] - libm::log(h.magnitude_ut)).abs()
+                + (x[2] - libm::log(h.noise_ut)).abs();
             match log_likelihood(ne, &basis, kind, &h, &opt.fit) {
                 Ok(ll) => -ll + 1e3 * out,
                 Err(_) => f64::MAX / 4.0,
             }
         };
         let x0 = [
-            h0.magnitude_ut.ln(),
-            h0.length_scale_m.ln(),
-            h0.noise_ut.ln(),
+            libm::log(h0.magnitude_ut),
+            libm::log(h0.length_scale_m),
+            libm::log(h0.noise_ut),
         ];
         let (x, ev) = nelder_mead(
             &mut objective,

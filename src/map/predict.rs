@@ -106,7 +106,7 @@ impl<'a> Predictor<'a> {
         let (total, sd_total) = match map.kind {
             MapKind::Vector => {
                 let model = &map.models[0];
-                let s2 = model.hyper.noise_ut.powi(2);
+                let s2 = model.hyper.noise_ut * model.hyper.noise_ut;
                 let vs: Vec<DVector<f64>> = (0..3)
                     .map(|c| {
                         let h = self.h(model, c);
@@ -121,7 +121,7 @@ impl<'a> Predictor<'a> {
                     }
                     sd[a] = cov[a][a].max(0.0).sqrt();
                 }
-                let t = (value[0].powi(2) + value[1].powi(2) + value[2].powi(2)).sqrt();
+                let t = (value[0] * value[0] + value[1] * value[1] + value[2] * value[2]).sqrt();
                 let var_t = if t > 0.0 {
                     let u = value.map(|v| v / t);
                     (0..3)

@@ -48,14 +48,13 @@ after(() => {
   if (dir) fs.rmSync(dir, { recursive: true, force: true });
 });
 
-/** Differences between two JSON values, numbers equal to 1e-9 relative (1e-12 absolute). */
-function sameDoc(a, b, where, out) {
-  if (typeof a === 'number' && typeof b === 'number') {
-    if (!(Math.abs(a - b) <= 1e-12 + 1e-9 * Math.abs(b))) out.push(`${where}: ${a} vs ${b}`);
-  } else if (a && b && typeof a === 'object' && typeof b === 'object') {
-    const keys = new Set([...Object.keys(a), ...Object.keys(b)]);
-    for (const k of keys) sameDoc(a[k], b[k], `${where}/${k}`, out);
-  } else if (a !== b) out.push(`${where}: ${JSON.stringify(a)} vs ${JSON.stringify(b)}`);
+/** Where two JSON values differ (at most `max` paths), to say what a byte difference is. */
+function docDiff(a, b, where = '', out = [], max = 8) {
+  if (out.length >= max) return out;
+  if (a && b && typeof a === 'object' && typeof b === 'object') {
+    for (const k of new Set([...Object.keys(a), ...Object.keys(b)])) docDiff(a[k], b[k], `${where}/${k}`, out, max);
+  } else if (!Object.is(a, b)) out.push(`${where}: ${JSON.stringify(a)} vs ${JSON.stringify(b)}`);
+  return out;
 }
 
 /** Pushes a stream through the fake port in chunks of 8000 bytes. */
@@ -143,21 +142,24 @@ test('a grid survey of the simulated building through the fake port: the true fi
       t.diagnostic(`largest error of a corrected sample against the true field: ${worst.toFixed(4)} µT`);
       assert.ok(worst < 0.05, `corrected samples off the true field by ${worst} µT`);
 
-      // The exported map is the document `rodcal map fit --heading-free` writes.
+      // The exported map is the document `rodcal map fit --heading-free`
+      // writes for the exported samples, byte for byte: the same arithmetic
+      // natively and in wasm (docs/map.md, "One arithmetic"). `map fit` is
+      // given the file by the name the page wrote it under, so that the
+      // one field that names a file, provenance.inputs, is the same too: no
+      // field is masked.
       const map = await download(page, 'Export map');
+      assert.equal(map.name, 'survey-map.json');
       fs.writeFileSync(path.join(dir, samples.name), samples.text, 'latin1');
       const r = spawnSync(cli(), ['map', 'fit', samples.name, '--heading-free', '--out', 'cli-map.json'], { cwd: dir, encoding: 'utf8' });
       assert.equal(r.status, 0, r.stderr);
-      const cliDoc = JSON.parse(fs.readFileSync(path.join(dir, 'cli-map.json'), 'utf8'));
+      const cliText = fs.readFileSync(path.join(dir, 'cli-map.json'), 'utf8');
       const pageDoc = JSON.parse(map.utf8);
       assert.equal(pageDoc.schema, 'rodcal.map/1');
       assert.equal(pageDoc.kind, 'heading_free');
-      // The same document; a number may differ in its last digits (sines and
-      // cosines come from Rust's libm in wasm and from the platform natively).
-      const diff = [];
-      sameDoc(pageDoc, cliDoc, '', diff);
-      assert.deepEqual(diff, [], 'the page exports the map rodcal map fit writes for the same samples');
-      t.diagnostic(`page map vs rodcal map fit: same document (numbers to 1e-9 relative); ${map.utf8 === fs.readFileSync(path.join(dir, 'cli-map.json'), 'utf8') ? 'byte for byte' : 'not byte for byte'}`);
+      assert.deepEqual(pageDoc.provenance.inputs, [samples.name]);
+      assert.ok(map.utf8 === cliText, `the page's map is not the bytes rodcal map fit writes for the same samples (${map.utf8.length} vs ${cliText.length} bytes); first differences: ${docDiff(pageDoc, JSON.parse(cliText)).join('; ')}`);
+      t.diagnostic(`page map vs rodcal map fit: byte for byte (${map.utf8.length} bytes)`);
 
       // The grid of predictions: what `rodcal map grid` writes for the same map.
       const grid = await download(page, 'Export grid CSV');
@@ -167,9 +169,11 @@ test('a grid survey of the simulated building through the fake port: the true fi
       assert.equal(gp[0], gc[0]);
       assert.equal(gp.length, gc.length);
       assert.ok(gp.length > 500, `${gp.length} grid rows`);
+      // The same map predicts the same values; JavaScript and Rust print
+      // them in their own ways (5e-7 vs 0.0000005), so the numbers are compared.
       for (let i = 1; i < gp.length; i++) {
         const [a, b] = [gp[i], gc[i]].map((r) => r.split(',').map(Number));
-        assert.ok(a.every((v, k) => Math.abs(v - b[k]) <= 1.5e-4), `grid row ${i}: ${gp[i]} vs ${gc[i]}`);
+        assert.ok(a.length === b.length && a.every((v, k) => v === b[k]), `grid row ${i}: ${gp[i]} vs ${gc[i]}`);
       }
       const png = await download(page, 'Export heat map');
       assert.equal(png.name, 'survey-heatmap.png');
