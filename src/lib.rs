@@ -36,6 +36,7 @@ pub mod protocol;
 pub mod report;
 pub mod sim;
 pub mod solve;
+mod sort;
 pub mod survey;
 pub mod text;
 

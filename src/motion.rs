@@ -140,7 +140,7 @@ impl PartialEq for Cells {
 /// The voxels in key order (keys are unique, so the order is stable).
 fn sorted(c: &Cells) -> Vec<(&Key, &([f64; 3], u32))> {
     let mut v: Vec<_> = c.iter().collect();
-    v.sort_by_key(|e| e.0);
+    crate::sort::sort_by(&mut v, &|a, b| a.0.cmp(b.0));
     v
 }
 

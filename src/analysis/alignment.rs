@@ -228,7 +228,7 @@ pub fn fit_with_turns(mags: &[Vector3<f64>], accs: &[Vector3<f64>], turns: Optio
             ((sxx - sx * sx / n as f64).max(0.0), p)
         })
         .collect();
-    starts.sort_by(|x, y| x.0.total_cmp(&y.0));
+    crate::sort::sort_by(&mut starts, &|x, y| x.0.total_cmp(&y.0));
     // The runner-up is refined too only when it is anywhere near the best.
     let first = starts[0].0;
     let mut best: Option<(f64, Matrix3<f64>, f64, Matrix4<f64>)> = None;

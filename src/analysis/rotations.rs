@@ -299,7 +299,7 @@ pub(crate) fn solve_all(
             };
             add(Quantity::Accelerometer, &ap, &acc_prep, acc_floor);
             add(Quantity::Magnetometer, &mp, &mag_prep, mag_floor);
-            by_pose.sort_by_key(|p| p.pose);
+            crate::sort::sort_by(&mut by_pose, &|a, b| a.pose.cmp(&b.pose));
             moved::detect(&by_pose, &cfg.moved)
         };
         if let Some(step) = &step {

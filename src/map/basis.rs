@@ -202,7 +202,7 @@ impl Basis {
             }
             radius *= 1.25;
         }
-        cand.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
+        crate::sort::sort_by(&mut cand, &|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
         cand.truncate(m);
         let indices: Vec<[u16; 3]> = cand.iter().map(|c| c.1).collect();
         Ok(Basis::from_indices(domain, indices))

@@ -285,7 +285,7 @@ impl<'a> Comparer<'a> {
             }
         }
         // Largest first.
-        regions.sort_by(|a, b| b.samples.cmp(&a.samples).then(b.max_abs_z.total_cmp(&a.max_abs_z)));
+        crate::sort::sort_by(&mut regions, &|a, b| b.samples.cmp(&a.samples).then(b.max_abs_z.total_cmp(&a.max_abs_z)));
         let n = self.n.max(1) as f64;
         let fraction = self.beyond as f64 / n;
         ChangeReport {

@@ -141,7 +141,7 @@ fn nelder_mead(
         pts.push(eval(x, &mut evals));
     }
     while evals < max_eval {
-        pts.sort_by(|a, b| a.1.total_cmp(&b.1));
+        crate::sort::sort_by(&mut pts, &|a, b| a.1.total_cmp(&b.1));
         // Converged when the values agree to `tol` nats or the simplex has
         // shrunk below 0.2 % in every (log) parameter.
         let best = pts[0].0;
@@ -179,7 +179,7 @@ fn nelder_mead(
             }
         }
     }
-    pts.sort_by(|a, b| a.1.total_cmp(&b.1));
+    crate::sort::sort_by(&mut pts, &|a, b| a.1.total_cmp(&b.1));
     (pts[0].0, evals)
 }
 
