@@ -89,6 +89,14 @@ fn change_detection_flags_a_moved_dipole_and_not_a_fresh_survey() {
         let p = b.dipoles[k].position_m;
         let near = |x: f64, y: f64| (r.center_m[0] - x).hypot(r.center_m[1] - y) < 1.5;
         assert!(near(p[0], p[1]) || near(p[0] + 1.0, p[1]), "building {seed}: region at {:?}, dipole at {p:?}", r.center_m);
+        // Listed (as the page asks), the outliers are the samples beyond 3σ
+        // the fraction counts, and the verdict is the same.
+        let mut listed = compare(&map, &after, ChangeConfig { list_outliers: true, ..ChangeConfig::default() }).expect("compare");
+        assert_eq!(listed.outliers.len(), (diff.beyond_3sigma_fraction * diff.samples as f64).round() as usize);
+        assert!(listed.outliers.iter().all(|o| o[2] > 3.0));
+        assert!(diff.outliers.is_empty());
+        listed.outliers.clear();
+        assert_eq!(listed, diff);
         // Without the map's own error the verdict is the old one: no weaker
         // on the change, and (for the 10 × 6 m ones) a false alarm.
         let plain = ChangeConfig { relative_model_error: 0.0, ..ChangeConfig::default() };

@@ -60,6 +60,11 @@ pub struct ChangeConfig {
     /// of 20 to 84 outliers in the 10 × 6 m buildings and 6 to 40 in the
     /// 5 × 4 m ones; at 0.2 and more small surveys' moved dipoles are lost.
     pub relative_model_error: f64,
+    /// Whether the report lists every sample beyond `sigma`
+    /// ([`ChangeReport::outliers`]; the page marks them on its plan).
+    /// Off by default: a report then needs memory by region, not by sample.
+    #[serde(default)]
+    pub list_outliers: bool,
 }
 
 impl Default for ChangeConfig {
@@ -70,6 +75,7 @@ impl Default for ChangeConfig {
             min_region_samples: 6,
             max_fraction: 0.05,
             relative_model_error: 0.15,
+            list_outliers: false,
         }
     }
 }
@@ -106,6 +112,12 @@ pub struct ChangeReport {
     pub changed: bool,
     /// The regions of change, largest first (only those of at least `min_region_samples`).
     pub regions: Vec<Region>,
+    /// Every sample beyond `sigma`, in input order, when
+    /// [`ChangeConfig::list_outliers`] asks for them: `[x, y, |z|]`, its
+    /// floor position (m, world frame) and its largest `|z|` of the three
+    /// values. Left out of the JSON when empty.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub outliers: Vec<[f64; 3]>,
 }
 
 #[derive(Default, Clone)]
@@ -129,6 +141,7 @@ pub struct Comparer<'a> {
     beyond: usize,
     z2: f64,
     cells: BTreeMap<(i64, i64), Cell>,
+    outliers: Vec<[f64; 3]>,
     /// The map's constant part of each value, µT (the Earth's field `B0`, or each quantity's `c0`).
     constant: [f64; 3],
     vector: bool,
@@ -170,6 +183,7 @@ impl<'a> Comparer<'a> {
             beyond: 0,
             z2: 0.0,
             cells: BTreeMap::new(),
+            outliers: Vec::new(),
         })
     }
 
@@ -205,6 +219,9 @@ impl<'a> Comparer<'a> {
         if max_z > self.cfg.sigma {
             self.beyond += 1;
             let x = s.position_m;
+            if self.cfg.list_outliers {
+                self.outliers.push([x[0], x[1], max_z]);
+            }
             let key = (
                 (x[0] / self.link).floor() as i64,
                 (x[1] / self.link).floor() as i64,
@@ -299,6 +316,7 @@ impl<'a> Comparer<'a> {
             },
             changed: !regions.is_empty() || (self.n > 0 && fraction > self.cfg.max_fraction),
             regions,
+            outliers: self.outliers,
         }
     }
 }

@@ -57,15 +57,23 @@ function docDiff(a, b, where = '', out = [], max = 8) {
   return out;
 }
 
-/** Pushes a stream through the fake port in chunks of 8000 bytes. */
-function pushAll(page, text) {
-  return page.evaluate(async (text) => {
-    const all = new TextEncoder().encode(text);
-    for (let off = 0; off < all.length; off += 8000) {
-      window.__fakeSerial.push(all.subarray(off, off + 8000));
-      await new Promise((r) => setTimeout(r, 4));
-    }
-  }, text);
+/**
+ * Pushes a stream (ASCII) through the fake port in chunks of 8000 bytes. It
+ * is handed to the page in pieces of 64 kB: the whole stream of a survey
+ * (megabytes) in one page.evaluate is one long task of the page's main
+ * thread (the test's own message being read), which the long-task checks
+ * would count against the page.
+ */
+async function pushAll(page, text) {
+  for (let at = 0; at < text.length; at += 64_000) {
+    await page.evaluate(async (text) => {
+      const all = new TextEncoder().encode(text);
+      for (let off = 0; off < all.length; off += 8000) {
+        window.__fakeSerial.push(all.subarray(off, off + 8000));
+        await new Promise((r) => setTimeout(r, 4));
+      }
+    }, text.slice(at, at + 64_000));
+  }
 }
 
 const pointsOf = (b) => {
@@ -113,13 +121,7 @@ test('a grid survey of the simulated building through the fake port: the true fi
       await waitForText(page.getByTestId('survey-status'), `Next point 1 of ${byPoint.length} at x 0 m, y 0 m: hold the rod still there for 1.5 s.`);
       await page.getByRole('button', { name: 'Connect', exact: true }).click();
       await waitForText(page.getByTestId('connection'), /^connected/);
-      await page.evaluate(async (text) => {
-        const all = new TextEncoder().encode(text);
-        for (let off = 0; off < all.length; off += 8000) {
-          window.__fakeSerial.push(all.subarray(off, off + 8000));
-          await new Promise((r) => setTimeout(r, 4));
-        }
-      }, stream);
+      await pushAll(page, stream);
       await waitForText(page.getByTestId('survey-count'), new RegExp(`^${byPoint.length} points recorded`), { timeout: 60_000 });
       await waitForText(page.getByTestId('survey-fit'), new RegExp(`^Map refitted .* on ${byPoint.length} points`), { timeout: 60_000 });
       assert.equal(await page.locator('#survey-anomalies tbody tr').count() > 0, true, 'the anomaly table lists the strongest anomalies');
@@ -189,24 +191,45 @@ test('a grid survey of the simulated building through the fake port: the true fi
       await shot(page, 'survey-390x844');
 
       // Compare: the map just exported against a repeat survey of the same
-      // building (other noise) and against one with a dipole moved.
+      // building (other noise) and against one with a dipole moved. Reading
+      // the earlier map (a 36 MB document) and comparing with it are long
+      // (each sample's standard deviation is an O(m²) solve): both run in
+      // the fit worker, and no task of the page's main thread is long
+      // meanwhile (the Long Tasks API, as for the refit in survey-demo.test.mjs).
       await page.setViewportSize(VIEWPORTS.laptop);
-      await page.locator('#survey-earlier').setInputFiles({ name: 'first-map.json', mimeType: 'application/json', buffer: Buffer.from(map.utf8) });
-      await waitForText(page.getByTestId('survey-compare'), /^Against first-map.json: no change; /);
+      await page.evaluate(() => {
+        window.__longTasks = [];
+        new PerformanceObserver((list) => window.__longTasks.push(...list.getEntries().map((e) => e.duration))).observe({ type: 'longtask' });
+      });
+      const firstMap = path.join(dir, 'first-map.json');
+      fs.writeFileSync(firstMap, map.utf8);
+      await page.locator('#survey-earlier').setInputFiles(firstMap);
+      const first = await waitForText(page.getByTestId('survey-compare'), /^Against first-map.json: no change; .* Compared in \d+ ms (in a worker|on the main thread)\.$/, { timeout: 60_000 });
+      t.diagnostic(`the exported samples against their own map: ${first}`);
       await page.getByRole('button', { name: 'Clear points' }).click();
       await waitForText(page.getByTestId('survey-count'), /^0 points recorded/);
+      await waitForText(page.getByTestId('survey-compare'), /^Earlier map first-map.json loaded: record points to compare\.$/);
       // The rod's clock goes on: the repeat's times follow the first survey's.
       const shift = (text, ms) => text.replace(/^(\d+),/gm, (_, t) => `${Number(t) + ms},`);
       const span = byPoint.length * 140 * 20;
       await pushAll(page, shift(rodStream(report, byPoint, 777), span).split('\n').slice(1).join('\n'));
       await waitForText(page.getByTestId('survey-count'), new RegExp(`^${byPoint.length} points recorded`), { timeout: 60_000 });
-      const same = await waitForText(page.getByTestId('survey-compare'), new RegExp(`^Against first-map.json: no change; [\\d.]+ % of ${building.length} samples beyond 3σ`));
+      const same = await waitForText(page.getByTestId('survey-compare'), new RegExp(`^Against first-map.json: no change; [\\d.]+ % of ${building.length} samples beyond 3σ`), { timeout: 60_000 });
       t.diagnostic(`repeat survey: ${same}`);
       await page.getByRole('button', { name: 'Clear points' }).click();
       await pushAll(page, shift(rodStream(report, pointsOf(moved), 778), 2 * span).split('\n').slice(1).join('\n'));
       await waitForText(page.getByTestId('survey-count'), new RegExp(`^${byPoint.length} points recorded`), { timeout: 60_000 });
-      const changed = await waitForText(page.getByTestId('survey-compare'), /^Against first-map.json: the field has CHANGED; [\d.]+ % of \d+ samples beyond 3σ/);
+      const changed = await waitForText(page.getByTestId('survey-compare'), new RegExp(`^Against first-map.json: the field has CHANGED; [\\d.]+ % of ${building.length} samples beyond 3σ`), { timeout: 60_000 });
       t.diagnostic(`moved dipole: ${changed}`);
+      const long = await page.evaluate(() => window.__longTasks);
+      const longest = Math.max(0, ...long);
+      const compareMs = Math.max(...[first, same, changed].map((x) => Number(x.match(/Compared in (\d+) ms/)[1])));
+      t.diagnostic(`Compare: the longest comparison ${compareMs} ms; main-thread tasks over 50 ms meanwhile: ${long.length}, the longest ${longest.toFixed(0)} ms`);
+      // Generous (a busy test machine): reading the map or comparing on the
+      // main thread is one task as long as the work itself.
+      assert.ok(longest < 250, `a main-thread task of ${longest} ms while comparing (the longest comparison ${compareMs} ms)`);
+      for (const x of [first, same, changed]) assert.match(x, /Compared in \d+ ms in a worker\.$/);
+
       await page.evaluate(() => document.querySelector('#survey-h').scrollIntoView());
       await shot(page, 'survey-compare-1400x900');
 

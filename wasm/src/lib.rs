@@ -409,10 +409,12 @@ impl WasmFieldMap {
     }
 
     /// Change detection of `samples` (rows of 6) against this map:
-    /// `{samples, outside_domain, beyond_3sigma_fraction, mean_z2, changed, regions}`.
+    /// `{samples, outside_domain, beyond_3sigma_fraction, mean_z2, changed,
+    /// regions, outliers}` (`outliers`: `[x, y, |z|]` of each sample beyond 3σ).
     pub fn compare(&self, samples: &[f64]) -> Result<JsValue, JsError> {
         let s = samples_from(samples)?;
-        to_js(&rodcal::map::change::compare(&self.map, &s, ChangeConfig::default()).map_err(err)?)
+        let cfg = ChangeConfig { list_outliers: true, ..ChangeConfig::default() };
+        to_js(&rodcal::map::change::compare(&self.map, &s, cfg).map_err(err)?)
     }
 }
 

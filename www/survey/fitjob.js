@@ -1,8 +1,11 @@
 // The survey's map fits and what is read from the fitted maps: the live
 // map, refitted as points come in (the hyperparameters searched while points
 // are few, then kept), with the heat map's grid and the vertical profile
-// predicted from it; and the exported map with `rodcal map fit`'s defaults
-// (its document, its grid CSV). The same code runs in the fit worker
+// predicted from it; the exported map with `rodcal map fit`'s defaults
+// (its document, its grid CSV); and Compare, the survey's samples against
+// an earlier map (loading its document and the change detection are both
+// long: a map of m = 1024 is millions of numbers, and each sample's
+// standard deviation an O(m²) solve). The same code runs in the fit worker
 // (fitworker.js) and, where no worker can be made, on the page's main thread
 // (fitter.js). Plain data in and out, so every result can be posted between
 // threads.
@@ -24,6 +27,42 @@ export class FitJob {
     this.map = null;
     /** `{ n, h }`: the hyperparameters searched at `n` samples, kept until the samples double. */
     this.hyper = null;
+    /** The earlier map of Compare (a heading-free FieldMap), or null. */
+    this.earlier = null;
+  }
+
+  /**
+   * The earlier map to compare with: `source` is its rodcal.map/1 text or a
+   * File (a Blob) holding it, read here, so that the page's thread neither
+   * reads nor parses it. Returns `{ name }`; throws on a document that is
+   * damaged or not heading-free (the survey's samples are).
+   */
+  async loadEarlier(source) {
+    const text = typeof source === 'string' ? source : await source.text();
+    const m = this.rodcal.FieldMap.fromJson(text);
+    if (m.summary().kind !== 'heading_free') {
+      m.free();
+      throw new Error('the earlier map is a vector map; this survey is heading-free, so only a heading-free map compares');
+    }
+    this.earlier?.free();
+    this.earlier = m;
+    return { loaded: true };
+  }
+
+  /**
+   * The survey's samples (packPoints, sensors at `heights` m: the rows the
+   * exported CSV holds) against the earlier map: FieldMap.compare's report
+   * (verdict, regions, and `outliers`, `[x, y, |z|]` of each sample beyond
+   * 3σ) with `compareMs`, the time it took; null without an earlier map or
+   * without samples.
+   */
+  compare(packed, heights) {
+    if (!this.earlier) return null;
+    const rows = packedSampleRows(packed, heights);
+    if (!rows.length) return null;
+    const t0 = performance.now();
+    const report = this.earlier.compare(rows);
+    return { ...report, compareMs: performance.now() - t0 };
   }
 
   /** Forget the map and its hyperparameters (the survey was cleared). */
@@ -134,7 +173,7 @@ export function gridSd(grid, i, j, q) {
   return grid.full[(Math.floor(j / grid.cs) * grid.cx + Math.floor(i / grid.cs)) * 8 + 4 + q];
 }
 
-/** One request (fitter.js's and the worker's messages) on a FitJob. */
+/** One request (fitter.js's and the worker's messages) on a FitJob: its result, or a promise of it. */
 export function runJob(job, m) {
   if (m.type === 'fit') return job.fit(m.packed, m.heights, m.view);
   if (m.type === 'grid') return job.grid(m.view);
@@ -142,5 +181,7 @@ export function runJob(job, m) {
   if (m.type === 'reset') return job.reset();
   if (m.type === 'document') return job.document(m.packed, m.heights, m.inputs);
   if (m.type === 'gridCsv') return job.gridCsv(m.packed, m.heights, m.inputs, m.z);
+  if (m.type === 'earlier') return job.loadEarlier(m.source);
+  if (m.type === 'compare') return job.compare(m.packed, m.heights);
   throw new Error(`unknown fit request ${m.type}`);
 }

@@ -22,6 +22,8 @@ export class Fitter {
     this.worker = null;
     this.pending = new Map();
     this.nextId = 1;
+    /** The main thread's requests, one after another (as the worker runs them). */
+    this.queue = Promise.resolve();
   }
 
   /** The worker, made on the first request (a page that never surveys starts none), or the main-thread FitJob. */
@@ -76,14 +78,24 @@ export class Fitter {
     return this.#ask({ type: 'gridCsv', packed, heights, inputs, z });
   }
 
-  /** Forget the map and its hyperparameters. */
+  /** The earlier map of Compare: its rodcal.map/1 text, or the File holding it (read where the fits run). */
+  loadEarlier(source) {
+    return this.#ask({ type: 'earlier', source });
+  }
+
+  /** This survey's samples against the earlier map (FitJob.compare): the report, or null. */
+  compare(packed, heights) {
+    return this.#ask({ type: 'compare', packed, heights });
+  }
+
+  /** Forget the map and its hyperparameters (the earlier map stays). */
   reset() {
     return this.#ask({ type: 'reset' });
   }
 
   #ask(message) {
     this.#start();
-    if (!this.worker) return Promise.resolve().then(() => runJob(this.local, message));
+    if (!this.worker) return this.#runHere(message);
     const id = this.nextId++;
     return new Promise((resolve, reject) => {
       this.pending.set(id, { resolve, reject, message });
@@ -110,11 +122,14 @@ export class Fitter {
     this.local = new FitJob(this.rodcal);
     for (const [id, p] of this.pending) {
       this.pending.delete(id);
-      try {
-        p.resolve(runJob(this.local, p.message));
-      } catch (e) {
-        p.reject(e);
-      }
+      this.#runHere(p.message).then(p.resolve, p.reject);
     }
+  }
+
+  /** A request on the main thread's FitJob, after the ones before it. */
+  #runHere(message) {
+    const run = this.queue.then(() => runJob(this.local, message));
+    this.queue = run.catch(() => {});
+    return run;
   }
 }

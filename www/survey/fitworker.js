@@ -6,8 +6,9 @@
 //
 // Messages in: {type: 'init', module} (the page's compiled WebAssembly.Module,
 // or null: the worker fetches pkg/rodcal_bg.wasm itself), then the requests
-// of fitjob.js's runJob ({type: 'fit' | 'grid' | 'profile' | 'reset', id,
-// ...}). Out: {id, result} for each, or {id, error}; {type: 'ready'} once
+// of fitjob.js's runJob ({type: 'fit' | 'grid' | 'profile' | 'reset' |
+// 'document' | 'gridCsv' | 'earlier' | 'compare', id, ...}), one at a time
+// in the order they came. Out: {id, result} for each, or {id, error}; {type: 'ready'} once
 // the wasm is instantiated, {type: 'failed', error} if it cannot be.
 //
 // May import: ../pkg/rodcal.js and ./fitjob.js (with what it imports) only.
@@ -29,7 +30,10 @@ function transfers(result) {
   return out;
 }
 
-self.onmessage = async (e) => {
+/** The requests, run one after another: an asynchronous one (reading a file) must not let the next overtake it. */
+let queue = Promise.resolve();
+
+self.onmessage = (e) => {
   const m = e.data;
   if (m.type === 'init') {
     ready = init(m.module ? { module_or_path: m.module } : undefined).then(() => {
@@ -39,11 +43,13 @@ self.onmessage = async (e) => {
     ready.catch((err) => self.postMessage({ type: 'failed', error: err?.message ?? String(err) }));
     return;
   }
-  try {
-    await ready;
-    const result = runJob(job, m) ?? null;
-    self.postMessage({ id: m.id, result }, transfers(result));
-  } catch (err) {
-    self.postMessage({ id: m.id, error: err?.message ?? String(err) });
-  }
+  queue = queue.then(async () => {
+    try {
+      await ready;
+      const result = (await runJob(job, m)) ?? null;
+      self.postMessage({ id: m.id, result }, transfers(result));
+    } catch (err) {
+      self.postMessage({ id: m.id, error: err?.message ?? String(err) });
+    }
+  });
 };

@@ -19,8 +19,8 @@ import { $, el, setText, setHidden, download, fmt } from '../dom.js';
 import { FrameScheduler } from '../frame.js';
 import { drawPlan } from './plan.js';
 import { gridPositions, meanFields, linePoints, positionsFilePoints, ROW } from './positions.js';
-import { SAMPLES_NAME, samplesCsv, sampleRows, packPoints, unpackPoints } from './exports.js';
-import { compareWith } from './compare.js';
+import { SAMPLES_NAME, samplesCsv, packPoints, unpackPoints } from './exports.js';
+import { compareText } from './compare.js';
 import { QUANTITIES, findAnomalies, anomalyRows, profileText } from './mapview.js';
 import { Fitter } from './fitter.js';
 import { gridSd } from './fitjob.js';
@@ -191,7 +191,7 @@ export class Survey {
     this.planStale = true;
     this.#save();
     this.#refitSoon();
-    if (this.earlier) this.#try(() => this.compare());
+    if (this.earlierName) this.compare();
     this.frames.request({ text: true });
   }
 
@@ -241,43 +241,67 @@ export class Survey {
     return samplesCsv(this.points, this.heights());
   }
 
-  /** Rows of 6 for FieldMap, read back from the CSV text (so the page fits what it exports). */
-  sampleRows(csv = this.samplesCsv()) {
-    return sampleRows(csv);
-  }
-
   /** The map `rodcal map fit --heading-free` makes of the same samples (hyperparameters searched): its rodcal.map/1 text, fitted where the live map is (fitter.js). */
   mapDocument() {
     return this.fitter.document(packPoints(this.points), this.heights(), [SAMPLES_NAME]);
   }
 
-  /** An earlier map to compare this survey with (its `rodcal.map/1` text). */
-  loadEarlier(text, name) {
-    const m = this.rodcal.FieldMap.fromJson(text);
-    if (m.summary().kind !== 'heading_free') {
-      m.free();
-      throw new Error('the earlier map is a vector map; this survey is heading-free, so only a heading-free map compares');
+  /**
+   * An earlier map to compare this survey with: `source` a File holding its
+   * rodcal.map/1 document (or the text), read and parsed where the fits run
+   * (fitter.js), as the comparison is; `name` its name for the page.
+   */
+  async loadEarlier(source, name) {
+    const out = $('#survey-compare');
+    const before = out.textContent;
+    const loading = this.fitter.loadEarlier(source);
+    setText(out, `Reading the earlier map ${name} ${this.fitter.where}…`);
+    try {
+      await loading;
+    } catch (e) {
+      setText(out, before);
+      throw e;
     }
-    this.earlier?.free();
-    this.earlier = m;
     this.earlierName = name;
+    this.changes = null;
     this.compare();
   }
 
   /**
    * Change detection against the earlier map (FieldMap.compare: standardised
-   * residuals, regions, verdict), and each sample's largest |z| for the plan:
-   * z = (y − μ) / √(s² + σ_n²), as the map's change detection standardises.
+   * residuals, the samples beyond 3σ, regions, verdict), run where the fits
+   * run. One at a time: points that arrive meanwhile are in the next one.
    */
   compare() {
-    if (!this.earlier) return;
-    const rows = this.sampleRows();
+    if (!this.earlierName) return;
+    if (this.comparing) {
+      this.compareAgain = true;
+      return;
+    }
+    this.comparing = true;
     const out = $('#survey-compare');
-    if (!rows.length) return setText(out, `Earlier map ${this.earlierName} loaded: record points to compare.`);
-    const { changes, text } = compareWith(this.earlier, this.earlierName, rows);
-    this.changes = changes;
-    setText(out, text);
-    this.frames.request({ force: true });
+    const name = this.earlierName;
+    this.fitter
+      .compare(packPoints(this.points), this.heights())
+      .then((r) => {
+        if (!r) {
+          this.changes = null;
+          setText(out, `Earlier map ${name} loaded: record points to compare.`);
+        } else {
+          const { changes, text } = compareText(r, name, this.fitter.where);
+          this.changes = changes;
+          setText(out, text);
+        }
+        this.frames.request({ force: true });
+      })
+      .catch((e) => setText(out, `The comparison with ${name} failed: ${e?.message ?? e}`))
+      .finally(() => {
+        this.comparing = false;
+        if (this.compareAgain) {
+          this.compareAgain = false;
+          this.compare();
+        }
+      });
   }
 
   /**
@@ -399,7 +423,7 @@ export class Survey {
     earlier.addEventListener('change', async () => {
       const f = earlier.files?.[0];
       earlier.value = '';
-      if (f) this.#try(async () => this.loadEarlier(await f.text(), f.name));
+      if (f) this.#try(() => this.loadEarlier(f, f.name));
     });
     $('#survey-earlier-button').addEventListener('click', () => earlier.click());
     $('#survey-export-grid').addEventListener('click', () => this.#try(async () => download('survey-grid.csv', await this.gridCsv(), 'text/csv')));
