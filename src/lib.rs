@@ -14,6 +14,7 @@
 //! - [`protocol`]: incremental parser of the rod line protocol and the other accepted formats.
 //! - [`pose`]: stillness detection and pose averaging.
 //! - [`motion`]: what the motion between poses contributes (thinned samples, gyroscope pairs).
+//! - [`between`]: each gyroscope's turn from one pose to the next.
 //! - [`solve`]: one algorithm per file (eq. 7, Wahba/Kabsch, polar decomposition, ellipsoid fits).
 //! - [`diagnose`]: excitation, the plain dip spread and sensor health, shared by the analysis and the engine.
 //! - [`analysis`]: from poses to the report, as stages (health, intrinsic fits, units, magnetometer
@@ -26,6 +27,7 @@
 //! - [`map`]: the field map (curl-free GP, reduced-rank), its `rodcal.map/1` document and change detection.
 
 pub mod analysis;
+pub mod between;
 pub mod diagnose;
 pub mod engine;
 pub mod map;

@@ -29,10 +29,11 @@ pub struct PoseConfig {
     /// own running mean (so a rate that jumps is motion at once).
     pub gyro_still_dps: f64,
     /// Largest rate at rest a gyroscope may have before its first pose
-    /// tells its bias, deg/s: MEMS zero-rate offsets reach ±5 °/s
-    /// (MPU-9250 datasheet, ZRO initial tolerance), hence 10. A slow steady
-    /// turn below it is still seen by the accelerometer's and the
-    /// magnetometer's drift.
+    /// tells its bias, deg/s, in a sensor without a magnetometer (with one,
+    /// the drift of the magnetometer's and the accelerometer's running
+    /// means tells a slow turn from a bias, and any bias is allowed): MEMS
+    /// zero-rate offsets reach ±5 °/s (MPU-9250 datasheet, ZRO initial
+    /// tolerance), hence 10.
     pub gyro_max_rest_dps: f64,
     /// Largest deviation of the accelerometer from its running mean, in m/s².
     pub acc_still: f64,
@@ -270,6 +271,10 @@ pub struct PoseDetector {
     gyro_mean: [Option<[f64; 3]>; MAX_SENSORS],
     /// Each gyroscope's rate at rest (the mean of its latest pose), deg/s.
     gyro_rest: [Option<[f64; 3]>; MAX_SENSORS],
+    /// Each gyroscope's stillness tolerance in its own units: `gyro_still_dps`,
+    /// or [`GYRO_NOISE_TOL`] times the noise its latest pose showed if more
+    /// (a gyroscope sending raw counts has 16–131 times the noise in numbers).
+    gyro_tol: [f64; MAX_SENSORS],
     /// Start of the current still run.
     run_start: Option<f64>,
     /// Cycles of the current run not yet older than `trim_ms`.
@@ -281,7 +286,20 @@ pub struct PoseDetector {
     recent: VecDeque<Cycle>,
     /// Whether the latest cycle was still, and for how long the run has lasted.
     still_now: bool,
+    /// Whether the latest cycle's gyroscopes disagree on how fast they turn
+    /// (see [`PoseDetector::push`]).
+    rates_disagree: bool,
 }
+
+/// Two gyroscopes on one rigid rod read the same rate magnitude, to their
+/// scale errors (1–3 % in MEMS datasheets); rates further apart than this
+/// fraction of the larger are not one turn.
+const RIGID_RATE_SPREAD: f64 = 0.1;
+
+/// Stillness tolerance in multiples of a gyroscope's noise at rest (the
+/// length of its per-axis standard deviations): 5 leaves a still sample
+/// beyond it less than once in 10⁵ for Gaussian noise.
+const GYRO_NOISE_TOL: f64 = 5.0;
 
 /// Cap on cycles buffered for trimming and capture (bounds memory whatever the rate).
 const MAX_BUFFERED_CYCLES: usize = 4096;
@@ -298,12 +316,14 @@ impl PoseDetector {
             gyro_alive: [false; MAX_SENSORS],
             gyro_mean: [None; MAX_SENSORS],
             gyro_rest: [None; MAX_SENSORS],
+            gyro_tol: [cfg.gyro_still_dps; MAX_SENSORS],
             run_start: None,
             pending: VecDeque::new(),
             committed: [SensorSums::default(); MAX_SENSORS],
             committed_t: (f64::INFINITY, f64::NEG_INFINITY),
             recent: VecDeque::new(),
             still_now: false,
+            rates_disagree: false,
         }
     }
 
@@ -337,11 +357,21 @@ impl PoseDetector {
             // Steady (near its running mean) and at its rest rate (or, before
             // the first pose, at a plausible one).
             let mean = self.gyro_mean[k].unwrap_or(g);
-            let (rest, within) = match self.gyro_rest[k] {
-                Some(r) => (r, self.cfg.gyro_still_dps),
-                None => ([0.0; 3], self.cfg.gyro_max_rest_dps),
+            // Before the first pose, a rate beyond any MEMS offset is motion,
+            // unless the rod's gyroscopes disagree on how fast they turn (they
+            // cannot all be measuring one turn: their offsets differ) and the
+            // sensor also has a magnetometer and an accelerometer, whose
+            // running means a slow steady turn moves (which ends the run, the
+            // drift test below). So a rod of gyroscopes far off zero (out of
+            // their datasheet, or sending raw counts, whose noise is tens of
+            // counts) still finds its first pose, which tells their rate at
+            // rest and their noise.
+            let (rest, within, steady) = match self.gyro_rest[k] {
+                Some(r) => (r, self.gyro_tol[k], self.gyro_tol[k]),
+                None if self.rates_disagree && s.mag.is_some() && s.acc.is_some() => ([0.0; 3], f64::INFINITY, f64::INFINITY),
+                None => ([0.0; 3], self.cfg.gyro_max_rest_dps, self.gyro_tol[k]),
             };
-            if dist3(&g, &mean) > self.cfg.gyro_still_dps || dist3(&g, &rest) > within {
+            if dist3(&g, &mean) > steady || dist3(&g, &rest) > within {
                 return false;
             }
         }
@@ -374,6 +404,13 @@ impl PoseDetector {
                 }
             }
         }
+        let (lo, hi) = c
+            .samples
+            .iter()
+            .enumerate()
+            .filter_map(|(k, s)| s.as_ref()?.gyro.filter(|_| self.gyro_alive[k]).map(|g| len3(&g)))
+            .fold((f64::INFINITY, 0.0f64), |(lo, hi), m| (lo.min(m), hi.max(m)));
+        self.rates_disagree = lo.is_finite() && hi - lo > RIGID_RATE_SPREAD * hi;
         let any = c.samples.iter().any(|s| s.is_some());
         let still = any
             && c.samples
@@ -486,11 +523,7 @@ impl PoseDetector {
         if sensors.is_empty() {
             return None;
         }
-        for sp in &sensors {
-            if let (Some(g), Some(rest)) = (sp.gyro, self.gyro_rest.get_mut(sp.sensor as usize)) {
-                *rest = Some(g);
-            }
-        }
+        self.learn(&sensors);
         Some((sensors, t0, t1))
     }
 
@@ -530,9 +563,17 @@ impl PoseDetector {
     /// Takes the gyroscope rates at rest from a pose (a restored session's
     /// latest), as a pose found here would set them.
     pub fn learn_rest(&mut self, pose: &Pose) {
-        for sp in &pose.sensors {
-            if let (Some(g), Some(rest)) = (sp.gyro, self.gyro_rest.get_mut(sp.sensor as usize)) {
+        self.learn(&pose.sensors);
+    }
+
+    /// Each gyroscope's rate at rest and its noise from a pose's averages.
+    fn learn(&mut self, sensors: &[SensorPose]) {
+        for sp in sensors {
+            let k = sp.sensor as usize;
+            if let (Some(g), Some(rest)) = (sp.gyro, self.gyro_rest.get_mut(k)) {
                 *rest = Some(g);
+                let noise = sp.gyro_std.map_or(0.0, |d| len3(&d));
+                self.gyro_tol[k] = (GYRO_NOISE_TOL * noise).max(self.cfg.gyro_still_dps);
             }
         }
     }
@@ -662,8 +703,45 @@ mod tests {
         let bias = [4.0, -2.5, 1.5];
         assert_eq!(biased(bias, 5, [0.0; 3]), 10, "the holds and the still stretches between the moves");
         assert_eq!(biased(bias, 5, [4.0, 0.0, 0.0]), 5, "a steady 4 °/s turn off the rest rate is motion");
-        // Beyond any MEMS offset the rate is motion, pose or not.
+        // Beyond any MEMS offset a rate every gyroscope shares is one turn
+        // of the rod: motion, pose or not.
         assert_eq!(biased([25.0, 0.0, 0.0], 5, [0.0; 3]), 0);
+    }
+
+    /// Offsets far beyond any datasheet, different on every sensor (raw
+    /// counts, a damaged part): the gyroscopes cannot all be measuring one
+    /// turn, the accelerometers and magnetometers are still, so the holds
+    /// are poses; the moves (every gyroscope at the same rate) are not.
+    #[test]
+    fn gyroscopes_far_off_zero_that_disagree_still_find_poses() {
+        let mut d = PoseDetector::new(PoseConfig::default());
+        let mut cb = CycleBuilder::new(5.0);
+        let mut n = 0;
+        let mut t = 0.0;
+        let bias = |k: u8| [25.0 + 7.0 * k as f64, -12.0 * k as f64, 40.0 - 5.0 * k as f64];
+        for h in 0..4 {
+            let acc = [0.1 * h as f64, 0.0, 9.8];
+            for _ in 0..300 {
+                for k in 0..6u8 {
+                    if let Some(c) = cb.push(sample(t, k, acc, bias(k))) {
+                        n += d.push(&c).is_some() as usize;
+                    }
+                }
+                t += 10.0;
+            }
+            for _ in 0..100 {
+                for k in 0..6u8 {
+                    let b = bias(k);
+                    if let Some(c) = cb.push(sample(t, k, [3.0, 1.0, 9.0], [b[0] + 300.0, b[1], b[2]])) {
+                        n += d.push(&c).is_some() as usize;
+                    }
+                }
+                t += 10.0;
+            }
+        }
+        assert_eq!(n, 4);
+        let rest = d.rest_rate(3).expect("the pose told the bias");
+        assert!((rest[0] - 46.0).abs() < 1e-9 && (rest[1] + 36.0).abs() < 1e-9, "{rest:?}");
     }
 
     #[test]

@@ -74,6 +74,9 @@ pub struct Inputs<'a> {
     pub mag_turn: &'a [crate::motion::TurnSums],
     /// Separate stretches of turning that fed `gyro` (its independent pieces).
     pub gyro_segments: u64,
+    /// What the gyroscopes turned through between consecutive poses (may
+    /// be empty: a pose table, or an older session).
+    pub between: &'a [crate::between::Stretch],
     /// Per sensor: magnetometer, accelerometer, gyroscope health.
     pub health: &'a [[crate::diagnose::Health; 3]],
     pub input: InputSummary,
@@ -97,6 +100,7 @@ pub fn analyse(inp: &Inputs, reference: usize, cfg: &SolveConfig) -> Result<Repo
     let mut intr = intrinsic::fit_all(inp, &health, cfg, &mut warnings);
     units::check(inp, &health, &intr, cfg, &mut warnings);
     alignment::estimate_all(inp, &health, &mut intr, cfg, &mut warnings);
+    units::check_gyro_path(inp, &health, &mut warnings);
     let homog = homogeneity::test_all(inp, &health, &intr, cfg, &mut warnings);
     intrinsic::outlier_warnings(&intr, &homog.inhomogeneous, cfg, &mut warnings);
     let solved = rotations::solve_all(inp, reference, &health, &intr, &homog, cfg, &mut warnings);

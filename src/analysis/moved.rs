@@ -9,6 +9,14 @@
 //! parameter against the residual variance of the two-rotation fit). The
 //! best split is a move when its F and its angle both pass
 //! [`MovedConfig`](super::config::MovedConfig).
+//!
+//! The gyroscopes add one pair per stretch between poses ([`add_turns`]):
+//! the rod's turn over the stretch as two rotation vectors, one per
+//! sensor's frame, which a rigid mounting relates by the same rotation
+//! (crate::between). Their error grows with the turn (the gyroscopes'
+//! scale errors, 1–3 % in MEMS datasheets), so each is weighted by a
+//! relative error estimated from their own scatter about the poses'
+//! rotation.
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -22,6 +30,16 @@ pub(crate) struct PosePairs {
     /// Index of the pose in the session.
     pub pose: usize,
     pub pairs: Vec<(Vector3<f64>, Vector3<f64>, f64)>,
+    /// The gyroscopes' turn over the stretch that ends at this pose
+    /// ([`add_turns`]): left out of the fits of a step at this pose, since
+    /// the stretch spans both mountings.
+    pub turn: Option<(Vector3<f64>, Vector3<f64>, f64)>,
+}
+
+impl PosePairs {
+    fn all(&self) -> impl Iterator<Item = &(Vector3<f64>, Vector3<f64>, f64)> {
+        self.pairs.iter().chain(self.turn.iter())
+    }
 }
 
 /// A step found.
@@ -31,6 +49,65 @@ pub(crate) struct Step {
     pub between: [usize; 2],
     pub angle_deg: f64,
     pub rotation_before: Matrix3<f64>,
+}
+
+/// Fewest stretches for the gyroscope pairs to take part (their error is
+/// estimated from their scatter).
+const MIN_TURNS: usize = 4;
+/// Smallest turn over a stretch that carries a direction, degrees.
+const MIN_TURN_DEG: f64 = 10.0;
+/// Floor on the relative error of a stretch's turn (two gyroscopes' scale
+/// errors and misalignments are never better than this), and the absolute
+/// floor in degrees (noise and bias integrated over a stretch).
+const TURN_REL_FLOOR: f64 = 0.003;
+const TURN_ABS_FLOOR_DEG: f64 = 0.05;
+
+/// Adds the gyroscopes' turns between poses, `(session pose index the
+/// stretch ends at, θ_ref, θ_k)` in degrees, to the poses' pairs, weighted
+/// by a relative error `c`, `σ² = (c ‖θ‖)² + floor²` per axis, with `c`
+/// the root mean square per axis of their misfit to the one-rotation fit
+/// of the poses (and the turns), as the poses' pairs carry 1/σ² of their
+/// own quantity's misfit per axis: every pair's weighted misfit is about 3
+/// (its three axes). Nothing is added with fewer than
+/// [`MIN_TURNS`] turns.
+pub(crate) fn add_turns(poses: &mut Vec<PosePairs>, turns: &[(usize, Vector3<f64>, Vector3<f64>)]) {
+    let turns: Vec<_> = turns.iter().filter(|t| t.2.norm() >= MIN_TURN_DEG && t.1.norm() >= MIN_TURN_DEG).collect();
+    if turns.len() < MIN_TURNS {
+        return;
+    }
+    let mut all = WahbaSums::default();
+    for p in poses.iter() {
+        for (r, k, w) in p.all() {
+            all.add(r, k, *w);
+        }
+    }
+    let Ok(fit) = all.solve() else { return };
+    let rel2 = turns.iter().map(|(_, r, k)| (r - fit.rotation * k).norm_squared() / (3.0 * k.norm_squared())).sum::<f64>() / turns.len() as f64;
+    let rel2 = rel2.max(TURN_REL_FLOOR * TURN_REL_FLOOR);
+    for (i, r, k) in turns {
+        let w = 1.0 / (rel2 * k.norm_squared() + TURN_ABS_FLOOR_DEG * TURN_ABS_FLOOR_DEG);
+        match poses.iter_mut().find(|p| p.pose == *i) {
+            Some(p) => p.turn = Some((*r, *k, w)),
+            None => poses.push(PosePairs { pose: *i, pairs: Vec::new(), turn: Some((*r, *k, w)) }),
+        }
+    }
+    crate::sort::sort_by(poses, &|a, b| a.pose.cmp(&b.pose));
+}
+
+/// Sums of `poses[from..to]`, the poses' weights times `scale[0]` and the
+/// turns' times `scale[1]`, without the turn into pose `skip` (it spans
+/// both mountings of a step there).
+fn sums(poses: &[PosePairs], from: usize, to: usize, skip: usize, scale: &[f64; 2]) -> WahbaSums {
+    let mut s = WahbaSums::default();
+    for (i, p) in poses.iter().enumerate().take(to).skip(from) {
+        for (r, k, w) in &p.pairs {
+            s.add(r, k, w * scale[0]);
+        }
+        if let Some((r, k, w)) = p.turn.as_ref().filter(|_| i != skip) {
+            s.add(r, k, w * scale[1]);
+        }
+    }
+    s
 }
 
 pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
@@ -44,31 +121,35 @@ pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
     pw.push(WahbaSums::default());
     for p in poses {
         let mut s = pw[pw.len() - 1];
-        for (r, k, w) in &p.pairs {
+        for (r, k, w) in p.all() {
             s.add(r, k, *w);
         }
         pw.push(s);
     }
-    let segment = |from: usize, to: usize| {
-        let (a, b) = (&pw[from], &pw[to]);
-        WahbaSums { b: b.b - a.b, norms: b.norms - a.norms, information: b.information - a.information, n: b.n - a.n }
-    };
     let all = pw[n].solve().ok()?;
     let r = all.rotation;
-    let vectors: usize = poses.iter().map(|p| p.pairs.len()).sum();
-    let dof = (3 * vectors).saturating_sub(6).max(1) as f64;
+    let vectors: usize = poses.iter().map(|p| p.all().count()).sum();
     // Linearised about the one-rotation fit R: a small turn φ of a set of
     // pairs reduces the weighted residual by b' H⁻¹ b, with u = R k,
     // e = r − u, b = Σ w u × e and H = Σ w (‖u‖² I − u u'). Prefix sums of
     // b and H make every split O(1); only the best is solved exactly.
     let mut pb = vec![Vector3::zeros(); n + 1];
     let mut ph = vec![Matrix3::zeros(); n + 1];
+    let mut tb = vec![Vector3::zeros(); n];
+    let mut th = vec![Matrix3::zeros(); n];
+    let lin = |rv: &Vector3<f64>, kv: &Vector3<f64>, w: f64| {
+        let u = r * kv;
+        ((u.cross(&(rv - u))) * w, (Matrix3::identity() * u.norm_squared() - u * u.transpose()) * w)
+    };
     for (i, p) in poses.iter().enumerate() {
         let (mut b, mut h) = (Vector3::zeros(), Matrix3::zeros());
-        for (rv, kv, w) in &p.pairs {
-            let u = r * kv;
-            b += (u.cross(&(rv - u))) * *w;
-            h += (Matrix3::identity() * u.norm_squared() - u * u.transpose()) * *w;
+        for (rv, kv, w) in p.all() {
+            let (db, dh) = lin(rv, kv, *w);
+            b += db;
+            h += dh;
+        }
+        if let Some((rv, kv, w)) = &p.turn {
+            (tb[i], th[i]) = lin(rv, kv, *w);
         }
         pb[i + 1] = pb[i] + b;
         ph[i + 1] = ph[i] + h;
@@ -76,15 +157,49 @@ pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
     let gain_of = |b: Vector3<f64>, h: Matrix3<f64>| h.try_inverse().map_or(0.0, |inv| b.dot(&(inv * b)).max(0.0));
     let mut best: Option<(f64, usize)> = None;
     for j in side..=n - side {
-        let gain = gain_of(pb[j], ph[j]) + gain_of(pb[n] - pb[j], ph[n] - ph[j]);
+        // The stretch into pose j spans both mountings: out of this split.
+        let gain = gain_of(pb[j], ph[j]) + gain_of(pb[n] - pb[j] - tb[j], ph[n] - ph[j] - th[j]);
         if gain.is_finite() && best.is_none_or(|x| gain > x.0) {
             best = Some((gain, j));
         }
     }
     let (_, j) = best?;
-    let (a, b) = (segment(0, j).solve().ok()?, segment(j, n).solve().ok()?);
+    // With the turns, their weights and the poses' are rescaled once so
+    // that each group's misfit to the two-mounting fit is 3 per pair: the
+    // poses' own weights come from a one-rotation fit, which a step
+    // inflates far more for them (a degree against a tenth) than for the
+    // turns, and the F statistic needs weights right relative to each
+    // other (a variance-component step, e.g. Koch, "Parameter Estimation
+    // and Hypothesis Testing in Linear Models", 1999, § 3.6).
+    let turns = poses.iter().any(|p| p.turn.is_some());
+    let mut scale = [1.0, 1.0];
+    if turns {
+        let (a, b) = (sums(poses, 0, j, j, &scale).solve().ok()?, sums(poses, j, n, j, &scale).solve().ok()?);
+        let mut sse = [0.0; 2];
+        let mut count = [0usize; 2];
+        for (i, p) in poses.iter().enumerate() {
+            let rot = if i < j { &a.rotation } else { &b.rotation };
+            for (rv, kv, w) in &p.pairs {
+                sse[0] += w * (rv - rot * kv).norm_squared();
+                count[0] += 1;
+            }
+            if let Some((rv, kv, w)) = p.turn.as_ref().filter(|_| i != j) {
+                sse[1] += w * (rv - rot * kv).norm_squared();
+                count[1] += 1;
+            }
+        }
+        for g in 0..2 {
+            if count[g] > 0 && sse[g] > 0.0 && sse[g].is_finite() {
+                scale[g] = 3.0 * count[g] as f64 / sse[g];
+            }
+        }
+    }
+    let (a, b) = (sums(poses, 0, j, j, &scale).solve().ok()?, sums(poses, j, n, j, &scale).solve().ok()?);
+    let one = if turns { sums(poses, 0, n, j, &scale).solve().ok()? } else { all };
+    let vectors = vectors - usize::from(poses[j].turn.is_some());
+    let dof = (3 * vectors).saturating_sub(6).max(1) as f64;
     let split_sse = a.weighted_sse + b.weighted_sse;
-    let gain = (all.weighted_sse - split_sse).max(0.0);
+    let gain = (one.weighted_sse - split_sse).max(0.0);
     let var = (split_sse / dof).max(1e-300);
     let f = gain / 3.0 / var;
     let angle_deg = angle_between_deg(&a.rotation, &b.rotation);
@@ -117,7 +232,7 @@ mod tests {
                 let k_of = |v: Vector3<f64>| r.transpose() * v;
                 let mut e = || Vector3::new(rnd(), rnd(), rnd()) * noise;
                 let pairs = vec![(g + e() * 0.1, k_of(g), 1.0 / (0.1 * noise).powi(2)), (b + e(), k_of(b), 1.0 / noise.powi(2))];
-                PosePairs { pose: i, pairs }
+                PosePairs { pose: i, pairs, turn: None }
             })
             .collect()
     }

@@ -44,6 +44,20 @@ impl QRot {
     }
 }
 
+/// The gyroscopes' turns over each stretch between poses that both sensors
+/// saw, `(session index of the pose it ends at, θ_ref, θ_k)`, degrees.
+fn turns_between(inp: &Inputs, reference: usize, k: usize) -> Vec<(usize, Vector3<f64>, Vector3<f64>)> {
+    inp.between
+        .iter()
+        .filter_map(|s| {
+            let i = inp.poses.iter().position(|p| p.id == s.to_pose)?;
+            let r = s.sensors.get(reference).copied().flatten()?;
+            let t = s.sensors.get(k).copied().flatten()?;
+            Some((i, v3(r.rotvec_deg), v3(t.rotvec_deg)))
+        })
+        .collect()
+}
+
 /// At most 180°, the largest angle error there is: an information matrix
 /// that cannot be inverted (or whose inverse overflows) means "anything".
 fn uncertainty_deg(info: &Matrix3<f64>) -> f64 {
@@ -292,7 +306,7 @@ pub(crate) fn solve_all(
                         Some(j) => by_pose[j].pairs.push((*a, *b, w)),
                         None => {
                             slot[*i] = Some(by_pose.len());
-                            by_pose.push(PosePairs { pose: *i, pairs: vec![(*a, *b, w)] });
+                            by_pose.push(PosePairs { pose: *i, pairs: vec![(*a, *b, w)], turn: None });
                         }
                     }
                 }
@@ -300,6 +314,9 @@ pub(crate) fn solve_all(
             add(Quantity::Accelerometer, &ap, &acc_prep, acc_floor);
             add(Quantity::Magnetometer, &mp, &mag_prep, mag_floor);
             crate::sort::sort_by(&mut by_pose, &|a, b| a.pose.cmp(&b.pose));
+            if both(2) {
+                moved::add_turns(&mut by_pose, &turns_between(inp, reference, k));
+            }
             moved::detect(&by_pose, &cfg.moved)
         };
         if let Some(step) = &step {

@@ -73,6 +73,73 @@ pub(crate) fn check(inp: &Inputs, health: &SensorHealth, intr: &Intrinsics, cfg:
     report(Quantity::Accelerometer, &acc, cfg.units.gravity, &ACC_UNITS, "m/s²", "gravity", warnings);
 }
 
+/// Smallest turn of gravity between two poses for a stretch to count, degrees.
+const MIN_TILT_DEG: f64 = 20.0;
+/// Fewest such stretches.
+const MIN_STRETCHES: usize = 3;
+/// A gyroscope in deg/s turns at least this far, as a fraction of
+/// gravity's turn, on a stretch (exactly 1 at least, less its scale error
+/// of a few %).
+const MIN_PATH_RATIO: f64 = 0.8;
+/// deg/s per rad/s.
+const DEG_PER_RAD: f64 = 57.295_779_513_082_32;
+
+/// `units_suspect` for a gyroscope whose rates are too small to be deg/s:
+/// between two poses the sensor's path, the integral of its rate, can be
+/// no shorter than the angle between gravity's directions in them (the
+/// attitude turned at least that far). A gyroscope in rad/s covers 1/57.3
+/// of it. The turn windows of the alignment name units from the rate of
+/// the field's turn, but they need rates above a threshold in deg/s that a
+/// gyroscope in rad/s never reaches; this needs only the poses. Named when
+/// rad/s brings the median ratio to at least 1 (so the rates are not
+/// merely missing), on at least half the sensors with stretches.
+pub(crate) fn check_gyro_path(inp: &Inputs, health: &SensorHealth, warnings: &mut Vec<Warning>) {
+    if warnings.iter().any(|w| w.code == WarningCode::UnitsSuspect && w.quantity.as_deref() == Some(Quantity::Gyroscope.name())) {
+        return;
+    }
+    let acc = |id: u32, s: usize| inp.poses.iter().find(|p| p.id == id).and_then(|p| p.sensor(s)?.acc).map(v3);
+    let mut ratios: Vec<(usize, f64)> = Vec::new();
+    for &s in &health.present {
+        if !health.usable[s][2] {
+            continue;
+        }
+        let r: Vec<f64> = inp
+            .between
+            .iter()
+            .filter_map(|st| {
+                let t = st.sensors.get(s).copied().flatten()?;
+                let tilt = acc(st.from_pose, s)?.angle(&acc(st.to_pose, s)?).to_degrees();
+                (tilt >= MIN_TILT_DEG).then(|| t.path_deg / tilt)
+            })
+            .collect();
+        if r.len() >= MIN_STRETCHES {
+            if let Some(m) = median(r) {
+                ratios.push((s, m));
+            }
+        }
+    }
+    let hits: Vec<(usize, f64)> = ratios.iter().copied().filter(|(_, m)| *m < MIN_PATH_RATIO && *m * DEG_PER_RAD >= 1.0).collect();
+    if hits.is_empty() || 2 * hits.len() < ratios.len() {
+        return;
+    }
+    let sensors: Vec<usize> = hits.iter().map(|h| h.0).collect();
+    let all = hits.len() == ratios.len() && ratios.len() > 1;
+    let who = if all { "every sensor's gyroscope".to_string() } else { format!("the gyroscope of sensor {}", fmt_list(&sensors)) };
+    let pct = 100.0 * hits.iter().map(|h| h.1).sum::<f64>() / hits.len() as f64;
+    let mut w = super::warn(
+        WarningCode::UnitsSuspect,
+        (!all).then_some(sensors[0]),
+        Some(Quantity::Gyroscope),
+        format!(
+            "Between poses, the rates of {who} add up to only {pct:.1} % of the turn its accelerometer shows (a gyroscope in deg/s turns at least that far): the firmware probably sends rad/s (a factor of {:.5}: one deg/s is that many rad/s). Its rates stay below the rates this tool reads as turning in deg/s, so the gyroscope takes no part in the rotations or the magnetometer's alignment; the rotations come from the other quantities. Convert the rates to deg/s to use it.",
+            1.0 / DEG_PER_RAD
+        ),
+    );
+    // As every `factor`: units received per protocol unit.
+    w.factor = Some(1.0 / DEG_PER_RAD);
+    warnings.push(w);
+}
+
 fn report(
     q: Quantity,
     values: &[(usize, f64)],

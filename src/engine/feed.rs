@@ -37,7 +37,8 @@ impl Engine {
             self.on_cycle(c);
         }
         if let Some((sensors, t0, t1)) = self.detector.end_run() {
-            self.close_run(sensors, t0, t1);
+            let id = self.close_run(sensors, t0, t1);
+            self.end_stretch(id);
         }
         self.open_pose = None;
     }
@@ -49,13 +50,28 @@ impl Engine {
     }
 
     /// A still run ended: its final averages replace the provisional pose.
-    pub(super) fn close_run(&mut self, sensors: Vec<SensorPose>, t0: f64, t1: f64) {
+    /// Ends the gyroscopes' stretch at the pose `id` of a still run that
+    /// just closed (0: none kept) and starts the next from it, with the
+    /// rates at rest of that run as the biases.
+    fn end_stretch(&mut self, id: u32) {
+        if id == 0 {
+            self.between.break_off();
+        } else {
+            let rest = std::array::from_fn(|k| self.detector.rest_rate(k));
+            self.between.close(id, &rest, MAX_POSES);
+        }
+    }
+
+    /// Ends a still run: its pose's id, or 0 when the user removed it or
+    /// the pose limit was reached.
+    pub(super) fn close_run(&mut self, sensors: Vec<SensorPose>, t0: f64, t1: f64) -> u32 {
         match self.open_pose.take() {
-            Some(0) => {} // removed by the user while it was held
-            Some(id) => self.set_pose(id, sensors, t0, t1),
-            None => {
-                self.add_pose(PoseSource::Auto, sensors, t0, t1);
+            Some(0) => 0, // removed by the user while it was held
+            Some(id) => {
+                self.set_pose(id, sensors, t0, t1);
+                id
             }
+            None => self.add_pose(PoseSource::Auto, sensors, t0, t1),
         }
     }
 
@@ -152,11 +168,17 @@ impl Engine {
             self.trace_t.pop_front();
         }
         if let Some((sensors, t0, t1)) = self.detector.push(&c) {
-            self.close_run(sensors, t0, t1);
-        } else if self.detector.is_still() {
-            self.update_open_pose();
+            let id = self.close_run(sensors, t0, t1);
+            // This cycle, the first that moves, is the next stretch's first.
+            self.end_stretch(id);
+            self.between.add(&c, self.cfg.pose.max_gap_ms);
         } else {
-            self.open_pose = None;
+            self.between.add(&c, self.cfg.pose.max_gap_ms);
+            if self.detector.is_still() {
+                self.update_open_pose();
+            } else {
+                self.open_pose = None;
+            }
         }
         self.last_cycle = Some(c);
     }

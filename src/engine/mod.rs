@@ -18,6 +18,7 @@ use std::collections::{BTreeMap, VecDeque};
 use serde::{Deserialize, Serialize};
 use crate::analysis::{self, Inputs, MagFit, MIN_MOTION_POINTS};
 use crate::analysis::SolveConfig;
+use crate::between::Between;
 use crate::diagnose::{Health, Status};
 use crate::error::{Error, ErrorKind, Result};
 use crate::motion::{GyroPairs, MotionConfig, Thinned, TurnSums};
@@ -123,6 +124,8 @@ pub struct Engine {
     mag_turn: Vec<TurnSums>,
     gyro_segments: u64,
     gyro_turning: bool,
+    /// What the gyroscopes turned through between consecutive poses.
+    between: Between,
     health: Vec<[Health; 3]>,
     last: [Option<Sample>; MAX_SENSORS],
     last_cycle: Option<Cycle>,
@@ -190,6 +193,7 @@ impl Engine {
             mag_turn: vec![TurnSums::default(); MAX_SENSORS],
             gyro_segments: 0,
             gyro_turning: false,
+            between: Between::default(),
             health: vec![[Health::default(); 3]; MAX_SENSORS],
             last: [None; MAX_SENSORS],
             last_cycle: None,

@@ -52,6 +52,7 @@ impl Engine {
             gyro: &self.gyro,
             mag_turn: &self.mag_turn,
             gyro_segments: self.gyro_segments,
+            between: &self.between.done,
             health: &self.health,
             input,
             mag_fits: &self.mag_fits(max_stale),

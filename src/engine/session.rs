@@ -19,6 +19,9 @@ pub struct Session {
     #[serde(default)]
     mag_turn: Vec<TurnSums>,
     gyro_segments: u64,
+    /// Absent in sessions saved before it existed.
+    #[serde(default)]
+    between: Vec<crate::between::Stretch>,
     health: Vec<[Health; 3]>,
     stats: ParseStats,
     format: Option<Format>,
@@ -53,6 +56,7 @@ impl Engine {
             gyro: self.gyro.clone(),
             mag_turn: self.mag_turn.clone(),
             gyro_segments: self.gyro_segments,
+            between: self.between.done.clone(),
             health: self.health.clone(),
             stats: self.parse_stats(),
             format: self.parser.format().or(self.base_format),
@@ -84,6 +88,9 @@ impl Engine {
             e.mag_turn = s.mag_turn;
         }
         e.gyro_segments = s.gyro_segments;
+        // The stretch in progress is not saved: the next starts at the next pose.
+        e.between.done = s.between;
+        e.between.done.truncate(MAX_POSES);
         e.health = s.health;
         e.base_stats = s.stats;
         e.base_format = s.format;

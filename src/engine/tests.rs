@@ -227,3 +227,31 @@ fn live_status_tells_no_gyroscope_and_idle_apart() {
     assert_eq!(live.sensors[0].status, LiveStatus::Idle);
     assert_eq!(live.sensors[2].status, LiveStatus::Missing);
 }
+
+/// Between consecutive poses the engine keeps each gyroscope's turn: one
+/// stretch per pair of poses, whose rotation vectors a rigid rod relates by
+/// the sensors' true rotation (to the gyroscopes' 1 % scale errors), and
+/// whose path is never shorter than the turn of gravity between the poses.
+#[test]
+fn the_turns_between_poses_are_the_rods() {
+    let cfg = crate::sim::SimConfig { poses: 10, ..crate::sim::SimConfig::default() };
+    let truth = crate::sim::Simulator::new(cfg.clone()).expect("sim").truth().clone();
+    let (_, e) = simulated(cfg);
+    let done = &e.between.done;
+    assert!(done.len() + 1 >= e.poses.len() && e.poses.len() >= 9, "{} stretches, {} poses", done.len(), e.poses.len());
+    let ids: Vec<u32> = e.poses.iter().map(|p| p.id).collect();
+    for s in done {
+        let i = ids.iter().position(|&id| id == s.to_pose).expect("ends at a pose");
+        assert_eq!(ids[i - 1], s.from_pose, "stretches join consecutive poses");
+        let r0 = crate::solve::v3(s.sensors[0].expect("sensor 0").rotvec_deg);
+        for k in 1..6 {
+            let t = s.sensors[k].expect("every sensor has a gyroscope");
+            let rk = crate::solve::v3(t.rotvec_deg);
+            let rot = crate::solve::from_rows(&truth.rotations[k]);
+            assert!((r0 - rot * rk).norm() <= 0.05 * rk.norm() + 0.5, "stretch to {}: {r0} against {}", s.to_pose, rot * rk);
+            let g = |id: u32| crate::solve::v3(e.poses.iter().find(|p| p.id == id).and_then(|p| p.sensor(k)).and_then(|sp| sp.acc).expect("acc"));
+            let tilt = g(s.from_pose).angle(&g(s.to_pose)).to_degrees();
+            assert!(t.path_deg >= 0.97 * tilt, "path {} against gravity's turn {tilt}", t.path_deg);
+        }
+    }
+}
