@@ -47,10 +47,15 @@ impl QRot {
 /// The gyroscopes' turns over each stretch between poses that both sensors
 /// saw, `(session index of the pose it ends at, θ_ref, θ_k)`, degrees.
 fn turns_between(inp: &Inputs, reference: usize, k: usize) -> Vec<(usize, Vector3<f64>, Vector3<f64>)> {
+    // Inserted one by one: `collect` sorts first (another sort in the wasm).
+    let mut index = BTreeMap::new();
+    for (i, p) in inp.poses.iter().enumerate() {
+        index.insert(p.id, i);
+    }
     inp.between
         .iter()
         .filter_map(|s| {
-            let i = inp.poses.iter().position(|p| p.id == s.to_pose)?;
+            let i = *index.get(&s.to_pose)?;
             let r = s.sensors.get(reference).copied().flatten()?;
             let t = s.sensors.get(k).copied().flatten()?;
             Some((i, v3(r.rotvec_deg), v3(t.rotvec_deg)))

@@ -97,7 +97,11 @@ pub(crate) fn check_gyro_path(inp: &Inputs, health: &SensorHealth, warnings: &mu
     if warnings.iter().any(|w| w.code == WarningCode::UnitsSuspect && w.quantity.as_deref() == Some(Quantity::Gyroscope.name())) {
         return;
     }
-    let acc = |id: u32, s: usize| inp.poses.iter().find(|p| p.id == id).and_then(|p| p.sensor(s)?.acc).map(v3);
+    let mut index = std::collections::BTreeMap::new();
+    for p in inp.poses {
+        index.insert(p.id, p);
+    }
+    let acc = |id: u32, s: usize| index.get(&id).and_then(|p| p.sensor(s)?.acc).map(v3);
     let mut ratios: Vec<(usize, f64)> = Vec::new();
     for &s in &health.present {
         if !health.usable[s][2] {
