@@ -55,12 +55,17 @@ function readConfig(profileName) {
   if (!(wasmOpt === false || (Array.isArray(wasmOpt) && wasmOpt.every((f) => typeof f === 'string')))) {
     fail(`wasm-pack.toml: [profile.${profileName}] wasm-opt must be false or an array of flags`);
   }
+  const rustflags = profile.rustflags ?? [];
+  if (!(Array.isArray(rustflags) && rustflags.every((f) => typeof f === 'string'))) {
+    fail(`wasm-pack.toml: [profile.${profileName}] rustflags must be an array of flags`);
+  }
   return {
     target: need(build, 'target', 'build', 'string'),
     outDir: path.resolve(ROOT, need(build, 'out-dir', 'build', 'string')),
     outName: need(build, 'out-name', 'build', 'string'),
     cargoProfile: need(profile, 'cargo-profile', `profile.${profileName}`, 'string'),
     wasmOpt,
+    rustflags,
   };
 }
 
@@ -112,7 +117,7 @@ function buildWasm(dev) {
   if (fs.existsSync(registry)) for (const d of fs.readdirSync(registry)) remap.push(`--remap-path-prefix=${path.join(registry, d)}=deps`);
   // CARGO_ENCODED_RUSTFLAGS overrides RUSTFLAGS, so a caller's RUSTFLAGS go in too.
   const callerFlags = process.env.CARGO_ENCODED_RUSTFLAGS ?? (process.env.RUSTFLAGS || '').split(/\s+/).filter(Boolean).join('\x1f');
-  const flags = [callerFlags, ...remap].filter(Boolean).join('\x1f');
+  const flags = [callerFlags, ...cfg.rustflags, ...remap].filter(Boolean).join('\x1f');
   // `cargo rustc --crate-type cdylib`: the module alone. The crate is also an
   // rlib (for its wasm-bindgen tests); built as both at once, the module came
   // out 20 kB of gzip larger (208 against 187 kB, same code and profile).
