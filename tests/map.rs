@@ -2,7 +2,8 @@
 //! checks (accuracy against the exact GP; change detection).
 
 use rodcal::map::building::{random_points, Building, Survey};
-use rodcal::map::change::{compare, ChangeConfig};
+use rodcal::map::change::{compare, kappas, ChangeConfig, DEFAULT_RELATIVE_MODEL_ERROR};
+use rodcal::map::document::MapDocument;
 use rodcal::map::exact::ExactGp;
 use rodcal::map::hyper::{fit_samples, FitOptions};
 use rodcal::map::{heading_free, MapKind, Sample};
@@ -72,7 +73,13 @@ fn change_detection_flags_a_moved_dipole_and_not_a_fresh_survey() {
             s.run(b).expect("survey").into_iter().map(|t| t.sample).collect()
         };
         let train = run(&b, 1, [0.0, 0.0]);
-        let map = fit_samples(&train, MapKind::Vector, None, &FitOptions::default()).expect("fit").map;
+        let fitted = fit_samples(&train, MapKind::Vector, None, &FitOptions::default()).expect("fit");
+        // κ is the survey's own, cross-validated (these surveys have 99 and 273 rod positions).
+        let cv = fitted.cross_validation.expect("cross-validated");
+        let map = fitted.map;
+        let kappa = map.models[0].relative_model_error.expect("κ");
+        eprintln!("building {seed}: κ {kappa:.3} ({cv:?})");
+        assert!(kappa >= cv.floor && kappa <= 1.0);
         let fresh = run(&b, 2, [0.25, 0.25]);
         let same = compare(&map, &fresh, ChangeConfig::default()).expect("compare");
         eprintln!("building {seed} ({w} x {d} m) unchanged: {same:?}");
@@ -99,10 +106,60 @@ fn change_detection_flags_a_moved_dipole_and_not_a_fresh_survey() {
         assert_eq!(listed, diff);
         // Without the map's own error the verdict is the old one: no weaker
         // on the change, and (for the 10 × 6 m ones) a false alarm.
-        let plain = ChangeConfig { relative_model_error: 0.0, ..ChangeConfig::default() };
+        let plain = ChangeConfig { relative_model_error: Some(0.0), ..ChangeConfig::default() };
         assert!(compare(&map, &after, plain).expect("compare").changed);
         if w > 6.0 {
             assert!(compare(&map, &fresh, plain).expect("compare").changed, "building {seed}: the old verdict's false alarm");
         }
     }
+}
+
+#[test]
+fn a_survey_with_more_model_error_gets_a_larger_cross_validated_kappa_and_no_false_alarm() {
+    // Twice the default spacing (1 m): between its points the map is
+    // further off near the sources than at 0.5 m, by more than the fixed
+    // κ = 0.15 allows. The cross-validated κ is larger: a repeat survey
+    // between the points is not flagged, a moved dipole still is.
+    let b = Building::random(8, 10.0, 6.0).expect("building");
+    let run = |b: &Building, seed: u64, offset: [f64; 2], spacing_m: f64| -> Vec<Sample> {
+        let s = Survey { spacing_m, offset_m: offset, noise_ut: 0.1, seed, ..Survey::default() };
+        s.run(b).expect("survey").into_iter().map(|t| t.sample).collect()
+    };
+    let train = run(&b, 1, [0.0, 0.0], 1.0);
+    let fitted = fit_samples(&train, MapKind::Vector, None, &FitOptions::default()).expect("fit");
+    let cv = fitted.cross_validation.clone().expect("cross-validated");
+    let map = fitted.map;
+    let kappa = map.models[0].relative_model_error.expect("κ");
+    eprintln!("κ {kappa:.3}: {cv:?}");
+    assert!(kappa > DEFAULT_RELATIVE_MODEL_ERROR, "κ {kappa}");
+    // The repeat survey at the default 0.5 m, half a metre off the first one's grid.
+    let fresh = run(&b, 2, [0.5, 0.5], 0.5);
+    let fixed = ChangeConfig { relative_model_error: Some(DEFAULT_RELATIVE_MODEL_ERROR), ..ChangeConfig::default() };
+    let with_fixed = compare(&map, &fresh, fixed).expect("compare");
+    assert!(with_fixed.changed, "the fixed κ's false alarm: {with_fixed:?}");
+    let with_cv = compare(&map, &fresh, ChangeConfig::default()).expect("compare");
+    eprintln!("repeat survey: fixed κ {with_fixed:?}\ncross-validated κ {with_cv:?}");
+    assert!(!with_cv.changed, "the cross-validated κ's verdict on a repeat survey: {with_cv:?}");
+    let k = b.strongest_floor_dipole().expect("a floor dipole");
+    let moved = b.with_moved_dipole(k, [1.0, 0.0, 0.0]).expect("moved");
+    let after = compare(&map, &run(&moved, 3, [0.5, 0.5], 0.5), ChangeConfig::default()).expect("compare");
+    eprintln!("moved dipole: {after:?}");
+    assert!(after.changed, "the moved dipole with the cross-validated κ: {after:?}");
+}
+
+#[test]
+fn a_small_survey_and_a_map_without_kappa_compare_with_the_default() {
+    // 35 rod positions (3 × 2 m every 0.5 m): too few to cross-validate.
+    let b = Building::random(5, 3.0, 2.0).expect("building");
+    let train = survey(&b, 1, [0.0, 0.0]);
+    let fitted = fit_samples(&train, MapKind::Vector, None, &FitOptions::default()).expect("fit");
+    assert!(fitted.cross_validation.is_none());
+    assert!(fitted.map.models[0].relative_model_error.is_none());
+    assert_eq!(kappas(&fitted.map, &ChangeConfig::default()), [DEFAULT_RELATIVE_MODEL_ERROR; 3]);
+    // A document from before the field (none written) reads back the same.
+    let doc = MapDocument::new(&fitted, Default::default(), Default::default());
+    let text = doc.to_json();
+    assert!(!text.contains("relative_model_error") && !text.contains("cross_validation"));
+    let back = MapDocument::from_json(&text).expect("read").to_map().expect("map");
+    assert_eq!(kappas(&back, &ChangeConfig::default()), [DEFAULT_RELATIVE_MODEL_ERROR; 3]);
 }

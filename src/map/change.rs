@@ -20,7 +20,9 @@
 //! 10 × 6 m buildings at 0.2 m over a beam 0.4–0.5 µT against `s` ≈ 0.05 µT,
 //! next to a dipole 10 µT against 0.1 µT. Those clusters of `|z|` of 3 to 38
 //! were the false alarms. The map's error there grows with the anomaly it
-//! has to draw, so it is modelled as a fraction of it.
+//! has to draw, so it is modelled as a fraction of it. `κ` is each model's
+//! own, cross-validated on its survey at fit time ([`super::crossval`]), or
+//! [`DEFAULT_RELATIVE_MODEL_ERROR`] for a model without one.
 //!
 //! The samples with a value beyond 3σ are grouped into regions: the floor is
 //! cut into square cells of `link_m` and neighbouring occupied cells (8-way)
@@ -37,6 +39,15 @@ use super::predict::Predictor;
 use super::Sample;
 use crate::error::{Error, ErrorKind, Result};
 
+/// `κ` of a model that has none of its own: measured on fresh surveys of
+/// simulated buildings between the first survey's points (docs/map.md,
+/// "Limits"): at 0.15 none of 17 unchanged buildings (8 of 10 × 6 m, 5 of
+/// 5 × 4 m, 4 of 3 × 2 m) is flagged, against 7 of 17 at 0 and 1 at 0.1
+/// (clusters of 6 to 11 outliers next to the strongest sources); a dipole
+/// moved by 1 m still gives regions of 20 to 84 outliers in the 10 × 6 m
+/// buildings and 6 to 40 in the 5 × 4 m ones.
+pub const DEFAULT_RELATIVE_MODEL_ERROR: f64 = 0.15;
+
 /// Thresholds of the verdict.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ChangeConfig {
@@ -49,17 +60,14 @@ pub struct ChangeConfig {
     /// Fraction of samples with an outlier above which the field has changed
     /// everywhere (about 6 times what an unchanged field gives).
     pub max_fraction: f64,
-    /// `κ`: the map's own error, as a fraction of its anomaly there
-    /// (`|μ − c|`, µT, `c` the constant part), dimensionless; added in
-    /// quadrature to the predictive standard deviation (see the module).
-    /// Measured on fresh surveys of simulated buildings between the first
-    /// survey's points (docs/map.md, "Limits"): at 0.15 none of 17 unchanged
-    /// buildings (8 of 10 × 6 m, 5 of 5 × 4 m, 4 of 3 × 2 m) is flagged,
-    /// against 7 of 17 at 0 and 1 at 0.1 (clusters of 6 to 11 outliers next
-    /// to the strongest sources); a dipole moved by 1 m still gives regions
-    /// of 20 to 84 outliers in the 10 × 6 m buildings and 6 to 40 in the
-    /// 5 × 4 m ones; at 0.2 and more small surveys' moved dipoles are lost.
-    pub relative_model_error: f64,
+    /// `κ`, the map's own error as a fraction of its anomaly there (`|μ − c|`,
+    /// µT, `c` the constant part), dimensionless, added in quadrature to
+    /// the predictive standard deviation (see the module); `None` (the
+    /// default): each model's own, cross-validated at fit time
+    /// ([`super::crossval`], `models[].relative_model_error` of the map
+    /// document), or [`DEFAULT_RELATIVE_MODEL_ERROR`] for a model without
+    /// one (a map of fixed hyperparameters, or from before).
+    pub relative_model_error: Option<f64>,
     /// Whether the report lists every sample beyond `sigma`
     /// ([`ChangeReport::outliers`]; the page marks them on its plan).
     /// Off by default: a report then needs memory by region, not by sample.
@@ -74,7 +82,7 @@ impl Default for ChangeConfig {
             link_m: 0.0,
             min_region_samples: 6,
             max_fraction: 0.05,
-            relative_model_error: 0.15,
+            relative_model_error: None,
             list_outliers: false,
         }
     }
@@ -130,39 +138,46 @@ struct Cell {
     resid: f64,
 }
 
-/// Streams samples against a map.
-pub struct Comparer<'a> {
+/// A sample's residuals against a map's predictive distribution, value by
+/// value (the three of [`Sample::value_ut`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Residual {
+    /// `y − μ`, µT.
+    pub residual_ut: [f64; 3],
+    /// `s² + σ_n²`: the predictive variance of a measurement there, µT².
+    pub variance_ut2: [f64; 3],
+    /// `a = |μ − c|`, the map's anomaly there, µT (for a vector map the
+    /// length of `μ − B0`, the same for the three components).
+    pub anomaly_ut: [f64; 3],
+}
+
+impl Residual {
+    /// The standardised residuals `z = r / sqrt(s² + σ_n² + (κ a)²)` for
+    /// each value's `κ` (dimensionless).
+    pub fn z(&self, kappa: &[f64; 3]) -> [f64; 3] {
+        [0, 1, 2].map(|c| {
+            let e = kappa[c] * self.anomaly_ut[c];
+            self.residual_ut[c] / (self.variance_ut2[c] + e * e).sqrt()
+        })
+    }
+}
+
+/// The predictive distribution of measurements from a map, sample by
+/// sample: what change detection and the cross-validation of `κ`
+/// ([`super::crossval`]) standardise with.
+pub struct Residuals<'a> {
     predictor: Predictor<'a>,
     noise: [f64; 3],
-    cfg: ChangeConfig,
-    link: f64,
-    n: usize,
-    outside: usize,
-    beyond: usize,
-    z2: f64,
-    cells: BTreeMap<(i64, i64), Cell>,
-    outliers: Vec<[f64; 3]>,
     /// The map's constant part of each value, µT (the Earth's field `B0`, or each quantity's `c0`).
     constant: [f64; 3],
     vector: bool,
 }
 
-impl<'a> Comparer<'a> {
-    pub fn new(map: &'a Map, cfg: ChangeConfig) -> Result<Comparer<'a>> {
-        if !(cfg.sigma > 0.0) || !(cfg.link_m >= 0.0) || !(cfg.max_fraction >= 0.0) || !(cfg.relative_model_error >= 0.0) || !cfg.relative_model_error.is_finite() {
-            return Err(Error::new(
-                ErrorKind::BadConfig,
-                "change thresholds must be positive",
-            ));
-        }
+impl<'a> Residuals<'a> {
+    pub fn new(map: &'a Map) -> Residuals<'a> {
         let noise = match map.models.len() {
             1 => [map.models[0].hyper.noise_ut; 3],
             _ => [0, 1, 2].map(|k| map.models.get(k).map_or(1.0, |m| m.hyper.noise_ut)),
-        };
-        let link = if cfg.link_m > 0.0 {
-            cfg.link_m
-        } else {
-            map.models[0].hyper.length_scale_m
         };
         let vector = map.kind == super::MapKind::Vector;
         let m = map.basis.len();
@@ -171,11 +186,67 @@ impl<'a> Comparer<'a> {
         } else {
             [0, 1, 2].map(|k| map.models.get(k).and_then(|md| md.weights.get(m).copied()).unwrap_or(0.0))
         };
+        Residuals { predictor: Predictor::new(map), noise, constant, vector }
+    }
+
+    /// The residuals of one sample (None when it lies outside the map's domain).
+    pub fn of(&mut self, s: &Sample) -> Result<Option<Residual>> {
+        if !s.value_ut.iter().all(|v| v.is_finite()) {
+            return Err(Error::new(ErrorKind::NotFinite, "a sample's field is not finite"));
+        }
+        let p = match self.predictor.predict(&s.position_m) {
+            Ok(p) => p,
+            Err(e) if e.kind == ErrorKind::Degenerate => return Ok(None),
+            Err(e) => return Err(e),
+        };
+        let mu = p.value_ut;
+        let c = &self.constant;
+        let anomaly_ut = if self.vector {
+            let d = [mu[0] - c[0], mu[1] - c[1], mu[2] - c[2]];
+            [(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt(); 3]
+        } else {
+            [0, 1, 2].map(|k| (mu[k] - c[k]).abs())
+        };
+        Ok(Some(Residual {
+            residual_ut: [0, 1, 2].map(|k| s.value_ut[k] - mu[k]),
+            variance_ut2: [0, 1, 2].map(|k| p.sd_ut[k] * p.sd_ut[k] + self.noise[k] * self.noise[k]),
+            anomaly_ut,
+        }))
+    }
+}
+
+/// Streams samples against a map.
+pub struct Comparer<'a> {
+    residuals: Residuals<'a>,
+    /// `κ` of each value (dimensionless).
+    kappa: [f64; 3],
+    cfg: ChangeConfig,
+    link: f64,
+    n: usize,
+    outside: usize,
+    beyond: usize,
+    z2: f64,
+    cells: BTreeMap<(i64, i64), Cell>,
+    outliers: Vec<[f64; 3]>,
+}
+
+impl<'a> Comparer<'a> {
+    pub fn new(map: &'a Map, cfg: ChangeConfig) -> Result<Comparer<'a>> {
+        let kappa_ok = cfg.relative_model_error.is_none_or(|k| k >= 0.0 && k.is_finite());
+        if !(cfg.sigma > 0.0) || !(cfg.link_m >= 0.0) || !(cfg.max_fraction >= 0.0) || !kappa_ok {
+            return Err(Error::new(
+                ErrorKind::BadConfig,
+                "change thresholds must be positive",
+            ));
+        }
+        let link = if cfg.link_m > 0.0 {
+            cfg.link_m
+        } else {
+            map.models[0].hyper.length_scale_m
+        };
         Ok(Comparer {
-            constant,
-            vector,
-            predictor: Predictor::new(map),
-            noise,
+            residuals: Residuals::new(map),
+            kappa: kappas(map, &cfg),
             cfg,
             link,
             n: 0,
@@ -190,30 +261,13 @@ impl<'a> Comparer<'a> {
     /// Compares one sample; returns its three standardised residuals (None
     /// when it lies outside the map's domain).
     pub fn add(&mut self, s: &Sample) -> Result<Option<[f64; 3]>> {
-        if !s.value_ut.iter().all(|v| v.is_finite()) {
-            return Err(Error::new(
-                ErrorKind::NotFinite,
-                "a sample's field is not finite",
-            ));
-        }
-        let p = match self.predictor.predict(&s.position_m) {
-            Ok(p) => p,
-            Err(e) if e.kind == ErrorKind::Degenerate => {
-                self.outside += 1;
-                return Ok(None);
-            }
-            Err(e) => return Err(e),
+        let Some(res) = self.residuals.of(s)? else {
+            self.outside += 1;
+            return Ok(None);
         };
-        let mut z = [0.0; 3];
-        let mut r2 = 0.0;
-        let anomaly = self.anomaly(&p.value_ut);
-        for c in 0..3 {
-            let r = s.value_ut[c] - p.value_ut[c];
-            r2 += r * r;
-            let e = self.cfg.relative_model_error * anomaly[c];
-            z[c] = r / (p.sd_ut[c].powi(2) + self.noise[c].powi(2) + e * e).sqrt();
-            self.z2 += z[c] * z[c];
-        }
+        let z = res.z(&self.kappa);
+        let r2: f64 = res.residual_ut.iter().map(|r| r * r).sum();
+        self.z2 += z.iter().map(|v| v * v).sum::<f64>();
         self.n += 1;
         let max_z = z.iter().fold(0.0f64, |a, v| a.max(v.abs()));
         if max_z > self.cfg.sigma {
@@ -241,18 +295,6 @@ impl<'a> Comparer<'a> {
             c.resid += r2.sqrt();
         }
         Ok(Some(z))
-    }
-
-    /// The anomaly of each value, µT: for a vector map the length of
-    /// `μ − B0` for every component, for a heading-free one `|μ_q − c_q|`.
-    fn anomaly(&self, mu: &[f64; 3]) -> [f64; 3] {
-        let c = &self.constant;
-        if self.vector {
-            let a = ((mu[0] - c[0]).powi(2) + (mu[1] - c[1]).powi(2) + (mu[2] - c[2]).powi(2)).sqrt();
-            [a; 3]
-        } else {
-            [0, 1, 2].map(|k| (mu[k] - c[k]).abs())
-        }
     }
 
     /// The verdict.
@@ -318,6 +360,21 @@ impl<'a> Comparer<'a> {
             regions,
             outliers: self.outliers,
         }
+    }
+}
+
+/// `κ` of each value of `map`'s samples: the configured one, or each
+/// model's own, or [`DEFAULT_RELATIVE_MODEL_ERROR`].
+pub fn kappas(map: &Map, cfg: &ChangeConfig) -> [f64; 3] {
+    let of = |k: usize| {
+        cfg.relative_model_error
+            .or_else(|| map.models.get(k).and_then(|m| m.relative_model_error))
+            .unwrap_or(DEFAULT_RELATIVE_MODEL_ERROR)
+    };
+    if map.models.len() == 1 {
+        [of(0); 3]
+    } else {
+        [of(0), of(1), of(2)]
     }
 }
 

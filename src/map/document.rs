@@ -72,6 +72,13 @@ pub struct ModelDoc {
     pub covariance_factor: Vec<f64>,
     /// RMSE of the training residuals, µT.
     pub training_rmse_ut: f64,
+    /// `κ`, the model's relative error (dimensionless): change detection
+    /// adds `(κ a)²` to the predictive variance, `a` the map's anomaly
+    /// there (µT). Cross-validated on the training survey when the
+    /// hyperparameters were searched (`training.cross_validation`); absent
+    /// otherwise and in maps from before it, which compare with 0.15.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub relative_model_error: Option<f64>,
 }
 
 /// What the map was trained on.
@@ -83,6 +90,9 @@ pub struct Training {
     pub rejected_rows: std::collections::BTreeMap<String, u64>,
     /// The hyperparameter search, when there was one.
     pub search: Option<SearchReport>,
+    /// How `models[].relative_model_error` was found, when it was.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cross_validation: Option<super::crossval::CrossValidation>,
 }
 
 /// Where the map came from.
@@ -135,6 +145,7 @@ impl MapDocument {
                     weights: m.weights.iter().copied().collect(),
                     covariance_factor: packed,
                     training_rmse_ut: fitted.training_rmse_ut.get(k).copied().unwrap_or(0.0),
+                    relative_model_error: m.relative_model_error,
                 }
             })
             .collect();
@@ -150,7 +161,7 @@ impl MapDocument {
             basis: BasisDoc { size: map.basis.len(), indices: map.basis.indices.clone() },
             linear_prior_ut: map.config.linear_prior_ut,
             models,
-            training: Training { samples: fitted.samples, rejected_rows, search: fitted.search.clone() },
+            training: Training { samples: fitted.samples, rejected_rows, search: fitted.search.clone(), cross_validation: fitted.cross_validation.clone() },
             provenance,
         }
     }
@@ -192,6 +203,9 @@ impl MapDocument {
                     big * (big + 1) / 2
                 )));
             }
+            if md.relative_model_error.is_some_and(|k| !(k >= 0.0) || !k.is_finite()) {
+                return Err(bad(&format!("model {k}: relative_model_error must be finite and not negative")));
+            }
             if !md
                 .weights
                 .iter()
@@ -221,6 +235,7 @@ impl MapDocument {
                 prior_sd: prior_sd(&basis, self.kind, &md.hyperparameters, &cfg),
                 chol,
                 log_likelihood: md.log_likelihood,
+                relative_model_error: md.relative_model_error,
             });
         }
         Ok(Map {

@@ -85,6 +85,11 @@ pub struct Model {
     pub chol: DMatrix<f64>,
     /// The log marginal likelihood of the training data, nats.
     pub log_likelihood: f64,
+    /// `κ`, the model's own error as a fraction of the anomaly it draws
+    /// (dimensionless), cross-validated on its training survey
+    /// ([`super::crossval`]); None when not estimated (change detection then
+    /// takes [`super::change::DEFAULT_RELATIVE_MODEL_ERROR`]).
+    pub relative_model_error: Option<f64>,
 }
 
 /// A fitted map: the basis and one or three models.
@@ -268,6 +273,7 @@ pub fn fit_model(
         prior_sd: s.prior_sd,
         chol: s.chol,
         log_likelihood: s.log_likelihood,
+        relative_model_error: None,
     })
 }
 

@@ -18,6 +18,7 @@ use serde::{Deserialize, Serialize};
 
 use super::accumulate::Accumulator;
 use super::basis::{Basis, Domain, DomainConfig};
+use super::crossval::{cross_validate, CrossValidation, CrossValidationConfig};
 use super::fit::{fit_map, log_likelihood, FitConfig, Hyper, Map};
 use super::{MapKind, Sample};
 use crate::error::{Error, ErrorKind, Result};
@@ -75,6 +76,9 @@ pub struct FitOptions {
     pub domain: DomainConfig,
     pub fit: FitConfig,
     pub search: HyperConfig,
+    /// The cross-validation of `κ` after a search ([`super::crossval`]).
+    #[serde(default)]
+    pub cross_validation: CrossValidationConfig,
 }
 
 impl Default for FitOptions {
@@ -84,6 +88,7 @@ impl Default for FitOptions {
             domain: DomainConfig::default(),
             fit: FitConfig::default(),
             search: HyperConfig::default(),
+            cross_validation: CrossValidationConfig::default(),
         }
     }
 }
@@ -265,6 +270,9 @@ pub struct Fitted {
     pub map: Map,
     /// The hyperparameter search (None when they were given).
     pub search: Option<SearchReport>,
+    /// The cross-validation of `κ` (after a search, when the survey has
+    /// enough rod positions; the models' `relative_model_error` then holds it).
+    pub cross_validation: Option<CrossValidation>,
     /// RMSE of the training residuals of each model, µT.
     pub training_rmse_ut: Vec<f64>,
     /// Samples the map was conditioned on.
@@ -337,9 +345,21 @@ impl FitPass {
         };
         let normals = self.acc.normal_equations();
         let basis = self.acc.basis().clone();
-        let map = fit_map(self.kind, &basis, &normals, &hyper, &self.opt.fit)?;
+        let mut map = fit_map(self.kind, &basis, &normals, &hyper, &self.opt.fit)?;
         let training_rmse_ut = normals.iter().zip(&map.models).map(|(ne, m)| super::document::training_rmse(ne, &m.weights)).collect();
-        Ok(Fitted { map, search, training_rmse_ut, samples: self.seen, data_min_m: self.lo, data_max_m: self.hi })
+        // κ by cross-validation on the search's subsample and basis, when
+        // the hyperparameters were searched (a refit with fixed ones keeps
+        // to its time budget and has none).
+        let mut cross_validation = None;
+        if let Some(r) = &search {
+            if let Some((kappa, cv)) = cross_validate(&self.sub, self.kind, &self.domain, r.basis, &hyper, &self.opt.fit, &self.opt.cross_validation)? {
+                for (m, k) in map.models.iter_mut().zip(kappa) {
+                    m.relative_model_error = Some(k);
+                }
+                cross_validation = Some(cv);
+            }
+        }
+        Ok(Fitted { map, search, cross_validation, training_rmse_ut, samples: self.seen, data_min_m: self.lo, data_max_m: self.hi })
     }
 }
 

@@ -22,6 +22,7 @@
 //! - [`hyper`]: the hyperparameters by maximising the marginal likelihood.
 //! - [`predict`]: mean and standard deviation at any point.
 //! - [`change`]: whether new samples agree with a map.
+//! - [`crossval`]: the map's own relative error `κ` by cross-validation on its survey.
 //! - [`document`]: the `rodcal.map/1` JSON document.
 //! - [`exact`]: the exact (full-rank) curl-free GP, the reference of the tests and bench.
 //! - [`building`]: a simulated building (Earth field, dipoles, steel beams) and survey paths.
@@ -31,13 +32,14 @@
 //! world frame with `z` up (x, y on the floor, z the height); fields in µT in
 //! the same frame.
 //!
-//! May import: `error` and nalgebra only. Imported by `survey` only (the
+//! May import: `error`, `sort`, nalgebra and libm only. Imported by `survey` only (the
 //! heading-free quantities and the row reader of its positions files).
 
 pub mod accumulate;
 pub mod basis;
 pub mod building;
 pub mod change;
+pub mod crossval;
 pub mod document;
 pub mod exact;
 pub mod fit;

@@ -241,6 +241,21 @@ fn fit(args: &[String]) -> Result<(), Fail> {
         }
         None => text += "hyperparameters: fixed (given)\n",
     }
+    match &fitted.cross_validation {
+        Some(cv) => {
+            let k: Vec<String> = fitted.map.models.iter().map(|m| format!("{:.3}", m.relative_model_error.unwrap_or(f64::NAN))).collect();
+            text += &format!(
+                "model error: kappa {} by {}-fold cross-validation ({} rod positions, {} held-out samples, {} functions; at least {})\n",
+                k.join(", "),
+                cv.folds,
+                cv.lines,
+                cv.samples,
+                cv.basis,
+                cv.floor
+            );
+        }
+        None => text += &format!("model error: not cross-validated; map compare takes kappa {}\n", rodcal::map::change::DEFAULT_RELATIVE_MODEL_ERROR),
+    }
     text += &format!("time: {secs:.3} s\nwrote {out_file}\n");
     out(&text)
 }
@@ -371,10 +386,15 @@ fn compare(args: &[String]) -> Result<(), Fail> {
     if json {
         return out(&(serde_json::to_string_pretty(&rep).map_err(|e| Fail::Output(e.to_string()))? + "\n"));
     }
+    let kappa = rodcal::map::change::kappas(&map, &ChangeConfig::default());
+    let own = map.models.iter().all(|m| m.relative_model_error.is_some());
+    let kappa_text: Vec<String> = if map.models.len() == 1 { vec![format!("{:.3}", kappa[0])] } else { kappa.iter().map(|k| format!("{k:.3}")).collect() };
     let mut t = format!(
-        "map compare: {} samples ({} outside the map's domain)\nbeyond 3 sigma: {:.2} % of the samples (at most about 0.8 % if nothing changed)\nmean z^2: {:.3} (about 1 or less if nothing changed)\n",
+        "map compare: {} samples ({} outside the map's domain)\nmodel error: kappa {} ({})\nbeyond 3 sigma: {:.2} % of the samples (at most about 0.8 % if nothing changed)\nmean z^2: {:.3} (about 1 or less if nothing changed)\n",
         rep.samples,
         rep.outside_domain,
+        kappa_text.join(", "),
+        if own { "cross-validated on the map's survey" } else { "the default: the map has none of its own" },
         100.0 * rep.beyond_3sigma_fraction,
         rep.mean_z2
     );
