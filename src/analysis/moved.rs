@@ -116,17 +116,7 @@ pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
     if n < 2 * side {
         return None;
     }
-    // Prefix sums of the Wahba sums: every segment's sums by a difference.
-    let mut pw = Vec::with_capacity(n + 1);
-    pw.push(WahbaSums::default());
-    for p in poses {
-        let mut s = pw[pw.len() - 1];
-        for (r, k, w) in p.all() {
-            s.add(r, k, *w);
-        }
-        pw.push(s);
-    }
-    let all = pw[n].solve().ok()?;
+    let all = sums(poses, 0, n, usize::MAX, &[1.0, 1.0]).solve().ok()?;
     let r = all.rotation;
     let vectors: usize = poses.iter().map(|p| p.all().count()).sum();
     // Linearised about the one-rotation fit R: a small turn φ of a set of
@@ -135,8 +125,6 @@ pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
     // b and H make every split O(1); only the best is solved exactly.
     let mut pb = vec![Vector3::zeros(); n + 1];
     let mut ph = vec![Matrix3::zeros(); n + 1];
-    let mut tb = vec![Vector3::zeros(); n];
-    let mut th = vec![Matrix3::zeros(); n];
     let lin = |rv: &Vector3<f64>, kv: &Vector3<f64>, w: f64| {
         let u = r * kv;
         ((u.cross(&(rv - u))) * w, (Matrix3::identity() * u.norm_squared() - u * u.transpose()) * w)
@@ -148,9 +136,6 @@ pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
             b += db;
             h += dh;
         }
-        if let Some((rv, kv, w)) = &p.turn {
-            (tb[i], th[i]) = lin(rv, kv, *w);
-        }
         pb[i + 1] = pb[i] + b;
         ph[i + 1] = ph[i] + h;
     }
@@ -158,7 +143,8 @@ pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
     let mut best: Option<(f64, usize)> = None;
     for j in side..=n - side {
         // The stretch into pose j spans both mountings: out of this split.
-        let gain = gain_of(pb[j], ph[j]) + gain_of(pb[n] - pb[j] - tb[j], ph[n] - ph[j] - th[j]);
+        let (tb, th) = poses[j].turn.as_ref().map_or((Vector3::zeros(), Matrix3::zeros()), |(rv, kv, w)| lin(rv, kv, *w));
+        let gain = gain_of(pb[j], ph[j]) + gain_of(pb[n] - pb[j] - tb, ph[n] - ph[j] - th);
         if gain.is_finite() && best.is_none_or(|x| gain > x.0) {
             best = Some((gain, j));
         }
