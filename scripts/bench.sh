@@ -77,6 +77,7 @@ wasm-bindgen = "=$bindgen_version"
 # As the shipped wasm ([profile.wasm-release] of Cargo.toml): there the core
 # is at opt-level 2 and every other crate (rodcal-wasm, the dependencies) at
 # "z"; here the kernel and the core are at 2.
+# The build's rustflags (wasm-pack.toml) are the shipped module's too.
 [profile.release]
 opt-level = 2
 lto = true
@@ -94,8 +95,11 @@ inherits = "release"
 opt-level = 3
 EOF
 cp Cargo.lock "$KDIR/Cargo.lock"
+# The shipped module's rustflags too (wasm-pack.toml [profile.release] rustflags, the core's inlining thresholds).
+kernel_rustflags="$(node --input-type=module -e "import {parse} from 'smol-toml'; import fs from 'node:fs'; process.stdout.write((parse(fs.readFileSync('wasm-pack.toml', 'utf8')).profile.release.rustflags ?? []).join('\x1f'))")" ||
+  die "cannot read the rustflags of wasm-pack.toml"
 build_kernel() { # profile, out dir
-  (cd "$KDIR" && cargo build --quiet --profile "$1" --target wasm32-unknown-unknown --target-dir ../wasm-target) || die "building the wasm solve kernel ($1) failed"
+  (cd "$KDIR" && CARGO_ENCODED_RUSTFLAGS="$kernel_rustflags" cargo build --quiet --profile "$1" --target wasm32-unknown-unknown --target-dir ../wasm-target) || die "building the wasm solve kernel ($1) failed"
   rm -rf "$2"
   wasm-bindgen --target web --out-dir "$2" --out-name solve "$WORK/wasm-target/wasm32-unknown-unknown/$1/rodcal_bench_wasm.wasm" || die "wasm-bindgen (solve kernel) failed"
   node_modules/.bin/wasm-opt "${wasm_opt_flags[@]}" "$2/solve_bg.wasm" -o "$2/solve_bg.wasm" || die "wasm-opt (solve kernel) failed"
