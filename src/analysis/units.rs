@@ -77,9 +77,14 @@ pub(crate) fn check(inp: &Inputs, health: &SensorHealth, intr: &Intrinsics, cfg:
 const MIN_TILT_DEG: f64 = 20.0;
 /// Fewest such stretches.
 const MIN_STRETCHES: usize = 3;
-/// A gyroscope in deg/s turns at least this far, as a fraction of
-/// gravity's turn, on a stretch (exactly 1 at least, less its scale error
-/// of a few %).
+/// A gyroscope in deg/s turns at least as far as gravity on a stretch
+/// (less its scale error of a few %): a median ratio below this is not
+/// deg/s. Far below 1, so that a gyroscope that clips on the fastest turns
+/// (±250 °/s parts) is not taken for one in rad/s, whose ratio is 1/57.3
+/// times the path's detour (1 to 5 between held poses, 10 and more in a
+/// slow sweep: 0.017–0.2).
+const MAX_RAD_PATH_RATIO: f64 = 0.3;
+/// …and rad/s must bring it to at least this (a scale error of 20 % at most).
 const MIN_PATH_RATIO: f64 = 0.8;
 /// deg/s per rad/s.
 const DEG_PER_RAD: f64 = 57.295_779_513_082_32;
@@ -91,8 +96,8 @@ const DEG_PER_RAD: f64 = 57.295_779_513_082_32;
 /// of it. The turn windows of the alignment name units from the rate of
 /// the field's turn, but they need rates above a threshold in deg/s that a
 /// gyroscope in rad/s never reaches; this needs only the poses. Named when
-/// rad/s brings the median ratio to at least 1 (so the rates are not
-/// merely missing), on at least half the sensors with stretches.
+/// the median ratio is what rad/s gives, on at least half the sensors with
+/// stretches.
 pub(crate) fn check_gyro_path(inp: &Inputs, health: &SensorHealth, warnings: &mut Vec<Warning>) {
     if warnings.iter().any(|w| w.code == WarningCode::UnitsSuspect && w.quantity.as_deref() == Some(Quantity::Gyroscope.name())) {
         return;
@@ -122,7 +127,7 @@ pub(crate) fn check_gyro_path(inp: &Inputs, health: &SensorHealth, warnings: &mu
             }
         }
     }
-    let hits: Vec<(usize, f64)> = ratios.iter().copied().filter(|(_, m)| *m < MIN_PATH_RATIO && *m * DEG_PER_RAD >= 1.0).collect();
+    let hits: Vec<(usize, f64)> = ratios.iter().copied().filter(|(_, m)| *m < MAX_RAD_PATH_RATIO && *m * DEG_PER_RAD >= MIN_PATH_RATIO).collect();
     if hits.is_empty() || 2 * hits.len() < ratios.len() {
         return;
     }
