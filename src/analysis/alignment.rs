@@ -536,12 +536,7 @@ fn gyro_units(fits: &[(usize, AlignmentFit)], warnings: &mut Vec<Warning>) {
     let ratios: Vec<(usize, f64)> = fits.iter().filter_map(|(s, f)| Some((*s, f.gyro_rate_ratio?))).collect();
     for (name, per_dps) in GYRO_UNITS {
         let hits: Vec<(usize, f64)> = ratios.iter().copied().filter(|(_, r)| *r > 0.0 && (r / per_dps).ln().abs() < 1.1f64.ln()).collect();
-        if hits.is_empty() || 2 * hits.len() < ratios.len() {
-            continue;
-        }
-        let sensors: Vec<usize> = hits.iter().map(|h| h.0).collect();
-        let all = hits.len() == ratios.len() && ratios.len() > 1;
-        let who = if all { "every sensor's gyroscope".to_string() } else { format!("the gyroscope of sensor {}", fmt_list(&sensors)) };
+        let Some(super::units::GyroGroup { sensors, all, who }) = super::units::gyro_group(&hits, ratios.len()) else { continue };
         let mean = hits.iter().map(|h| h.1.ln()).sum::<f64>() / hits.len() as f64;
         let factor = (-mean).exp();
         let mut w = warn(

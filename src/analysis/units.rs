@@ -73,6 +73,29 @@ pub(crate) fn check(inp: &Inputs, health: &SensorHealth, intr: &Intrinsics, cfg:
     report(Quantity::Accelerometer, &acc, cfg.units.gravity, &ACC_UNITS, "m/s²", "gravity", warnings);
 }
 
+/// The gyroscopes a units test names, `hits` (sensor, value) of the
+/// `judged` that have a value.
+pub(crate) struct GyroGroup {
+    pub sensors: Vec<usize>,
+    /// Every judged sensor, more than one: one warning for the rod.
+    pub all: bool,
+    /// "every sensor's gyroscope" or "the gyroscope of sensor 2, 4".
+    pub who: String,
+}
+
+/// A unit is named when at least half the gyroscopes judged show it (one
+/// firmware sends every sensor's rates; one sensor's odd value is no unit
+/// in particular); `None` otherwise.
+pub(crate) fn gyro_group(hits: &[(usize, f64)], judged: usize) -> Option<GyroGroup> {
+    if hits.is_empty() || 2 * hits.len() < judged {
+        return None;
+    }
+    let sensors: Vec<usize> = hits.iter().map(|h| h.0).collect();
+    let all = hits.len() == judged && judged > 1;
+    let who = if all { "every sensor's gyroscope".to_string() } else { format!("the gyroscope of sensor {}", fmt_list(&sensors)) };
+    Some(GyroGroup { sensors, all, who })
+}
+
 /// Smallest turn of gravity between two poses for a stretch to count, degrees.
 const MIN_TILT_DEG: f64 = 20.0;
 /// Fewest such stretches.
@@ -128,12 +151,7 @@ pub(crate) fn check_gyro_path(inp: &Inputs, health: &SensorHealth, warnings: &mu
         }
     }
     let hits: Vec<(usize, f64)> = ratios.iter().copied().filter(|(_, m)| *m < MAX_RAD_PATH_RATIO && *m * DEG_PER_RAD >= MIN_PATH_RATIO).collect();
-    if hits.is_empty() || 2 * hits.len() < ratios.len() {
-        return;
-    }
-    let sensors: Vec<usize> = hits.iter().map(|h| h.0).collect();
-    let all = hits.len() == ratios.len() && ratios.len() > 1;
-    let who = if all { "every sensor's gyroscope".to_string() } else { format!("the gyroscope of sensor {}", fmt_list(&sensors)) };
+    let Some(GyroGroup { sensors, all, who }) = gyro_group(&hits, ratios.len()) else { return };
     let pct = 100.0 * hits.iter().map(|h| h.1).sum::<f64>() / hits.len() as f64;
     let mut w = super::warn(
         WarningCode::UnitsSuspect,
