@@ -62,6 +62,8 @@ const MIN_TURN_DEG: f64 = 10.0;
 const TURN_REL_FLOOR: f64 = 0.003;
 const TURN_ABS_FLOOR_DEG: f64 = 0.05;
 
+/// `poses` must be sorted by pose (as [`detect`] takes them).
+///
 /// Adds the gyroscopes' turns between poses, `(session pose index the
 /// stretch ends at, θ_ref, θ_k)` in degrees, to the poses' pairs, weighted
 /// by a relative error `c`, `σ² = (c ‖θ‖)² + floor²` per axis, with `c`
@@ -84,14 +86,22 @@ pub(crate) fn add_turns(poses: &mut Vec<PosePairs>, turns: &[(usize, Vector3<f64
     let Ok(fit) = all.solve() else { return };
     let rel2 = turns.iter().map(|(_, r, k)| (r - fit.rotation * k).norm_squared() / (3.0 * k.norm_squared())).sum::<f64>() / turns.len() as f64;
     let rel2 = rel2.max(TURN_REL_FLOOR * TURN_REL_FLOOR);
+    // `poses` is in pose order: found by bisection, and sorted again only
+    // when a turn ends at a pose that has no pairs.
+    let mut pushed = false;
     for (i, r, k) in turns {
         let w = 1.0 / (rel2 * k.norm_squared() + TURN_ABS_FLOOR_DEG * TURN_ABS_FLOOR_DEG);
-        match poses.iter_mut().find(|p| p.pose == *i) {
-            Some(p) => p.turn = Some((*r, *k, w)),
-            None => poses.push(PosePairs { pose: *i, pairs: Vec::new(), turn: Some((*r, *k, w)) }),
+        match poses.binary_search_by_key(i, |p| p.pose) {
+            Ok(at) => poses[at].turn = Some((*r, *k, w)),
+            Err(_) => {
+                poses.push(PosePairs { pose: *i, pairs: Vec::new(), turn: Some((*r, *k, w)) });
+                pushed = true;
+            }
         }
     }
-    crate::sort::sort_by(poses, &|a, b| a.pose.cmp(&b.pose));
+    if pushed {
+        crate::sort::sort_by(poses, &|a, b| a.pose.cmp(&b.pose));
+    }
 }
 
 /// Sums of `poses[from..to]`, the poses' weights times `scale[0]` and the
@@ -149,7 +159,7 @@ pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
             best = Some((gain, j));
         }
     }
-    let (_, j) = best?;
+    let (best_gain, j) = best?;
     // With the turns, their weights and the poses' are rescaled once so
     // that each group's misfit to the two-mounting fit is 3 per pair: the
     // poses' own weights come from a one-rotation fit, which a step
@@ -158,6 +168,15 @@ pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
     // other (a variance-component step, e.g. Koch, "Parameter Estimation
     // and Hypothesis Testing in Linear Models", 1999, § 3.6).
     let turns = poses.iter().any(|p| p.turn.is_some());
+    // The linearised statistic of the best split: where it is a tenth of
+    // the pass mark, no reweighting lifts it there (without a step both
+    // groups already fit as their weights say), and the exact fits are
+    // spared.
+    let dof0 = (3 * vectors).saturating_sub(6).max(1) as f64;
+    let f_lin = best_gain / 3.0 / ((all.weighted_sse - best_gain).max(0.0) / dof0).max(1e-300);
+    if turns && f_lin < 0.1 * cfg.min_f {
+        return None;
+    }
     let mut scale = [1.0, 1.0];
     if turns {
         let (a, b) = (sums(poses, 0, j, j, &scale).solve().ok()?, sums(poses, j, n, j, &scale).solve().ok()?);

@@ -46,12 +46,8 @@ impl QRot {
 
 /// The gyroscopes' turns over each stretch between poses that both sensors
 /// saw, `(session index of the pose it ends at, θ_ref, θ_k)`, degrees.
-fn turns_between(inp: &Inputs, reference: usize, k: usize) -> Vec<(usize, Vector3<f64>, Vector3<f64>)> {
-    // Inserted one by one: `collect` sorts first (another sort in the wasm).
-    let mut index = BTreeMap::new();
-    for (i, p) in inp.poses.iter().enumerate() {
-        index.insert(p.id, i);
-    }
+/// `index`: session index of each pose id.
+fn turns_between(inp: &Inputs, index: &BTreeMap<u32, usize>, reference: usize, k: usize) -> Vec<(usize, Vector3<f64>, Vector3<f64>)> {
     inp.between
         .iter()
         .filter_map(|s| {
@@ -199,6 +195,12 @@ pub(crate) fn solve_all(
     let mut raw_fail_explained_by_sensor = false;
     let inhomogeneous = &homog.inhomogeneous;
     let mut steps: Vec<(usize, moved::Step)> = Vec::new();
+    // Session index of each pose id. Inserted one by one: `collect` sorts
+    // first (another sort in the wasm).
+    let mut pose_index = BTreeMap::new();
+    for (i, p) in inp.poses.iter().enumerate() {
+        pose_index.insert(p.id, i);
+    }
     for &k in health.present.iter().filter(|&&k| k != reference) {
         let both = |qi: usize| health.usable[reference][qi] && health.usable[k][qi];
         let mp = if both(0) { paired(inp, reference, k, |s| s.mag) } else { Vec::new() };
@@ -320,7 +322,7 @@ pub(crate) fn solve_all(
             add(Quantity::Magnetometer, &mp, &mag_prep, mag_floor);
             crate::sort::sort_by(&mut by_pose, &|a, b| a.pose.cmp(&b.pose));
             if both(2) {
-                moved::add_turns(&mut by_pose, &turns_between(inp, reference, k));
+                moved::add_turns(&mut by_pose, &turns_between(inp, &pose_index, reference, k));
             }
             moved::detect(&by_pose, &cfg.moved)
         };

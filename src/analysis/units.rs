@@ -98,8 +98,9 @@ pub(crate) fn gyro_group(hits: &[(usize, f64)], judged: usize) -> Option<GyroGro
 
 /// Smallest turn of gravity between two poses for a stretch to count, degrees.
 const MIN_TILT_DEG: f64 = 20.0;
-/// Fewest such stretches.
+/// Fewest such stretches, and most judged (the latest).
 const MIN_STRETCHES: usize = 3;
+const MAX_STRETCHES: usize = 15;
 /// A gyroscope in deg/s turns at least as far as gravity on a stretch
 /// (less its scale error of a few %): a median ratio below this is not
 /// deg/s. Far below 1, so that a gyroscope that clips on the fastest turns
@@ -135,14 +136,17 @@ pub(crate) fn check_gyro_path(inp: &Inputs, health: &SensorHealth, warnings: &mu
         if !health.usable[s][2] {
             continue;
         }
+        // The latest stretches are enough for a median.
         let r: Vec<f64> = inp
             .between
             .iter()
+            .rev()
             .filter_map(|st| {
                 let t = st.sensors.get(s).copied().flatten()?;
                 let tilt = acc(st.from_pose, s)?.angle(&acc(st.to_pose, s)?).to_degrees();
                 (tilt >= MIN_TILT_DEG).then(|| t.path_deg / tilt)
             })
+            .take(MAX_STRETCHES)
             .collect();
         if r.len() >= MIN_STRETCHES {
             if let Some(m) = median(r) {
