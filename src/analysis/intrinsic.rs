@@ -258,6 +258,22 @@ fn magnetometer(
     Some(rep)
 }
 
+/// The points an accelerometer's ellipsoid is fitted on: the pose means
+/// (`pose_acc`), or its voxel-thinned still samples when there are fewer
+/// than six poses and enough of them.
+pub fn accelerometer_points(pose_acc: &[Vector3<f64>], thin: Option<&crate::motion::Thinned>) -> Vec<Vector3<f64>> {
+    match thin.filter(|t| t.len() >= MIN_ACC_POINTS) {
+        Some(t) if pose_acc.len() < 6 => t.points(),
+        _ => pose_acc.to_vec(),
+    }
+}
+
+/// The accelerometer's ellipsoid fit on [`accelerometer_points`] (what the
+/// engine caches between reports while the poses and samples stay the same).
+pub fn fit_accelerometer(pts: &[Vector3<f64>], cfg: &SolveConfig) -> Result<EllipsoidFit> {
+    ellipsoid::fit(pts, None, Model::Ellipsoid, &cfg.ellipsoid)
+}
+
 fn accelerometer(
     inp: &Inputs,
     s: usize,
@@ -266,9 +282,12 @@ fn accelerometer(
     warnings: &mut Vec<Warning>,
     slot: &mut Option<Fitted>,
 ) -> Option<AccIntrinsic> {
-    let thin = inp.acc_thin.get(s).filter(|t| t.len() >= MIN_ACC_POINTS);
-    let pts = if pose_acc.len() >= 6 || thin.is_none() { pose_acc.to_vec() } else { thin.map(|t| t.points()).unwrap_or_default() };
-    match ellipsoid::fit(&pts, None, Model::Ellipsoid, &cfg.ellipsoid) {
+    let pts = accelerometer_points(pose_acc, inp.acc_thin.get(s));
+    let fitted = match inp.acc_fits.get(s).and_then(|f| f.as_ref()) {
+        Some(f) => f.clone(),
+        None => fit_accelerometer(&pts, cfg),
+    };
+    match fitted {
         Ok(fit) => {
             let q = ellipsoid::quality(&fit, &pts);
             let m = fit.w * cfg.gravity;

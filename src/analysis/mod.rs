@@ -35,10 +35,11 @@ mod units;
 use crate::error::Result;
 use crate::motion::{GyroPairs, Thinned};
 use crate::pose::Pose;
+use crate::solve::ellipsoid::EllipsoidFit;
 use crate::report::{InputSummary, Report, Tolerance, Warning, WarningCode, SCHEMA};
 
 pub use config::SolveConfig;
-pub use intrinsic::{fit_magnetometer, MagFit, MIN_MOTION_POINTS};
+pub use intrinsic::{accelerometer_points, fit_accelerometer, fit_magnetometer, MagFit, MIN_MOTION_POINTS};
 pub use paper::{check_pair, paper_example, paper_matrices, PaperExample};
 
 /// The quantities, in report order.
@@ -83,6 +84,9 @@ pub struct Inputs<'a> {
     /// Magnetometer fits of the motion points already made (by sensor);
     /// `None` entries are fitted here.
     pub mag_fits: &'a [Option<Result<MagFit>>],
+    /// Accelerometer fits already made on [`accelerometer_points`] (by
+    /// sensor; may be empty); `None` entries are fitted here.
+    pub acc_fits: &'a [Option<Result<EllipsoidFit>>],
 }
 
 pub(crate) fn warn(code: WarningCode, sensor: Option<usize>, q: Option<Quantity>, message: String) -> Warning {

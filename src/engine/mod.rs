@@ -22,6 +22,7 @@ use crate::between::Between;
 use crate::diagnose::{Health, Status};
 use crate::error::{Error, ErrorKind, Result};
 use crate::motion::{GyroPairs, MotionConfig, Thinned, TurnSums};
+use crate::solve::ellipsoid::EllipsoidFit;
 use crate::pose::{Cycle, CycleBuilder, Pose, PoseConfig, PoseDetector, PoseSource, SensorPose};
 use crate::protocol::{Format, ParseStats, Parser, ParserConfig, PoseRow, Record, Sample};
 use crate::report::{InputSummary, Report};
@@ -147,6 +148,10 @@ pub struct Engine {
     /// The magnetometers' motion fits of the last report, with the sample
     /// count they were made at (the ellipsoid fit is the costly part).
     mag_fit_cache: RefCell<Vec<Option<(u64, Result<MagFit>)>>>,
+    /// The accelerometers' fits of the last report, with what they were
+    /// made from: the pose list's revision and count, and the still samples
+    /// seen (the fit changes only when one of them does).
+    acc_fit_cache: RefCell<Vec<Option<((u64, usize, u64), Result<EllipsoidFit>)>>>,
     /// Stats carried over from a restored session (the parser restarts).
     base_stats: ParseStats,
     base_format: Option<Format>,
@@ -204,6 +209,7 @@ impl Engine {
             open_pose: None,
             revision: 0,
             mag_fit_cache: RefCell::new(vec![None; MAX_SENSORS]),
+            acc_fit_cache: RefCell::new(vec![None; MAX_SENSORS]),
             input_window: VecDeque::new(),
             input_seen: (0, 0, 0),
             base_stats: ParseStats::default(),

@@ -36,6 +36,24 @@ impl Engine {
             .collect()
     }
 
+    /// Each accelerometer's ellipsoid fit, from the cache while the poses
+    /// and its still samples are those it was made from.
+    pub(super) fn acc_fits(&self) -> Vec<Option<Result<EllipsoidFit>>> {
+        let mut cache = self.acc_fit_cache.borrow_mut();
+        (0..MAX_SENSORS)
+            .map(|k| {
+                let key = (self.revision, self.poses.len(), self.acc_thin[k].samples);
+                if !matches!(&cache[k], Some((at, _)) if *at == key) {
+                    let pose_acc: Vec<nalgebra::Vector3<f64>> =
+                        self.poses.iter().filter_map(|p| p.sensor(k)?.acc.map(crate::solve::v3)).collect();
+                    let pts = analysis::accelerometer_points(&pose_acc, self.acc_thin.get(k));
+                    cache[k] = Some((key, analysis::fit_accelerometer(&pts, &self.cfg.solve)));
+                }
+                cache[k].as_ref().map(|(_, r)| r.clone())
+            })
+            .collect()
+    }
+
     pub(super) fn report_with(&self, reference: usize, max_stale: f64) -> Result<Report> {
         if reference >= MAX_SENSORS {
             return Err(Error::new(ErrorKind::NoSuchSensor, format!("reference sensor {reference} is not in 0..{MAX_SENSORS}")));
@@ -56,6 +74,7 @@ impl Engine {
             health: &self.health,
             input,
             mag_fits: &self.mag_fits(max_stale),
+            acc_fits: &self.acc_fits(),
         };
         let mut r = analysis::analyse(&inputs, reference, &self.cfg.solve)?;
         if self.poses_not_kept > 0 {
