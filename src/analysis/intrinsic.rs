@@ -151,7 +151,7 @@ pub(crate) fn fit_all(inp: &Inputs, health: &SensorHealth, cfg: &SolveConfig, wa
     };
     for &s in &health.present {
         let pose_mag: Vec<Vector3<f64>> = inp.poses.iter().filter_map(|p| p.sensor(s)?.mag.map(v3)).collect();
-        let pose_acc: Vec<Vector3<f64>> = inp.poses.iter().filter_map(|p| p.sensor(s)?.acc.map(v3)).collect();
+        let pose_acc = pose_accelerations(inp.poses, s);
         let pose_gyr: Vec<Vector3<f64>> = inp.poses.iter().filter_map(|p| p.sensor(s)?.gyro.map(v3)).collect();
         let usable = health.usable[s];
         let mag = if usable[0] { magnetometer(inp, s, &pose_mag, cfg, warnings, &mut out.mag[s]) } else { None };
@@ -256,6 +256,11 @@ fn magnetometer(
     }
     *slot = Some(Fitted { fit, m });
     Some(rep)
+}
+
+/// Sensor `s`'s mean accelerometer in every pose that has one, m/s².
+pub fn pose_accelerations(poses: &[crate::pose::Pose], s: usize) -> Vec<Vector3<f64>> {
+    poses.iter().filter_map(|p| p.sensor(s)?.acc.map(v3)).collect()
 }
 
 /// The points an accelerometer's ellipsoid is fitted on: the pose means

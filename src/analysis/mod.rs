@@ -39,7 +39,7 @@ use crate::solve::ellipsoid::EllipsoidFit;
 use crate::report::{InputSummary, Report, Tolerance, Warning, WarningCode, SCHEMA};
 
 pub use config::SolveConfig;
-pub use intrinsic::{accelerometer_points, fit_accelerometer, fit_magnetometer, MagFit, MIN_MOTION_POINTS};
+pub use intrinsic::{accelerometer_points, fit_accelerometer, fit_magnetometer, pose_accelerations, MagFit, MIN_MOTION_POINTS};
 pub use paper::{check_pair, paper_example, paper_matrices, PaperExample};
 
 /// The quantities, in report order.

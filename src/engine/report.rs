@@ -44,9 +44,7 @@ impl Engine {
             .map(|k| {
                 let key = (self.revision, self.poses.len(), self.acc_thin[k].samples);
                 if !matches!(&cache[k], Some((at, _)) if *at == key) {
-                    let pose_acc: Vec<nalgebra::Vector3<f64>> =
-                        self.poses.iter().filter_map(|p| p.sensor(k)?.acc.map(crate::solve::v3)).collect();
-                    let pts = analysis::accelerometer_points(&pose_acc, self.acc_thin.get(k));
+                    let pts = analysis::accelerometer_points(&analysis::pose_accelerations(&self.poses, k), self.acc_thin.get(k));
                     cache[k] = Some((key, analysis::fit_accelerometer(&pts, &self.cfg.solve)));
                 }
                 cache[k].as_ref().map(|(_, r)| r.clone())
