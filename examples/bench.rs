@@ -4,6 +4,8 @@
 //!   cargo run --release --example bench -- solve WORKDIR      solve speed, N = 13 and 100 000
 //!   cargo run --release --example bench -- stream             bytes/s through Engine::feed, report() time
 //!   cargo run --release --example bench -- profile-report     report() of 100 poses in a loop, for `perf record`
+//!                                          (`profile-report 200x`: 200 reports after a first one, for
+//!                                          `valgrind --tool=callgrind`, whose counts repeat exactly)
 //!   cargo run --release --example bench -- profile-feed       Engine::feed in a loop, for `perf record`
 //!   cargo run --release --example bench -- profile-memory still|moving   live heap bytes over an 8 h stream
 //!
@@ -55,11 +57,14 @@ fn main() {
         Some("solve") => solve_speed(Path::new(work)),
         Some("stream") => stream(),
         // For a profiler (perf record): loops over one thing only.
-        Some("profile-report") => profile_report(args.get(1).and_then(|s| s.parse().ok()).unwrap_or(5.0)),
+        Some("profile-report") => match args.get(1).and_then(|s| s.strip_suffix('x')).and_then(|s| s.parse().ok()) {
+            Some(count) => profile_report_count(count),
+            None => profile_report(args.get(1).and_then(|s| s.parse().ok()).unwrap_or(5.0)),
+        },
         Some("profile-feed") => profile_feed(),
         Some("profile-memory") => profile_memory(args.get(1).map(String::as_str).unwrap_or("still")),
         _ => {
-            eprintln!("usage: bench accuracy|solve WORKDIR | stream | profile-report [SECONDS] | profile-feed | profile-memory moving|still");
+            eprintln!("usage: bench accuracy|solve WORKDIR | stream | profile-report [SECONDS | COUNTx] | profile-feed | profile-memory moving|still");
             std::process::exit(2);
         }
     };
@@ -382,6 +387,18 @@ fn profile_report(seconds: f64) -> Value {
         }
     }
     json!({ "reports": n, "seconds": t.elapsed().as_secs_f64() })
+}
+
+/// A first report (it makes the fits the later ones reuse), then `count`
+/// more: a fixed amount of work for an instruction count.
+fn profile_report_count(count: usize) -> Value {
+    let e = engine_with_poses(100);
+    e.report_live(0, 0.05).expect("report");
+    let t = Instant::now();
+    for _ in 0..count {
+        e.report_live(0, 0.05).expect("report");
+    }
+    json!({ "reports": count, "seconds": t.elapsed().as_secs_f64() })
 }
 
 fn profile_feed() -> Value {

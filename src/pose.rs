@@ -404,13 +404,14 @@ impl PoseDetector {
                 }
             }
         }
-        let (lo, hi) = c
-            .samples
-            .iter()
-            .enumerate()
-            .filter_map(|(k, s)| s.as_ref()?.gyro.filter(|_| self.gyro_alive[k]).map(|g| len3(&g)))
-            .fold((f64::INFINITY, 0.0f64), |(lo, hi), m| (lo.min(m), hi.max(m)));
-        self.rates_disagree = lo.is_finite() && hi - lo > RIGID_RATE_SPREAD * hi;
+        // Only a gyroscope without a rest rate yet asks whether the rates
+        // disagree (sample_still); once every one has its rest rate (after
+        // the first pose) the rates' lengths are not needed.
+        let gyros = || c.samples.iter().enumerate().filter_map(|(k, s)| s.as_ref()?.gyro.filter(|_| self.gyro_alive[k]).map(|g| (k, g)));
+        self.rates_disagree = gyros().any(|(k, _)| self.gyro_rest[k].is_none()) && {
+            let (lo, hi) = gyros().map(|(_, g)| len3(&g)).fold((f64::INFINITY, 0.0f64), |(lo, hi), m| (lo.min(m), hi.max(m)));
+            lo.is_finite() && hi - lo > RIGID_RATE_SPREAD * hi
+        };
         let any = c.samples.iter().any(|s| s.is_some());
         let still = any
             && c.samples

@@ -216,7 +216,17 @@ pub fn fit_with_turns(mags: &[Vector3<f64>], accs: &[Vector3<f64>], turns: Optio
     for (u, v) in &pairs {
         let w = nalgebra::SVector::<f64, 9>::from_fn(|i, _| u[i / 3] * v[i % 3]);
         s1 += w;
-        s2 += w * w.transpose();
+        // S2 is symmetric: its upper triangle, mirrored below.
+        for j in 0..9 {
+            for i in 0..=j {
+                s2[(i, j)] += w[i] * w[j];
+            }
+        }
+    }
+    for j in 0..9 {
+        for i in j + 1..9 {
+            s2[(i, j)] = s2[(j, i)];
+        }
     }
     let mut starts: Vec<(f64, Matrix3<f64>)> = signed_permutations()
         .iter()
@@ -319,8 +329,18 @@ fn refine(
             let w = a * v;
             let g = w.cross(u);
             let row = Vector4::new(g.x, g.y, g.z, -1.0);
-            jtj += row * row.transpose() / s2;
+            // J'J is symmetric: its upper triangle here, mirrored below.
+            for j in 0..4 {
+                for i in 0..=j {
+                    jtj[(i, j)] += row[i] * row[j] / s2;
+                }
+            }
             jtr += row * (u.dot(&w) - c) / s2;
+        }
+        for j in 0..4 {
+            for i in j + 1..4 {
+                jtj[(i, j)] = jtj[(j, i)];
+            }
         }
         if let Some((t, sg2)) = turns {
             let (gjj, gjr) = t.normal(&a);

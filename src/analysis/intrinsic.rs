@@ -273,10 +273,13 @@ pub fn accelerometer_points(pose_acc: &[Vector3<f64>], thin: Option<&crate::moti
     }
 }
 
-/// The accelerometer's ellipsoid fit on [`accelerometer_points`] (what the
-/// engine caches between reports while the poses and samples stay the same).
-pub fn fit_accelerometer(pts: &[Vector3<f64>], cfg: &SolveConfig) -> Result<EllipsoidFit> {
-    ellipsoid::fit(pts, None, Model::Ellipsoid, &cfg.ellipsoid)
+/// The accelerometer's ellipsoid fit on [`accelerometer_points`] and its
+/// quality on them (what the engine caches between reports while the poses
+/// and samples stay the same).
+pub fn fit_accelerometer(pts: &[Vector3<f64>], cfg: &SolveConfig) -> Result<(EllipsoidFit, ellipsoid::Quality)> {
+    let fit = ellipsoid::fit(pts, None, Model::Ellipsoid, &cfg.ellipsoid)?;
+    let q = ellipsoid::quality(&fit, pts);
+    Ok((fit, q))
 }
 
 fn accelerometer(
@@ -293,8 +296,7 @@ fn accelerometer(
         None => fit_accelerometer(&pts, cfg),
     };
     match fitted {
-        Ok(fit) => {
-            let q = ellipsoid::quality(&fit, &pts);
+        Ok((fit, q)) => {
             let m = fit.w * cfg.gravity;
             let rep = AccIntrinsic {
                 bias: arr(&fit.offset),

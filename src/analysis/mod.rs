@@ -35,7 +35,7 @@ mod units;
 use crate::error::Result;
 use crate::motion::{GyroPairs, Thinned};
 use crate::pose::Pose;
-use crate::solve::ellipsoid::EllipsoidFit;
+use crate::solve::ellipsoid::{EllipsoidFit, Quality};
 use crate::report::{InputSummary, Report, Tolerance, Warning, WarningCode, SCHEMA};
 
 pub use config::SolveConfig;
@@ -86,7 +86,7 @@ pub struct Inputs<'a> {
     pub mag_fits: &'a [Option<Result<MagFit>>],
     /// Accelerometer fits already made on [`accelerometer_points`] (by
     /// sensor; may be empty); `None` entries are fitted here.
-    pub acc_fits: &'a [Option<Result<EllipsoidFit>>],
+    pub acc_fits: &'a [Option<Result<(EllipsoidFit, Quality)>>],
 }
 
 pub(crate) fn warn(code: WarningCode, sensor: Option<usize>, q: Option<Quantity>, message: String) -> Warning {

@@ -25,21 +25,65 @@ use crate::solve::wahba::WahbaSums;
 
 use super::config::MovedConfig;
 
-/// One pose's weighted vector pairs `(reference, sensor, weight)`.
+/// A weighted vector pair `(reference, sensor, weight)`.
+type Pair = (Vector3<f64>, Vector3<f64>, f64);
+
+/// One pose's weighted vector pairs: gravity's and the field's (at most
+/// one of each), and the gyroscopes' turn into it.
 pub(crate) struct PosePairs {
     /// Index of the pose in the session.
     pub pose: usize,
-    pub pairs: Vec<(Vector3<f64>, Vector3<f64>, f64)>,
+    pairs: [Pair; 2],
+    len: usize,
     /// The gyroscopes' turn over the stretch that ends at this pose
     /// ([`add_turns`]): left out of the fits of a step at this pose, since
     /// the stretch spans both mountings.
-    pub turn: Option<(Vector3<f64>, Vector3<f64>, f64)>,
+    pub turn: Option<Pair>,
 }
 
 impl PosePairs {
-    fn all(&self) -> impl Iterator<Item = &(Vector3<f64>, Vector3<f64>, f64)> {
-        self.pairs.iter().chain(self.turn.iter())
+    fn new(pose: usize) -> PosePairs {
+        let zero = (Vector3::zeros(), Vector3::zeros(), 0.0);
+        PosePairs { pose, pairs: [zero; 2], len: 0, turn: None }
     }
+
+    fn push(&mut self, p: Pair) {
+        self.pairs[self.len] = p;
+        self.len += 1;
+    }
+
+    fn pairs(&self) -> &[Pair] {
+        &self.pairs[..self.len]
+    }
+
+    fn all(&self) -> impl Iterator<Item = &Pair> {
+        self.pairs().iter().chain(self.turn.iter())
+    }
+}
+
+/// The poses' pairs from the accelerometers' and the magnetometers'
+/// `(pose index, reference, sensor, weight)`, each in pose order: one entry
+/// per pose that has either, gravity's pair first.
+pub(crate) fn by_pose(acc: &[(usize, Vector3<f64>, Vector3<f64>, f64)], mag: &[(usize, Vector3<f64>, Vector3<f64>, f64)]) -> Vec<PosePairs> {
+    let mut out: Vec<PosePairs> = Vec::with_capacity(acc.len().max(mag.len()));
+    let (mut a, mut m) = (acc.iter().peekable(), mag.iter().peekable());
+    loop {
+        let i = match (a.peek(), m.peek()) {
+            (Some(x), Some(y)) => x.0.min(y.0),
+            (Some(x), None) => x.0,
+            (None, Some(y)) => y.0,
+            (None, None) => break,
+        };
+        let mut p = PosePairs::new(i);
+        for list in [&mut a, &mut m] {
+            if let Some(&&(_, r, k, w)) = list.peek().filter(|x| x.0 == i) {
+                p.push((r, k, w));
+                list.next();
+            }
+        }
+        out.push(p);
+    }
+    out
 }
 
 /// A step found.
@@ -94,7 +138,7 @@ pub(crate) fn add_turns(poses: &mut Vec<PosePairs>, turns: &[(usize, Vector3<f64
         match poses.binary_search_by_key(i, |p| p.pose) {
             Ok(at) => poses[at].turn = Some((*r, *k, w)),
             Err(_) => {
-                poses.push(PosePairs { pose: *i, pairs: Vec::new(), turn: Some((*r, *k, w)) });
+                poses.push(PosePairs { turn: Some((*r, *k, w)), ..PosePairs::new(*i) });
                 pushed = true;
             }
         }
@@ -110,7 +154,7 @@ pub(crate) fn add_turns(poses: &mut Vec<PosePairs>, turns: &[(usize, Vector3<f64
 fn sums(poses: &[PosePairs], from: usize, to: usize, skip: usize, scale: &[f64; 2]) -> WahbaSums {
     let mut s = WahbaSums::default();
     for (i, p) in poses.iter().enumerate().take(to).skip(from) {
-        for (r, k, w) in &p.pairs {
+        for (r, k, w) in p.pairs() {
             s.add(r, k, w * scale[0]);
         }
         if let Some((r, k, w)) = p.turn.as_ref().filter(|_| i != skip) {
@@ -118,6 +162,21 @@ fn sums(poses: &[PosePairs], from: usize, to: usize, skip: usize, scale: &[f64; 
         }
     }
     s
+}
+
+/// `b' H⁻¹ b` for a symmetric 3 × 3 `H`, from its adjugate (`H⁻¹ =
+/// adj H / det H`): one division instead of an inverse's nine. 0 when `H`
+/// is singular.
+fn quadratic_over(h: &Matrix3<f64>, b: &Vector3<f64>) -> f64 {
+    let (a, bb, c, d, e, f) = (h[(0, 0)], h[(0, 1)], h[(0, 2)], h[(1, 1)], h[(1, 2)], h[(2, 2)]);
+    let (a00, a01, a02) = (d * f - e * e, c * e - bb * f, bb * e - c * d);
+    let (a11, a12, a22) = (a * f - c * c, bb * c - a * e, a * d - bb * bb);
+    let det = a * a00 + bb * a01 + c * a02;
+    if det == 0.0 {
+        return 0.0;
+    }
+    let (x, y, z) = (b.x, b.y, b.z);
+    (a00 * x * x + a11 * y * y + a22 * z * z + 2.0 * (a01 * x * y + a02 * x * z + a12 * y * z)) / det
 }
 
 pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
@@ -135,25 +194,37 @@ pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
     // b and H make every split O(1); only the best is solved exactly.
     let mut pb = vec![Vector3::zeros(); n + 1];
     let mut ph = vec![Matrix3::zeros(); n + 1];
+    // Each turn's own (b, H), for the splits that leave it out.
+    let mut turn_lin = vec![(Vector3::zeros(), Matrix3::zeros()); n];
     let lin = |rv: &Vector3<f64>, kv: &Vector3<f64>, w: f64| {
         let u = r * kv;
-        ((u.cross(&(rv - u))) * w, (Matrix3::identity() * u.norm_squared() - u * u.transpose()) * w)
+        let n2 = u.norm_squared();
+        // w (‖u‖² I − u u'), symmetric: its 6 distinct entries.
+        let (xy, xz, yz) = (-(u.x * u.y) * w, -(u.x * u.z) * w, -(u.y * u.z) * w);
+        let h = Matrix3::new((n2 - u.x * u.x) * w, xy, xz, xy, (n2 - u.y * u.y) * w, yz, xz, yz, (n2 - u.z * u.z) * w);
+        ((u.cross(&(rv - u))) * w, h)
     };
     for (i, p) in poses.iter().enumerate() {
         let (mut b, mut h) = (Vector3::zeros(), Matrix3::zeros());
-        for (rv, kv, w) in p.all() {
+        for (rv, kv, w) in p.pairs() {
             let (db, dh) = lin(rv, kv, *w);
             b += db;
             h += dh;
         }
+        if let Some((rv, kv, w)) = &p.turn {
+            let (db, dh) = lin(rv, kv, *w);
+            b += db;
+            h += dh;
+            turn_lin[i] = (db, dh);
+        }
         pb[i + 1] = pb[i] + b;
         ph[i + 1] = ph[i] + h;
     }
-    let gain_of = |b: Vector3<f64>, h: Matrix3<f64>| h.try_inverse().map_or(0.0, |inv| b.dot(&(inv * b)).max(0.0));
+    let gain_of = |b: Vector3<f64>, h: Matrix3<f64>| quadratic_over(&h, &b).max(0.0);
     let mut best: Option<(f64, usize)> = None;
     for j in side..=n - side {
         // The stretch into pose j spans both mountings: out of this split.
-        let (tb, th) = poses[j].turn.as_ref().map_or((Vector3::zeros(), Matrix3::zeros()), |(rv, kv, w)| lin(rv, kv, *w));
+        let (tb, th) = turn_lin[j];
         let gain = gain_of(pb[j], ph[j]) + gain_of(pb[n] - pb[j] - tb, ph[n] - ph[j] - th);
         if gain.is_finite() && best.is_none_or(|x| gain > x.0) {
             best = Some((gain, j));
@@ -184,7 +255,7 @@ pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
         let mut count = [0usize; 2];
         for (i, p) in poses.iter().enumerate() {
             let rot = if i < j { &a.rotation } else { &b.rotation };
-            for (rv, kv, w) in &p.pairs {
+            for (rv, kv, w) in p.pairs() {
                 sse[0] += w * (rv - rot * kv).norm_squared();
                 count[0] += 1;
             }
@@ -236,10 +307,38 @@ mod tests {
                 let b = q * Vector3::new(1.5, 20.0, -44.5);
                 let k_of = |v: Vector3<f64>| r.transpose() * v;
                 let mut e = || Vector3::new(rnd(), rnd(), rnd()) * noise;
-                let pairs = vec![(g + e() * 0.1, k_of(g), 1.0 / (0.1 * noise).powi(2)), (b + e(), k_of(b), 1.0 / noise.powi(2))];
-                PosePairs { pose: i, pairs, turn: None }
+                let mut p = PosePairs::new(i);
+                p.push((g + e() * 0.1, k_of(g), 1.0 / (0.1 * noise).powi(2)));
+                p.push((b + e(), k_of(b), 1.0 / noise.powi(2)));
+                p
             })
             .collect()
+    }
+
+    #[test]
+    fn the_quadratic_form_is_that_of_the_inverse() {
+        let m = Matrix3::new(4.0, 1.0, -0.5, 1.0, 3.0, 0.25, -0.5, 0.25, 2.0);
+        let b = Vector3::new(0.3, -1.2, 0.7);
+        let want = b.dot(&(m.try_inverse().expect("invertible") * b));
+        assert!((quadratic_over(&m, &b) - want).abs() <= 1e-14 * want.abs(), "{} {want}", quadratic_over(&m, &b));
+        assert_eq!(quadratic_over(&Matrix3::zeros(), &b), 0.0);
+        // Rank one (all turns about one axis): singular.
+        let u = Vector3::new(1.0, 2.0, 3.0);
+        assert_eq!(quadratic_over(&(u * u.transpose()), &b), 0.0);
+    }
+
+    #[test]
+    fn pairs_are_grouped_by_pose_gravity_first() {
+        let v = |x: f64| Vector3::new(x, 0.0, 0.0);
+        let acc = [(0, v(1.0), v(1.0), 1.0), (2, v(3.0), v(3.0), 1.0), (5, v(6.0), v(6.0), 1.0)];
+        let mag = [(1, v(20.0), v(20.0), 2.0), (2, v(30.0), v(30.0), 2.0), (7, v(80.0), v(80.0), 2.0)];
+        let p = by_pose(&acc, &mag);
+        assert_eq!(p.iter().map(|p| p.pose).collect::<Vec<_>>(), [0, 1, 2, 5, 7]);
+        let firsts: Vec<Vec<f64>> = p.iter().map(|p| p.pairs().iter().map(|x| x.0.x).collect()).collect();
+        assert_eq!(firsts, [vec![1.0], vec![20.0], vec![3.0, 30.0], vec![6.0], vec![80.0]]);
+        assert!(p.iter().all(|p| p.turn.is_none()));
+        assert!(by_pose(&[], &[]).is_empty());
+        assert_eq!(by_pose(&[], &mag).len(), 3);
     }
 
     #[test]

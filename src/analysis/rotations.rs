@@ -15,7 +15,7 @@ use std::collections::BTreeMap;
 use super::health::SensorHealth;
 use super::homogeneity::HomogeneityResult;
 use super::intrinsic::Intrinsics;
-use super::moved::{self, PosePairs};
+use super::moved;
 use super::{checks, fmt_list, warn, Inputs, Quantity, SolveConfig};
 
 /// What the stage returns.
@@ -46,12 +46,14 @@ impl QRot {
 
 /// The gyroscopes' turns over each stretch between poses that both sensors
 /// saw, `(session index of the pose it ends at, θ_ref, θ_k)`, degrees.
-/// `index`: session index of each pose id.
-fn turns_between(inp: &Inputs, index: &BTreeMap<u32, usize>, reference: usize, k: usize) -> Vec<(usize, Vector3<f64>, Vector3<f64>)> {
+/// `ends`: the session index of the pose each stretch ends at (`None` when
+/// that pose is no longer in the session).
+fn turns_between(inp: &Inputs, ends: &[Option<usize>], reference: usize, k: usize) -> Vec<(usize, Vector3<f64>, Vector3<f64>)> {
     inp.between
         .iter()
-        .filter_map(|s| {
-            let i = *index.get(&s.to_pose)?;
+        .zip(ends)
+        .filter_map(|(s, i)| {
+            let i = (*i)?;
             let r = s.sensors.get(reference).copied().flatten()?;
             let t = s.sensors.get(k).copied().flatten()?;
             Some((i, v3(r.rotvec_deg), v3(t.rotvec_deg)))
@@ -66,6 +68,11 @@ fn uncertainty_deg(info: &Matrix3<f64>) -> f64 {
         Some(p) if p.trace() >= 0.0 => p.trace().sqrt().to_degrees().min(180.0),
         _ => 180.0,
     }
+}
+
+/// The calibrated vectors of [`prepare`]'s result, if they are that.
+fn calibrated_of<'a>(p: &'a Option<(Vec<Vector3<f64>>, Vec<Vector3<f64>>, &'static str)>) -> Option<(&'a [Vector3<f64>], &'a [Vector3<f64>])> {
+    p.as_ref().filter(|p| p.2 == "calibrated").map(|p| (&p.0[..], &p.1[..]))
 }
 
 /// Rotation from paired vectors with uniform weights; the noise estimated
@@ -195,12 +202,14 @@ pub(crate) fn solve_all(
     let mut raw_fail_explained_by_sensor = false;
     let inhomogeneous = &homog.inhomogeneous;
     let mut steps: Vec<(usize, moved::Step)> = Vec::new();
-    // Session index of each pose id. Inserted one by one: `collect` sorts
-    // first (another sort in the wasm).
+    // The session index of the pose each stretch ends at, found once for
+    // every sensor. Inserted one by one: `collect` sorts first (another
+    // sort in the wasm).
     let mut pose_index = BTreeMap::new();
     for (i, p) in inp.poses.iter().enumerate() {
         pose_index.insert(p.id, i);
     }
+    let stretch_ends: Vec<Option<usize>> = inp.between.iter().map(|s| pose_index.get(&s.to_pose).copied()).collect();
     for &k in health.present.iter().filter(|&&k| k != reference) {
         let both = |qi: usize| health.usable[reference][qi] && health.usable[k][qi];
         let mp = if both(0) { paired(inp, reference, k, |s| s.mag) } else { Vec::new() };
@@ -213,12 +222,8 @@ pub(crate) fn solve_all(
         let (ar, ak) = raw(&ap);
         let mag_prep = prepare(Quantity::Magnetometer, &mp, reference, k, intr);
         let acc_prep = prepare(Quantity::Accelerometer, &ap, reference, k, intr);
-        let cal_of = |p: &Option<(Vec<Vector3<f64>>, Vec<Vector3<f64>>, &'static str)>| -> Option<(Vec<Vector3<f64>>, Vec<Vector3<f64>>)> {
-            p.as_ref().filter(|p| p.2 == "calibrated").map(|p| (p.0.clone(), p.1.clone()))
-        };
-        let (cm, ca) = (cal_of(&mag_prep), cal_of(&acc_prep));
-        let ls_mag = checks::eq7_check(&mr, &mk, cm.as_ref().map(|c| (&c.0[..], &c.1[..])), cfg);
-        let ls_acc = checks::eq7_check(&ar, &ak, ca.as_ref().map(|c| (&c.0[..], &c.1[..])), cfg);
+        let ls_mag = checks::eq7_check(&mr, &mk, calibrated_of(&mag_prep), cfg);
+        let ls_acc = checks::eq7_check(&ar, &ak, calibrated_of(&acc_prep), cfg);
 
         // Per-quantity rotations.
         let mut qrots: Vec<QRot> = Vec::new();
@@ -298,31 +303,22 @@ pub(crate) fn solve_all(
         // A mount that moved: a step in the calibrated pose vectors' rotation.
         let mut moved_rep = None;
         let step = {
-            let mut by_pose: Vec<PosePairs> = Vec::new();
-            // Where each session pose is in `by_pose`.
-            let mut slot: Vec<Option<usize>> = vec![None; inp.poses.len()];
-            let mut add = |q: Quantity, pairs: &[(usize, Vector3<f64>, Vector3<f64>)], prep: &Option<(Vec<Vector3<f64>>, Vec<Vector3<f64>>, &'static str)>, floor: f64| {
-                let Some((r, kk, "calibrated")) = prep else { return };
+            // Each quantity's calibrated pairs `(pose index, ref, k, weight)`,
+            // in pose order (as `paired` lists them).
+            let of = |q: Quantity, pairs: &'_ [(usize, Vector3<f64>, Vector3<f64>)], prep: &'_ Option<(Vec<Vector3<f64>>, Vec<Vector3<f64>>, &'static str)>, floor: f64| {
+                let mut out = Vec::new();
+                let Some((r, kk, "calibrated")) = prep else { return out };
                 if dropped.contains_key(q.name()) {
-                    return;
+                    return out;
                 }
-                let Some(qr) = qrots.iter().find(|x| x.q == q) else { return };
+                let Some(qr) = qrots.iter().find(|x| x.q == q) else { return out };
                 let w = 1.0 / qr.residual_rms.max(floor).powi(2);
-                for ((i, _, _), (a, b)) in pairs.iter().zip(r.iter().zip(kk)) {
-                    match slot[*i] {
-                        Some(j) => by_pose[j].pairs.push((*a, *b, w)),
-                        None => {
-                            slot[*i] = Some(by_pose.len());
-                            by_pose.push(PosePairs { pose: *i, pairs: vec![(*a, *b, w)], turn: None });
-                        }
-                    }
-                }
+                out.extend(pairs.iter().zip(r.iter().zip(kk)).map(|((i, _, _), (a, b))| (*i, *a, *b, w)));
+                out
             };
-            add(Quantity::Accelerometer, &ap, &acc_prep, acc_floor);
-            add(Quantity::Magnetometer, &mp, &mag_prep, mag_floor);
-            crate::sort::sort_by(&mut by_pose, &|a, b| a.pose.cmp(&b.pose));
+            let mut by_pose = moved::by_pose(&of(Quantity::Accelerometer, &ap, &acc_prep, acc_floor), &of(Quantity::Magnetometer, &mp, &mag_prep, mag_floor));
             if both(2) {
-                moved::add_turns(&mut by_pose, &turns_between(inp, &pose_index, reference, k));
+                moved::add_turns(&mut by_pose, &turns_between(inp, &stretch_ends, reference, k));
             }
             moved::detect(&by_pose, &cfg.moved)
         };

@@ -22,7 +22,7 @@ use crate::between::Between;
 use crate::diagnose::{Health, Status};
 use crate::error::{Error, ErrorKind, Result};
 use crate::motion::{GyroPairs, MotionConfig, Thinned, TurnSums};
-use crate::solve::ellipsoid::EllipsoidFit;
+use crate::solve::ellipsoid::{EllipsoidFit, Quality};
 use crate::pose::{Cycle, CycleBuilder, Pose, PoseConfig, PoseDetector, PoseSource, SensorPose};
 use crate::protocol::{Format, ParseStats, Parser, ParserConfig, PoseRow, Record, Sample};
 use crate::report::{InputSummary, Report};
@@ -151,7 +151,7 @@ pub struct Engine {
     /// The accelerometers' fits of the last report, with what they were
     /// made from: the pose list's revision and count, and the still samples
     /// seen (the fit changes only when one of them does).
-    acc_fit_cache: RefCell<Vec<Option<((u64, usize, u64), Result<EllipsoidFit>)>>>,
+    acc_fit_cache: RefCell<Vec<Option<((u64, usize, u64), Result<(EllipsoidFit, Quality)>)>>>,
     /// Stats carried over from a restored session (the parser restarts).
     base_stats: ParseStats,
     base_format: Option<Format>,

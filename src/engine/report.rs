@@ -38,7 +38,7 @@ impl Engine {
 
     /// Each accelerometer's ellipsoid fit, from the cache while the poses
     /// and its still samples are those it was made from.
-    pub(super) fn acc_fits(&self) -> Vec<Option<Result<EllipsoidFit>>> {
+    pub(super) fn acc_fits(&self) -> Vec<Option<Result<(EllipsoidFit, Quality)>>> {
         let mut cache = self.acc_fit_cache.borrow_mut();
         (0..MAX_SENSORS)
             .map(|k| {

@@ -92,8 +92,7 @@ impl WahbaSums {
         if !self.b.iter().all(|v| v.is_finite()) || !self.norms.is_finite() {
             return Err(Error::new(ErrorKind::NotFinite, "vectors too large or not finite"));
         }
-        let rotation = rotation_from_b(&self.b)?;
-        let sv = singular_values_desc(&self.b);
+        let (rotation, sv) = rotation_and_singular_values(&self.b)?;
         if !sv.iter().all(|v| v.is_finite()) {
             return Err(Error::new(ErrorKind::NotFinite, "vectors too large: their sums overflow"));
         }
@@ -118,16 +117,15 @@ pub fn wahba<'a>(pairs: impl IntoIterator<Item = (&'a Vector3<f64>, &'a Vector3<
     s.solve()
 }
 
-fn singular_values_desc(b: &Matrix3<f64>) -> Vector3<f64> {
-    // Scaled as in `rotation_from_b`: the SVD of entries near 1e200 overflows.
-    let scale = b.amax();
-    let s = if scale > 0.0 && scale.is_finite() { (b / scale).singular_values() * scale } else { b.singular_values() };
-    super::desc3(s)
-}
-
 /// The rotation maximising `tr(R' B)` (det +1). Fails when `B` is zero or
 /// of rank one (all vectors parallel: the turn about them is undetermined).
 pub fn rotation_from_b(b: &Matrix3<f64>) -> Result<Matrix3<f64>> {
+    rotation_and_singular_values(b).map(|(r, _)| r)
+}
+
+/// [`rotation_from_b`] and the singular values of `B`, largest first, from
+/// the one SVD.
+fn rotation_and_singular_values(b: &Matrix3<f64>) -> Result<(Matrix3<f64>, Vector3<f64>)> {
     // Scale first so that tiny (1e-30) and huge (1e30) inputs behave alike.
     let scale = b.amax();
     if !(scale > 0.0) || !scale.is_finite() {
@@ -163,7 +161,9 @@ pub fn rotation_from_b(b: &Matrix3<f64>) -> Result<Matrix3<f64>> {
     if !r_sorted.iter().all(|v| v.is_finite()) {
         return Err(Error::new(ErrorKind::Diverged, "rotation not finite"));
     }
-    Ok(r_sorted)
+    // The SVD was of B scaled to its largest entry (entries near 1e200
+    // would overflow it).
+    Ok((r_sorted, s * scale))
 }
 
 #[cfg(test)]

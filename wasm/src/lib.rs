@@ -20,6 +20,18 @@ fn to_js<T: Serialize + ?Sized>(v: &T) -> Result<JsValue, JsError> {
     js_sys::JSON::parse(&json(v)?).map_err(|_| JsError::new("cannot read JSON"))
 }
 
+/// [`to_js`] for a large value that is serialised again and again (the
+/// report): its text is written into a buffer of the size the last one
+/// took, so it is not copied up through every doubling on the way.
+fn to_js_sized<T: Serialize + ?Sized>(v: &T, last_len: &std::cell::Cell<usize>) -> Result<JsValue, JsError> {
+    let mut text = Vec::with_capacity(last_len.get());
+    serde_json::to_writer(&mut text, v).map_err(|e| JsError::new(&e.to_string()))?;
+    last_len.set(text.len());
+    // serde_json writes UTF-8 only.
+    let text = String::from_utf8(text).map_err(|_| JsError::new("cannot read JSON"))?;
+    js_sys::JSON::parse(&text).map_err(|_| JsError::new("cannot read JSON"))
+}
+
 /// Rust value → compact JSON text. Every export serialises through this
 /// crate's copy of the serde code (compiled for size; see Cargo.toml), never
 /// through the core's helpers, which would bring a second copy of it.
@@ -44,6 +56,8 @@ pub fn version() -> String {
 #[wasm_bindgen(js_name = Engine)]
 pub struct WasmEngine {
     inner: Engine,
+    /// The length of the last report's text ([`to_js_sized`]).
+    report_len: std::cell::Cell<usize>,
 }
 
 /// Public methods, exported to JavaScript.
@@ -51,7 +65,7 @@ pub struct WasmEngine {
 impl WasmEngine {
     #[wasm_bindgen(constructor)]
     pub fn new() -> WasmEngine {
-        WasmEngine { inner: Engine::new(EngineConfig::new()) }
+        WasmEngine { inner: Engine::new(EngineConfig::new()), report_len: Default::default() }
     }
 
     /// Feeds a chunk of bytes; never throws on bad data.
@@ -110,7 +124,7 @@ impl WasmEngine {
     /// The report for the live view: motion fits are refreshed once their
     /// data grew by 5 % (`reportJson` and the exports are always exact).
     pub fn report(&self, reference: usize) -> Result<JsValue, JsError> {
-        to_js(&self.inner.report_live(reference, LIVE_STALE).map_err(err)?)
+        to_js_sized(&self.inner.report_live(reference, LIVE_STALE).map_err(err)?, &self.report_len)
     }
 
     /// The report as pretty JSON text, the document `rodcal solve
@@ -153,7 +167,7 @@ impl WasmEngine {
         let v = js_sys::JSON::parse(json).map_err(|_| JsError::new("bad session: not JSON"))?;
         let s: rodcal::engine::Session =
             serde_wasm_bindgen::from_value(v).map_err(|e| JsError::new(&format!("bad session: {e}")))?;
-        Ok(WasmEngine { inner: Engine::from_session(s).map_err(err)? })
+        Ok(WasmEngine { inner: Engine::from_session(s).map_err(err)?, report_len: Default::default() })
     }
 }
 
