@@ -69,6 +69,8 @@ type V9 = nalgebra::SVector<f64, 9>;
 #[derive(Debug, Clone, Copy)]
 pub struct TurnTerm {
     forms: [M9; 3],
+    /// `G(1)`, the form at rate ratio 1, which the fits use most.
+    g1: M9,
     /// Windows behind it.
     pub windows: u64,
 }
@@ -85,11 +87,20 @@ impl TurnTerm {
             return None;
         }
         let forms = t.forms(w, o).map(|f| M9::from_column_slice(&f));
-        forms.iter().all(|f| f.iter().all(|x| x.is_finite())).then_some(TurnTerm { forms, windows: t.n })
+        let g1 = Self::form_at(&forms, 1.0);
+        forms.iter().all(|f| f.iter().all(|x| x.is_finite())).then_some(TurnTerm { forms, g1, windows: t.n })
+    }
+
+    fn form_at(forms: &[M9; 3], s: f64) -> M9 {
+        forms[0] + forms[1] * (2.0 * s) + forms[2] * (s * s)
     }
 
     fn g(&self, s: f64) -> M9 {
-        self.forms[0] + self.forms[1] * (2.0 * s) + self.forms[2] * (s * s)
+        if s == 1.0 {
+            self.g1
+        } else {
+            Self::form_at(&self.forms, s)
+        }
     }
 
     /// Sum of squares of the constraint at `A` with rate ratio `s`.
