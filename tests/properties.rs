@@ -47,6 +47,7 @@ const CASES: &[(&str, u32)] = &[
     ("hostile_input::engine_survives_arbitrary_bytes", 128),
     ("hostile_input::engine_survives_faulty_streams", 64),
     ("hostile_input::restore_survives_damaged_sessions", 64),
+    ("hostile_input::restore_survives_damaged_session_bytes", 64),
     ("solvers::wahba_proper_or_named_error", 512),
     ("solvers::wahba_recovers_a_known_rotation", 256),
     ("solvers::rotation_from_any_b", 512),
@@ -854,9 +855,54 @@ mod hostile_input {
                 }
                 Ok(mut e) => {
                     check::engine(&e)?;
+                    // What the page keeps of it: the bytes give the same session.
+                    let bytes = e.session_bytes();
+                    let back = Engine::restore_bytes(&bytes).map_err(|err| TestCaseError::fail(format!("its bytes do not restore: {err}")))?;
+                    prop_assert_eq!(back.session_json(), e.session_json());
                     e.feed(&super::engine_chunking::stream(0)[..20_000]);
                     e.finish();
                     check::engine(&e)?;
+                }
+            }
+        }
+    }
+
+    proptest! {
+        #![proptest_config(cases("hostile_input::restore_survives_damaged_session_bytes"))]
+        /// The bytes the page keeps (postcard), cut or with one to three
+        /// bytes changed: refused with `BadSession`, or an engine that still
+        /// reports soundly, keeps taking data and saves bytes that restore.
+        #[test]
+        fn restore_survives_damaged_session_bytes(damages in proptest::collection::vec((any::<bool>(), any::<usize>(), any::<u8>()), 1..4)) {
+            static SESSION: std::sync::OnceLock<Vec<u8>> = std::sync::OnceLock::new();
+            let clean = SESSION.get_or_init(|| {
+                let mut e = Engine::default();
+                e.feed(super::engine_chunking::stream(0));
+                e.finish();
+                e.session_bytes()
+            });
+            let mut bytes = clean.clone();
+            for &(cut, i, b) in &damages {
+                if cut {
+                    bytes.truncate(i % (bytes.len() + 1));
+                } else if !bytes.is_empty() {
+                    let at = i % bytes.len();
+                    bytes[at] = b;
+                }
+            }
+            match Engine::restore_bytes(&bytes) {
+                Err(err) => {
+                    check::named(&err)?;
+                    prop_assert_eq!(err.kind, ErrorKind::BadSession);
+                }
+                Ok(mut e) => {
+                    check::engine(&e)?;
+                    e.feed(&super::engine_chunking::stream(0)[..20_000]);
+                    e.finish();
+                    check::engine(&e)?;
+                    let again = e.session_bytes();
+                    let back = Engine::restore_bytes(&again).map_err(|err| TestCaseError::fail(format!("the next session does not restore: {err}")))?;
+                    prop_assert_eq!(back.session_bytes(), again);
                 }
             }
         }

@@ -110,10 +110,12 @@ fn capture_remove_and_restore_a_session() {
     e.finish();
     let n = Array::from(&e.poses().map_err(JsValue::from).expect("poses")).length();
     assert_eq!(n, 2);
-    let saved = e.session().map_err(JsValue::from).expect("session");
+    let saved = e.session();
     let back = WasmEngine::restore(&saved).map_err(JsValue::from).expect("restored");
     assert_eq!(Array::from(&back.poses().map_err(JsValue::from).expect("poses")).length(), n);
-    assert!(WasmEngine::restore("not json").is_err());
+    assert_eq!(back.session(), saved, "the restored engine saves the same bytes");
+    assert!(WasmEngine::restore(b"not a session").is_err());
+    assert!(WasmEngine::restore(&saved[..saved.len() - 1]).is_err(), "a cut session is refused");
 }
 
 #[wasm_bindgen_test]

@@ -222,6 +222,8 @@ export async function restore(reading) {
   const Engine = engineClass();
   if (saved.session && typeof Engine.restore === 'function') {
     try {
+      // Sessions saved as JSON text by earlier versions are not read (bytes since).
+      if (!(saved.session instanceof Uint8Array)) throw new Error('saved by an earlier version of the page');
       replaceEngine(Engine.restore(saved.session));
       recording.load(saved.recordingBlocks ?? [], saved.tail ?? null, saved.dropped ?? 0);
       // The tab went away mid-line: the stream breaks there (engine and recording alike).

@@ -1,6 +1,6 @@
 // The session in IndexedDB, so it survives a reload or a crashed tab.
 //
-// Store "kv": key "state" -> {session (engine JSON text), settings, savedAt,
+// Store "kv": key "state" -> {session (the engine's session() bytes, a Uint8Array), settings, savedAt,
 // blocks (how many recording blocks are stored), tail (Uint8Array), dropped}.
 // Store "blocks": key i -> the i-th full recording block (Uint8Array). Blocks
 // never change once full, so each save writes only the new ones. The

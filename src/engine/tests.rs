@@ -106,6 +106,17 @@ fn session_round_trip() {
     assert_eq!(r.stats().samples_per_sensor, e.stats().samples_per_sensor);
     assert!(Engine::restore("{").is_err());
     assert!(Engine::restore("{\"schema\": 3}").is_err());
+
+    // The bytes the page keeps: the same session, and the same bytes again.
+    let b = e.session_bytes();
+    let r = Engine::restore_bytes(&b).expect("restores");
+    assert_eq!(r.poses(), e.poses());
+    assert_eq!(r.session_json(), e.session_json());
+    assert_eq!(r.session_bytes(), b);
+    for bad in [&b[..b.len() - 1], &[b.as_slice(), &[0]].concat()[..], &[][..], b"rodcal"] {
+        let err = Engine::restore_bytes(bad).err().expect("refused");
+        assert_eq!(err.kind, ErrorKind::BadSession);
+    }
 }
 
 #[test]

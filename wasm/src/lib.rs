@@ -157,16 +157,15 @@ impl WasmEngine {
         to_js(&self.inner.coverage(reference))
     }
 
-    /// The session as JSON text, for IndexedDB.
-    pub fn session(&self) -> Result<String, JsError> {
-        json(&self.inner.session())
+    /// The session as bytes (a `Uint8Array`), for IndexedDB: the bytes
+    /// `Engine::session_bytes` gives natively.
+    pub fn session(&self) -> Vec<u8> {
+        self.inner.session().to_bytes()
     }
 
-    /// A new engine from `session()` text; throws on damaged text.
-    pub fn restore(json: &str) -> Result<WasmEngine, JsError> {
-        let v = js_sys::JSON::parse(json).map_err(|_| JsError::new("bad session: not JSON"))?;
-        let s: rodcal::engine::Session =
-            serde_wasm_bindgen::from_value(v).map_err(|e| JsError::new(&format!("bad session: {e}")))?;
+    /// A new engine from `session()` bytes; throws on damaged bytes.
+    pub fn restore(bytes: &[u8]) -> Result<WasmEngine, JsError> {
+        let s = rodcal::engine::Session::from_bytes(bytes).map_err(err)?;
         Ok(WasmEngine { inner: Engine::from_session(s).map_err(err)?, report_len: Default::default() })
     }
 }
