@@ -455,8 +455,10 @@ def main(work, out_json, out_md):
         "Code by origin (named build of the same wasm, raw bytes): "
         + ", ".join(f"{g['group']} {g['bytes'] / 1024:.0f} KiB ({100 * g['share']:.0f} %)" for g in groups)
         + ". The export shims hold what each export inlines: the serde_json serialisation of the type it returns "
-        "(report, stats, live, poses, coverage, session) and, for `Engine.restore` and `new Simulator(options)`, the "
-        "serde-wasm-bindgen deserialisation of a session and of the demo options. Largest functions: "
+        "(report, stats, live, poses, coverage), the postcard encoding and decoding of the session (`session()`, "
+        "`Engine.restore`), and, for `FieldMap.fromJson`, `new SurveyStream(report)`, `new Simulator(options)`, "
+        "`new SurveyDemo(options)`, `demoConfig(form)` and the map's fit options, the serde-wasm-bindgen "
+        "deserialisation of what they read. Largest functions: "
         + ", ".join(f"`{f['name']}` {f['bytes'] / 1024:.0f} KiB" for f in size["top_functions"][:5])
         + ". How the wasm came down from 210 kB gzip (each step measured with gzip -9 in its own build of the code "
         "then, not part of this run): the exports became a crate of their own (wasm/, rodcal-wasm) compiled at "
@@ -464,7 +466,9 @@ def main(work, out_json, out_md):
         "compiled for size (−21 kB, report() and the stream as fast); the pretty JSON of `reportJson` re-indents the "
         "compact text instead of being a second serialiser, and one serialisation helper in the export crate (−4 kB); "
         "the parser's rare slow path for numbers is a big-integer division instead of `str::parse` and its 11 KiB "
-        "table (−13 kB); and the SVD is the unordered one. A heapsort, a quickselect and a sorted vector that stood "
+        "table (−13 kB); the SVD is the unordered one; and the session the page keeps is postcard bytes instead of "
+        "JSON text read through serde-wasm-bindgen (−10.7 kB: that deserialiser weighed 20.6 kB, and serde_json's "
+        "would weigh 26 kB more). A heapsort, a quickselect and a sorted vector that stood "
         "in for the standard sort, selection and `BTreeMap` to save bytes are gone (the project does not rewrite std "
         "to save bytes): the standard ones cost +17.5 kB, of which the voxels' stable sort and building two small "
         "maps by insert instead of `collect` (which sorts a copy) took back 6.6 kB."
@@ -589,11 +593,14 @@ def main(work, out_json, out_md):
         )
     if missed("4", "page") and site["gzip9"] > site["budget_gzip9"]:
         fixes.append(
-            "**Site size.** The breakdown above names what is largest. Of what is left, the two deserialisations "
-            "(`Engine.restore` of a session, `new Simulator(options)`) are the biggest single items; hand-written "
-            "decoders instead of serde's derived ones would save most of them (in an earlier build, dropping both "
-            "deserialisations saved 37 kB, at the cost of the restore after a reload and the demo options). "
-            "Brotli, where the host serves it, gives "
+            "**Site size.** The breakdown above names what is largest. Of what is left, the deserialisations of the "
+            "JSON the page reads are the biggest single items: 30.3 kB of gzip together (measured in a build without them: the "
+            "earlier map of Compare 8.5 kB, the demo rod's options and form 7.9 kB, the calibration report, the map's "
+            "fit options and hyperparameters the rest); read through serde_json instead, directly or from a "
+            "`serde_json::Value`, they weigh more (+11.6 kB through a Value). The whole core at opt-level \"z\" "
+            "would save 18 kB more, at 2.6 times report()'s time. Both together would still leave the site over "
+            "the budget (about 263 kB): the rest is the calibration and the map themselves. Brotli, where the host "
+            "serves it, gives "
             f"{fmt_b(site['brotli'])}."
         )
     if any(r["id"] == "4" and "cold load" in r["what"] and not r["pass"] for r in rows):
