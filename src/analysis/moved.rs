@@ -61,24 +61,36 @@ impl PosePairs {
     }
 }
 
-/// The poses' pairs from the accelerometers' and the magnetometers'
-/// `(pose index, reference, sensor, weight)`, each in pose order: one entry
-/// per pose that has either, gravity's pair first.
-pub(crate) fn by_pose(acc: &[(usize, Vector3<f64>, Vector3<f64>, f64)], mag: &[(usize, Vector3<f64>, Vector3<f64>, f64)]) -> Vec<PosePairs> {
-    let mut out: Vec<PosePairs> = Vec::with_capacity(acc.len().max(mag.len()));
-    let (mut a, mut m) = (acc.iter().peekable(), mag.iter().peekable());
-    loop {
-        let i = match (a.peek(), m.peek()) {
-            (Some(x), Some(y)) => x.0.min(y.0),
-            (Some(x), None) => x.0,
-            (None, Some(y)) => y.0,
+/// One quantity's pose pairs: the session index of each pose (ascending),
+/// the reference's and the sensor's vectors, and their one weight.
+pub(crate) struct Group<'a> {
+    pub pose: &'a [usize],
+    pub r: &'a [Vector3<f64>],
+    pub k: &'a [Vector3<f64>],
+    pub w: f64,
+}
+
+/// The poses' pairs from the accelerometers' and the magnetometers' (each
+/// may be absent): one entry per pose that has either, gravity's pair first.
+pub(crate) fn by_pose(acc: Option<Group>, mag: Option<Group>) -> Vec<PosePairs> {
+    let len = |g: &Option<Group>| g.as_ref().map_or(0, |g| g.pose.len().min(g.r.len()).min(g.k.len()));
+    let (na, nm) = (len(&acc), len(&mag));
+    let mut out: Vec<PosePairs> = Vec::with_capacity(na.max(nm));
+    let (mut ia, mut im) = (0, 0);
+    let pose_at = |g: &Option<Group>, at: usize| g.as_ref().map(|g| g.pose[at]);
+    while ia < na || im < nm {
+        let a = (ia < na).then(|| pose_at(&acc, ia)).flatten();
+        let m = (im < nm).then(|| pose_at(&mag, im)).flatten();
+        let i = match (a, m) {
+            (Some(x), Some(y)) => x.min(y),
+            (Some(x), None) | (None, Some(x)) => x,
             (None, None) => break,
         };
         let mut p = PosePairs::new(i);
-        for list in [&mut a, &mut m] {
-            if let Some(&&(_, r, k, w)) = list.peek().filter(|x| x.0 == i) {
-                p.push((r, k, w));
-                list.next();
+        for (g, at) in [(&acc, &mut ia), (&mag, &mut im)] {
+            if let Some(g) = g.as_ref().filter(|g| *at < g.pose.len().min(g.r.len()).min(g.k.len()) && g.pose[*at] == i) {
+                p.push((g.r[*at], g.k[*at], g.w));
+                *at += 1;
             }
         }
         out.push(p);
@@ -194,8 +206,6 @@ pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
     // b and H make every split O(1); only the best is solved exactly.
     let mut pb = vec![Vector3::zeros(); n + 1];
     let mut ph = vec![Matrix3::zeros(); n + 1];
-    // Each turn's own (b, H), for the splits that leave it out.
-    let mut turn_lin = vec![(Vector3::zeros(), Matrix3::zeros()); n];
     let lin = |rv: &Vector3<f64>, kv: &Vector3<f64>, w: f64| {
         let u = r * kv;
         let n2 = u.norm_squared();
@@ -215,7 +225,6 @@ pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
             let (db, dh) = lin(rv, kv, *w);
             b += db;
             h += dh;
-            turn_lin[i] = (db, dh);
         }
         pb[i + 1] = pb[i] + b;
         ph[i + 1] = ph[i] + h;
@@ -224,7 +233,7 @@ pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
     let mut best: Option<(f64, usize)> = None;
     for j in side..=n - side {
         // The stretch into pose j spans both mountings: out of this split.
-        let (tb, th) = turn_lin[j];
+        let (tb, th) = poses[j].turn.as_ref().map_or((Vector3::zeros(), Matrix3::zeros()), |(rv, kv, w)| lin(rv, kv, *w));
         let gain = gain_of(pb[j], ph[j]) + gain_of(pb[n] - pb[j] - tb, ph[n] - ph[j] - th);
         if gain.is_finite() && best.is_none_or(|x| gain > x.0) {
             best = Some((gain, j));
@@ -330,15 +339,19 @@ mod tests {
     #[test]
     fn pairs_are_grouped_by_pose_gravity_first() {
         let v = |x: f64| Vector3::new(x, 0.0, 0.0);
-        let acc = [(0, v(1.0), v(1.0), 1.0), (2, v(3.0), v(3.0), 1.0), (5, v(6.0), v(6.0), 1.0)];
-        let mag = [(1, v(20.0), v(20.0), 2.0), (2, v(30.0), v(30.0), 2.0), (7, v(80.0), v(80.0), 2.0)];
-        let p = by_pose(&acc, &mag);
+        let (acc_pose, acc_v) = ([0, 2, 5], [v(1.0), v(3.0), v(6.0)]);
+        let (mag_pose, mag_v) = ([1, 2, 7], [v(20.0), v(30.0), v(80.0)]);
+        let acc = || Some(Group { pose: &acc_pose, r: &acc_v, k: &acc_v, w: 1.0 });
+        let mag = || Some(Group { pose: &mag_pose, r: &mag_v, k: &mag_v, w: 2.0 });
+        let p = by_pose(acc(), mag());
         assert_eq!(p.iter().map(|p| p.pose).collect::<Vec<_>>(), [0, 1, 2, 5, 7]);
         let firsts: Vec<Vec<f64>> = p.iter().map(|p| p.pairs().iter().map(|x| x.0.x).collect()).collect();
         assert_eq!(firsts, [vec![1.0], vec![20.0], vec![3.0, 30.0], vec![6.0], vec![80.0]]);
+        let weights: Vec<Vec<f64>> = p.iter().map(|p| p.pairs().iter().map(|x| x.2).collect()).collect();
+        assert_eq!(weights, [vec![1.0], vec![2.0], vec![1.0, 2.0], vec![1.0], vec![2.0]]);
         assert!(p.iter().all(|p| p.turn.is_none()));
-        assert!(by_pose(&[], &[]).is_empty());
-        assert_eq!(by_pose(&[], &mag).len(), 3);
+        assert!(by_pose(None, None).is_empty());
+        assert_eq!(by_pose(None, mag()).len(), 3);
     }
 
     #[test]

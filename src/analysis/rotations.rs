@@ -149,20 +149,57 @@ fn gyro_rotation(rr: &Matrix3<f64>, rk: &Matrix3<f64>, kk: &Matrix3<f64>, n: u64
 }
 
 /// The pose vectors of one quantity for the reference and sensor `k`, in
-/// the poses where both have it: `(pose index, raw ref, raw k)`.
-fn paired(inp: &Inputs, reference: usize, k: usize, get: impl Fn(&crate::pose::SensorPose) -> Option<[f64; 3]>) -> Vec<(usize, Vector3<f64>, Vector3<f64>)> {
-    inp.poses
-        .iter()
-        .enumerate()
-        .filter_map(|(i, p)| Some((i, v3(get(p.sensor(reference)?)?), v3(get(p.sensor(k)?)?))))
-        .collect()
+/// the poses where both have it.
+#[derive(Default)]
+struct Paired {
+    /// Session index of each pose.
+    pose: Vec<usize>,
+    /// The raw vectors of the reference and of sensor `k`.
+    r: Vec<Vector3<f64>>,
+    k: Vec<Vector3<f64>>,
+}
+
+impl Paired {
+    fn len(&self) -> usize {
+        self.pose.len()
+    }
+}
+
+fn paired(inp: &Inputs, reference: usize, k: usize, get: impl Fn(&crate::pose::SensorPose) -> Option<[f64; 3]>) -> Paired {
+    let mut out = Paired::default();
+    for (i, p) in inp.poses.iter().enumerate() {
+        let Some((a, b)) = (|| Some((v3(get(p.sensor(reference)?)?), v3(get(p.sensor(k)?)?))))() else { continue };
+        out.pose.push(i);
+        out.r.push(a);
+        out.k.push(b);
+    }
+    out
+}
+
+/// A quantity's calibrated pairs for the moved test, in pose order (as
+/// [`paired`] lists them), weighted by its rotation's residual; `None` when
+/// they are not calibrated or the quantity was dropped.
+fn moved_group<'a>(
+    q: Quantity,
+    pairs: &'a Paired,
+    prep: &'a Option<(Vec<Vector3<f64>>, Vec<Vector3<f64>>, &'static str)>,
+    floor: f64,
+    dropped: &BTreeMap<&'static str, String>,
+    qrots: &[QRot],
+) -> Option<moved::Group<'a>> {
+    let Some((r, kk, "calibrated")) = prep else { return None };
+    if dropped.contains_key(q.name()) {
+        return None;
+    }
+    let qr = qrots.iter().find(|x| x.q == q)?;
+    Some(moved::Group { pose: &pairs.pose, r, k: kk, w: 1.0 / qr.residual_rms.max(floor).powi(2) })
 }
 
 /// Calibrated (and, for the magnetometer, aligned) vectors of the pairs, or
 /// centred raw ones when a calibration is missing.
 fn prepare(
     q: Quantity,
-    pairs: &[(usize, Vector3<f64>, Vector3<f64>)],
+    pairs: &Paired,
     reference: usize,
     k: usize,
     intr: &Intrinsics,
@@ -176,14 +213,14 @@ fn prepare(
             _ => intr.acc[s].as_ref().map(|f| f.apply(x)),
         }
     };
-    let calibrated: Option<(Vec<_>, Vec<_>)> = pairs.iter().map(|(_, r, kk)| Some((cal(reference, r)?, cal(k, kk)?))).collect();
+    let calibrated: Option<(Vec<_>, Vec<_>)> = pairs.r.iter().zip(&pairs.k).map(|(r, kk)| Some((cal(reference, r)?, cal(k, kk)?))).collect();
     match calibrated {
         Some((r, kk)) => Some((r, kk, "calibrated")),
         None if pairs.len() >= 3 => {
             let n = pairs.len() as f64;
-            let cr = pairs.iter().fold(Vector3::zeros(), |a, x| a + x.1) / n;
-            let ck = pairs.iter().fold(Vector3::zeros(), |a, x| a + x.2) / n;
-            Some((pairs.iter().map(|x| x.1 - cr).collect(), pairs.iter().map(|x| x.2 - ck).collect(), "centred"))
+            let cr = pairs.r.iter().fold(Vector3::zeros(), |a, x| a + x) / n;
+            let ck = pairs.k.iter().fold(Vector3::zeros(), |a, x| a + x) / n;
+            Some((pairs.r.iter().map(|x| x - cr).collect(), pairs.k.iter().map(|x| x - ck).collect(), "centred"))
         }
         None => None,
     }
@@ -212,18 +249,16 @@ pub(crate) fn solve_all(
     let stretch_ends: Vec<Option<usize>> = inp.between.iter().map(|s| pose_index.get(&s.to_pose).copied()).collect();
     for &k in health.present.iter().filter(|&&k| k != reference) {
         let both = |qi: usize| health.usable[reference][qi] && health.usable[k][qi];
-        let mp = if both(0) { paired(inp, reference, k, |s| s.mag) } else { Vec::new() };
-        let ap = if both(1) { paired(inp, reference, k, |s| s.acc) } else { Vec::new() };
+        let mp = if both(0) { paired(inp, reference, k, |s| s.mag) } else { Paired::default() };
+        let ap = if both(1) { paired(inp, reference, k, |s| s.acc) } else { Paired::default() };
         let poses_used = mp.len().max(ap.len());
 
         // The paper's eq. 7, raw and calibrated.
-        let raw = |p: &[(usize, Vector3<f64>, Vector3<f64>)]| -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) { p.iter().map(|x| (x.1, x.2)).unzip() };
-        let (mr, mk) = raw(&mp);
-        let (ar, ak) = raw(&ap);
+        let (mr, mk, ar, ak) = (&mp.r, &mp.k, &ap.r, &ap.k);
         let mag_prep = prepare(Quantity::Magnetometer, &mp, reference, k, intr);
         let acc_prep = prepare(Quantity::Accelerometer, &ap, reference, k, intr);
-        let ls_mag = checks::eq7_check(&mr, &mk, calibrated_of(&mag_prep), cfg);
-        let ls_acc = checks::eq7_check(&ar, &ak, calibrated_of(&acc_prep), cfg);
+        let ls_mag = checks::eq7_check(mr, mk, calibrated_of(&mag_prep), cfg);
+        let ls_acc = checks::eq7_check(ar, ak, calibrated_of(&acc_prep), cfg);
 
         // Per-quantity rotations.
         let mut qrots: Vec<QRot> = Vec::new();
@@ -235,7 +270,7 @@ pub(crate) fn solve_all(
             cfg.mag_floor_ut.max(model)
         };
         if let Some((r, kk, how)) = &mag_prep {
-            let dirs = if *how == "calibrated" { r } else { &mr };
+            let dirs = if *how == "calibrated" { r } else { mr };
             let mut qr = vector_rotation(Quantity::Magnetometer, r, kk, dirs, how, mag_floor);
             // An applied alignment's own error turns every field vector of
             // its sensor alike: it does not average out over the poses, so
@@ -262,7 +297,7 @@ pub(crate) fn solve_all(
             cfg.acc_floor.max(model)
         };
         if let Some((r, kk, how)) = &acc_prep {
-            let dirs = if *how == "calibrated" { r } else { &ar };
+            let dirs = if *how == "calibrated" { r } else { ar };
             qrots.extend(vector_rotation(Quantity::Accelerometer, r, kk, dirs, how, acc_floor));
         }
         if both(2) {
@@ -303,20 +338,8 @@ pub(crate) fn solve_all(
         // A mount that moved: a step in the calibrated pose vectors' rotation.
         let mut moved_rep = None;
         let step = {
-            // Each quantity's calibrated pairs `(pose index, ref, k, weight)`,
-            // in pose order (as `paired` lists them).
-            let of = |q: Quantity, pairs: &'_ [(usize, Vector3<f64>, Vector3<f64>)], prep: &'_ Option<(Vec<Vector3<f64>>, Vec<Vector3<f64>>, &'static str)>, floor: f64| {
-                let mut out = Vec::new();
-                let Some((r, kk, "calibrated")) = prep else { return out };
-                if dropped.contains_key(q.name()) {
-                    return out;
-                }
-                let Some(qr) = qrots.iter().find(|x| x.q == q) else { return out };
-                let w = 1.0 / qr.residual_rms.max(floor).powi(2);
-                out.extend(pairs.iter().zip(r.iter().zip(kk)).map(|((i, _, _), (a, b))| (*i, *a, *b, w)));
-                out
-            };
-            let mut by_pose = moved::by_pose(&of(Quantity::Accelerometer, &ap, &acc_prep, acc_floor), &of(Quantity::Magnetometer, &mp, &mag_prep, mag_floor));
+            let of = |q, pairs, prep, floor| moved_group(q, pairs, prep, floor, &dropped, &qrots);
+            let mut by_pose = moved::by_pose(of(Quantity::Accelerometer, &ap, &acc_prep, acc_floor), of(Quantity::Magnetometer, &mp, &mag_prep, mag_floor));
             if both(2) {
                 moved::add_turns(&mut by_pose, &turns_between(inp, &stretch_ends, reference, k));
             }
@@ -332,7 +355,7 @@ pub(crate) fn solve_all(
             ] {
                 let Some((r, kk, how)) = prep else { continue };
                 let (r2, k2): (Vec<_>, Vec<_>) =
-                    pairs.iter().zip(r.iter().zip(kk)).filter(|(p, _)| p.0 >= first_after).map(|(_, (a, b))| (*a, *b)).unzip();
+                    pairs.pose.iter().zip(r.iter().zip(kk)).filter(|(p, _)| **p >= first_after).map(|(_, (a, b))| (*a, *b)).unzip();
                 after.extend(vector_rotation(q, &r2, &k2, &r2, how, floor));
             }
             qrots.retain(|q| q.q == Quantity::Gyroscope);
