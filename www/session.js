@@ -220,10 +220,16 @@ export async function restore(reading) {
   Object.assign(settings, saved.settings ?? {});
   applySettings();
   const Engine = engineClass();
+  if (saved.session && !(saved.session instanceof Uint8Array)) {
+    // An earlier version of the page saved the engine as JSON text, which
+    // this one does not read: the engine is rebuilt from the bytes the rod
+    // sent, which the recording kept (poses captured or removed by hand are
+    // not in them).
+    rebuildFromRecording(Engine, saved);
+    return;
+  }
   if (saved.session && typeof Engine.restore === 'function') {
     try {
-      // Sessions saved as JSON text by earlier versions are not read (bytes since).
-      if (!(saved.session instanceof Uint8Array)) throw new Error('saved by an earlier version of the page');
       replaceEngine(Engine.restore(saved.session));
       recording.load(saved.recordingBlocks ?? [], saved.tail ?? null, saved.dropped ?? 0);
       // The tab went away mid-line: the stream breaks there (engine and recording alike).
@@ -241,6 +247,33 @@ export async function restore(reading) {
     }
   } else if (saved.session) {
     noteMissing('Engine.restore');
+  }
+}
+
+/** A session of an earlier version: a new engine fed the saved recording. */
+function rebuildFromRecording(Engine, saved) {
+  try {
+    recording.load(saved.recordingBlocks ?? [], saved.tail ?? null, saved.dropped ?? 0);
+    replaceEngine(new Engine());
+    for (const b of recording.blocks) call('feed', b);
+    const tail = recording.tailView();
+    if (tail.length) call('feed', tail);
+    // Cut mid-line, as in restore().
+    const last = tail.length ? tail[tail.length - 1] : recording.blocks.at(-1)?.[BLOCK_LAST];
+    if (last !== undefined && last !== 0x0a && !recording.capped) {
+      call('breakLine');
+      recording.append(BREAK_MARK);
+    }
+    const n = value('stats')?.poses ?? 0;
+    $('#message').dataset.restored = String(n);
+    message(
+      recording.length
+        ? `The saved session was written by an earlier version of the page; it was rebuilt from its recording (${fmtBytes(recording.length)}): ${poseWord(n)}. Poses captured or removed by hand are not in the recording: check them.`
+        : 'The saved session was written by an earlier version of the page and kept no recording to rebuild it from; this is a new one.',
+      'warn',
+    );
+  } catch (e) {
+    message(`The saved session could not be rebuilt from its recording (${errorText(e)}); this is a new one.`, 'warn');
   }
 }
 

@@ -104,6 +104,70 @@ async function endAndReopen(t, name, end) {
   }
 }
 
+/**
+ * A session saved by a page from before the byte sessions: its engine is
+ * JSON text, which this page does not read. The poses come back from the
+ * recording the session kept.
+ */
+async function earlierVersion(t) {
+  const profile = fs.mkdtempSync(path.join(os.tmpdir(), 'rodcal-earlier-'));
+  try {
+    let ids;
+    const first = await launchProfile(profile);
+    try {
+      await ready(first.page, server.url);
+      await installRig(first.page);
+      await connect(first.page);
+      await pushSimTo(first.page, 13_500);
+      await waitPoses(first.page, 3);
+      ids = await poseIds(first.page);
+      await waitStored(first.page, ids.length);
+      assertNoErrors(assert, first.errors);
+    } finally {
+      await first.close();
+    }
+
+    const second = await launchProfile(profile);
+    try {
+      // On the page's origin but not the page (which would save again):
+      // the stored engine becomes what an earlier version wrote.
+      await second.page.goto(new URL('sw.js', server.url).href);
+      await second.page.evaluate(async () => {
+        const db = await new Promise((resolve, reject) => {
+          const r = indexedDB.open('rodcal');
+          r.onsuccess = () => resolve(r.result);
+          r.onerror = () => reject(r.error);
+        });
+        const tx = db.transaction('kv', 'readwrite');
+        const kv = tx.objectStore('kv');
+        const state = await new Promise((resolve, reject) => {
+          const r = kv.get('state');
+          r.onsuccess = () => resolve(r.result);
+          r.onerror = () => reject(r.error);
+        });
+        kv.put({ ...state, session: JSON.stringify({ schema: 'rodcal.session/1', poses: [] }) }, 'state');
+        await new Promise((resolve, reject) => {
+          tx.oncomplete = resolve;
+          tx.onerror = () => reject(tx.error);
+        });
+        db.close();
+      });
+      // What that visit logged (the browser's own favicon request) is not the page's.
+      second.errors.length = 0;
+      await ready(second.page, server.url);
+      await waitForText(second.page.getByTestId('message'), /written by an earlier version of the page; it was rebuilt from its recording .*: 3 poses/);
+      await waitPoses(second.page, ids.length);
+      assert.deepEqual(await poseIds(second.page), ids, 'the same poses come back, from the recording');
+      await second.page.screenshot({ path: screenshotPath('durability earlier version'), fullPage: true });
+      assertNoErrors(assert, second.errors);
+    } finally {
+      await second.close();
+    }
+  } finally {
+    fs.rmSync(profile, { recursive: true, force: true });
+  }
+}
+
 /** An init script: IndexedDB refuses every open, as with storage denied by a policy. */
 const DENY = () => {
   IDBFactory.prototype.open = function open() {
@@ -159,6 +223,8 @@ const RUNNERS = {
       process.kill(b.pid, 'SIGKILL');
       await new Promise((resolve) => b.context.once('close', resolve));
     }),
+
+  'earlier-version': (t) => earlierVersion(t),
 
   'storage-denied': (t) =>
     openPage(t, 'durability storage denied', async ({ context, page, errors }) => {

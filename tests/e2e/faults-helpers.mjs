@@ -40,6 +40,7 @@ export const CASES = {
     { id: 'browser-killed', title: 'the browser process killed (SIGKILL) in the middle of a session, then reopened' },
     { id: 'storage-denied', title: 'IndexedDB refused at open' },
     { id: 'storage-full', title: 'a quota error on write in the middle of a session' },
+    { id: 'earlier-version', title: 'a session saved by an earlier version of the page (engine as JSON text)' },
   ],
   files: [
     { id: 'html-in-recording', title: 'a recording with HTML and script in its comments, header and file name' },
