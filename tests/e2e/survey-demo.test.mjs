@@ -176,10 +176,13 @@ test('a refit of 5 000 points runs off the main thread: no long task blocks the 
       const long = await page.evaluate(() => window.__longTasks);
       const longest = Math.max(0, ...long);
       t.diagnostic(`refit of 5000 points (30 000 samples): ${fitMs} ms in the worker; main-thread tasks over 50 ms meanwhile: ${long.length}, the longest ${longest.toFixed(0)} ms`);
-      // Generous (a busy test machine): a refit on the main thread would be one task as long as the fit itself.
-      assert.ok(longest < 250, `a main-thread task of ${longest} ms during the refit: ${fit}`);
+      // What this test holds is where the refit ran: in the worker (the page
+      // says so). How long the main thread's tasks are is a speed target,
+      // measured on a quiet machine by `make bench` (bench/survey-refit.mjs,
+      // 50 ms); here only a bound no busy machine reaches without the fit on
+      // the main thread.
       assert.ok(Number.isFinite(fitMs), `the refit ran in a worker: ${fit}`);
-      assert.ok(longest < fitMs / 2, `a main-thread task of ${longest} ms during a refit of ${fitMs} ms`);
+      assert.ok(longest < 250, `a main-thread task of ${longest} ms during the refit: ${fit}`);
       await page.evaluate(() => document.querySelector('#survey-h').scrollIntoView());
       await shot(page, 'survey-5000-points-1400x900');
       assertNoErrors(assert, errors);
