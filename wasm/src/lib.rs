@@ -20,21 +20,26 @@ fn to_js<T: Serialize + ?Sized>(v: &T) -> Result<JsValue, JsError> {
     js_sys::JSON::parse(&json(v)?).map_err(|_| JsError::new("cannot read JSON"))
 }
 
-/// [`to_js`] for a large value that is serialised again and again (the
-/// report): its text is written into a buffer of the size the last one
-/// took, so it is not copied up through every doubling on the way.
-fn to_js_sized<T: Serialize + ?Sized>(v: &T, last_len: &std::cell::Cell<usize>) -> Result<JsValue, JsError> {
+/// The report as a JS object, as [`to_js`] makes one, but from the core's
+/// JSON writer ([`rodcal::report::Report::write_json`]): the report is the
+/// one large value the page reads again and again, and the core is
+/// compiled for speed where this crate is compiled for size (report() 1.44
+/// -> 1.32 ms in Node's V8 for 100 poses, the module 0.7 kB of gzip
+/// larger). The text goes into a buffer of the size the last one took, so
+/// it is not copied up through every doubling on the way.
+fn report_to_js(r: &rodcal::report::Report, last_len: &std::cell::Cell<usize>) -> Result<JsValue, JsError> {
     let mut text = Vec::with_capacity(last_len.get());
-    serde_json::to_writer(&mut text, v).map_err(|e| JsError::new(&e.to_string()))?;
+    r.write_json(&mut text).map_err(|e| JsError::new(&e.to_string()))?;
     last_len.set(text.len());
     // serde_json writes UTF-8 only.
     let text = String::from_utf8(text).map_err(|_| JsError::new("cannot read JSON"))?;
     js_sys::JSON::parse(&text).map_err(|_| JsError::new("cannot read JSON"))
 }
 
-/// Rust value → compact JSON text. Every export serialises through this
-/// crate's copy of the serde code (compiled for size; see Cargo.toml), never
-/// through the core's helpers, which would bring a second copy of it.
+/// Rust value → compact JSON text. Every export but the report's two
+/// serialises through this crate's copy of the serde code (compiled for
+/// size; see Cargo.toml); the report's serialiser is the core's alone
+/// ([`report_to_js`]), so the module holds one copy of it.
 fn json<T: Serialize + ?Sized>(v: &T) -> Result<String, JsError> {
     serde_json::to_string(v).map_err(|e| JsError::new(&e.to_string()))
 }
@@ -124,7 +129,7 @@ impl WasmEngine {
     /// The report for the live view: motion fits are refreshed once their
     /// data grew by 5 % (`reportJson` and the exports are always exact).
     pub fn report(&self, reference: usize) -> Result<JsValue, JsError> {
-        to_js_sized(&self.inner.report_live(reference, LIVE_STALE).map_err(err)?, &self.report_len)
+        report_to_js(&self.inner.report_live(reference, LIVE_STALE).map_err(err)?, &self.report_len)
     }
 
     /// The report as pretty JSON text, the document `rodcal solve
@@ -133,8 +138,11 @@ impl WasmEngine {
     /// libm here and from the platform's natively, which may round apart.
     #[wasm_bindgen(js_name = reportJson)]
     pub fn report_json(&self, reference: usize) -> Result<String, JsError> {
-        // What Report::to_json does (the CLI's text), from this crate's serialiser.
-        Ok(rodcal::report::pretty_json(&json(&self.inner.report(reference).map_err(err)?)?))
+        // What Report::to_json does (the CLI's text), from the core's writer
+        // as report() (one copy of the report's serialiser in the module).
+        let mut text = Vec::new();
+        self.inner.report(reference).map_err(err)?.write_json(&mut text).map_err(|e| JsError::new(&e.to_string()))?;
+        Ok(rodcal::report::pretty_json(&String::from_utf8(text).map_err(|_| JsError::new("cannot read JSON"))?))
     }
 
     #[wasm_bindgen(js_name = exportCsv)]
