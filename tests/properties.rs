@@ -857,7 +857,7 @@ mod hostile_input {
                     check::engine(&e)?;
                     // What the page keeps of it: the bytes give the same session.
                     let bytes = e.session_bytes();
-                    let back = Engine::restore_bytes(&bytes).map_err(|err| TestCaseError::fail(format!("its bytes do not restore: {err}")))?;
+                    let back = Engine::restore_bytes(&bytes, *e.config()).map_err(|err| TestCaseError::fail(format!("its bytes do not restore: {err}")))?;
                     prop_assert_eq!(back.session_json(), e.session_json());
                     e.feed(&super::engine_chunking::stream(0)[..20_000]);
                     e.finish();
@@ -890,7 +890,7 @@ mod hostile_input {
                     bytes[at] = b;
                 }
             }
-            match Engine::restore_bytes(&bytes) {
+            match Engine::restore_bytes(&bytes, rodcal::engine::EngineConfig::new()) {
                 Err(err) => {
                     check::named(&err)?;
                     prop_assert_eq!(err.kind, ErrorKind::BadSession);
@@ -901,7 +901,7 @@ mod hostile_input {
                     e.finish();
                     check::engine(&e)?;
                     let again = e.session_bytes();
-                    let back = Engine::restore_bytes(&again).map_err(|err| TestCaseError::fail(format!("the next session does not restore: {err}")))?;
+                    let back = Engine::restore_bytes(&again, rodcal::engine::EngineConfig::new()).map_err(|err| TestCaseError::fail(format!("the next session does not restore: {err}")))?;
                     prop_assert_eq!(back.session_bytes(), again);
                 }
             }

@@ -1,11 +1,12 @@
 //! The session: poses and settings saved as `rodcal.session/1` and restored
 //! from it, as JSON text ([`Engine::session_json`]) or as bytes
-//! ([`Engine::session_bytes`]: postcard, the same fields in order).
+//! ([`Engine::session_bytes`]: postcard, the same fields in order but the
+//! configuration).
 //!
-//! The page keeps the bytes: in the wasm module postcard's decoder is a
-//! fraction of the size of reading the same types from JSON (`Engine.restore`
-//! through serde-wasm-bindgen weighed 20.6 kB of the module's gzip; through
-//! serde_json it would weigh 26 kB more). [`Session::to_bytes`] and
+//! The page keeps the bytes: in the wasm module postcard's decoder weighs
+//! about half of what reading the same types from JSON did (`Engine.restore`
+//! 9.3 kB of the module's gzip, through serde-wasm-bindgen 20.6 kB; through
+//! serde_json it would weigh 26 kB more). [`Session::into_bytes`] and
 //! [`Session::from_bytes`] are `#[inline]`, so that the module's copy is
 //! compiled where rodcal-wasm calls them, for size.
 
@@ -38,24 +39,52 @@ pub struct Session {
 
 pub(super) const SESSION_SCHEMA: &str = "rodcal.session/1";
 
+/// A session as its bytes hold it: [`Session`] but for the configuration,
+/// which the page's engine never changes ([`EngineConfig::new`]) and which
+/// the restore takes from its caller (a saved session then runs with this
+/// version's thresholds). Leaving it out keeps its decoder, every threshold
+/// of the analysis, out of the wasm: 1.8 kB of gzip.
+#[derive(Serialize, Deserialize)]
+struct SessionBytes {
+    schema: String,
+    poses: Vec<Pose>,
+    next_id: u32,
+    mag_thin: Vec<Thinned>,
+    acc_thin: Vec<Thinned>,
+    gyro: GyroPairs,
+    mag_turn: Vec<TurnSums>,
+    gyro_segments: u64,
+    between: Vec<crate::between::Stretch>,
+    health: Vec<[Health; 3]>,
+    stats: ParseStats,
+    format: Option<Format>,
+    cycles: u64,
+}
+
 impl Session {
-    /// The session as bytes: postcard, the fields in order.
+    /// The session as bytes: postcard, the fields in order, all but the
+    /// configuration.
     #[inline]
-    pub fn to_bytes(&self) -> Vec<u8> {
+    pub fn into_bytes(self) -> Vec<u8> {
+        let Session { schema, config: _, poses, next_id, mag_thin, acc_thin, gyro, mag_turn, gyro_segments, between, health, stats, format, cycles } = self;
+        let b = SessionBytes { schema, poses, next_id, mag_thin, acc_thin, gyro, mag_turn, gyro_segments, between, health, stats, format, cycles };
         // Fails only on a sequence of unknown length, which the types have not.
-        postcard::to_allocvec(self).unwrap_or_default()
+        postcard::to_allocvec(&b).unwrap_or_default()
     }
 
-    /// A session from its bytes ([`Engine::session_bytes`]): postcard's
-    /// decoder, then nothing may be left over.
+    /// A session from its bytes ([`Session::into_bytes`]) and the
+    /// configuration to run it with: postcard's decoder, then nothing may be
+    /// left over.
     #[inline]
-    pub fn from_bytes(bytes: &[u8]) -> Result<Session> {
+    pub fn from_bytes(bytes: &[u8], config: EngineConfig) -> Result<Session> {
         let bad = |what: &str| Error::new(ErrorKind::BadSession, what.to_string());
-        match postcard::take_from_bytes::<Session>(bytes) {
-            Ok((s, [])) => Ok(s),
-            Ok(_) => Err(bad("bytes left over after the session")),
-            Err(e) => Err(bad(&e.to_string())),
-        }
+        let b = match postcard::take_from_bytes::<SessionBytes>(bytes) {
+            Ok((b, [])) => b,
+            Ok(_) => return Err(bad("bytes left over after the session")),
+            Err(e) => return Err(bad(&e.to_string())),
+        };
+        let SessionBytes { schema, poses, next_id, mag_thin, acc_thin, gyro, mag_turn, gyro_segments, between, health, stats, format, cycles } = b;
+        Ok(Session { schema, config, poses, next_id, mag_thin, acc_thin, gyro, mag_turn, gyro_segments, between, health, stats, format, cycles })
     }
 }
 
@@ -73,18 +102,20 @@ impl Engine {
         Engine::from_session(s)
     }
 
-    /// The session as bytes: [`Session`] encoded with postcard, what the
-    /// page saves (the wasm module's `session()` gives the same bytes).
+    /// The session as bytes: [`Session`] but its configuration, encoded
+    /// with postcard, what the page saves (the wasm module's `session()`
+    /// gives the same bytes).
     #[cfg(not(target_arch = "wasm32"))]
     pub fn session_bytes(&self) -> Vec<u8> {
-        self.session().to_bytes()
+        self.session().into_bytes()
     }
 
-    /// A new engine from [`Engine::session_bytes`] bytes; fails on damaged
-    /// ones (or on bytes left over after the session).
+    /// A new engine from [`Engine::session_bytes`] bytes, run with `config`
+    /// (the page's is [`EngineConfig::new`]); fails on damaged bytes (or on
+    /// bytes left over after the session).
     #[cfg(not(target_arch = "wasm32"))]
-    pub fn restore_bytes(bytes: &[u8]) -> Result<Engine> {
-        Engine::from_session(Session::from_bytes(bytes)?)
+    pub fn restore_bytes(bytes: &[u8], config: EngineConfig) -> Result<Engine> {
+        Engine::from_session(Session::from_bytes(bytes, config)?)
     }
 
     /// The session state (poses, thinned motion data, counters).

@@ -109,12 +109,12 @@ fn session_round_trip() {
 
     // The bytes the page keeps: the same session, and the same bytes again.
     let b = e.session_bytes();
-    let r = Engine::restore_bytes(&b).expect("restores");
+    let r = Engine::restore_bytes(&b, EngineConfig::new()).expect("restores");
     assert_eq!(r.poses(), e.poses());
     assert_eq!(r.session_json(), e.session_json());
     assert_eq!(r.session_bytes(), b);
     for bad in [&b[..b.len() - 1], &[b.as_slice(), &[0]].concat()[..], &[][..], b"rodcal"] {
-        let err = Engine::restore_bytes(bad).err().expect("refused");
+        let err = Engine::restore_bytes(bad, EngineConfig::new()).err().expect("refused");
         assert_eq!(err.kind, ErrorKind::BadSession);
     }
 }

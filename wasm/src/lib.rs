@@ -168,12 +168,13 @@ impl WasmEngine {
     /// The session as bytes (a `Uint8Array`), for IndexedDB: the bytes
     /// `Engine::session_bytes` gives natively.
     pub fn session(&self) -> Vec<u8> {
-        self.inner.session().to_bytes()
+        self.inner.session().into_bytes()
     }
 
-    /// A new engine from `session()` bytes; throws on damaged bytes.
+    /// A new engine from `session()` bytes, with the configuration `new()`
+    /// gives; throws on damaged bytes.
     pub fn restore(bytes: &[u8]) -> Result<WasmEngine, JsError> {
-        let s = rodcal::engine::Session::from_bytes(bytes).map_err(err)?;
+        let s = rodcal::engine::Session::from_bytes(bytes, EngineConfig::new()).map_err(err)?;
         Ok(WasmEngine { inner: Engine::from_session(s).map_err(err)?, report_len: Default::default() })
     }
 }
