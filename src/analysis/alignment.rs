@@ -458,8 +458,8 @@ pub(crate) fn estimate_all(inp: &Inputs, health: &SensorHealth, intr: &mut Intri
     let mut fits: Vec<(usize, AlignmentFit)> = Vec::new();
     for &s in &health.present {
         let (Some(mf), Some(af)) = (&intr.mag[s], &intr.acc[s]) else { continue };
-        let mut mags = Vec::new();
-        let mut accs = Vec::new();
+        let mut mags = Vec::with_capacity(inp.poses.len());
+        let mut accs = Vec::with_capacity(inp.poses.len());
         for p in inp.poses {
             let Some(sp) = p.sensor(s) else { continue };
             if let (Some(m), Some(a)) = (sp.mag, sp.acc) {

@@ -166,7 +166,8 @@ impl Paired {
 }
 
 fn paired(inp: &Inputs, reference: usize, k: usize, get: impl Fn(&crate::pose::SensorPose) -> Option<[f64; 3]>) -> Paired {
-    let mut out = Paired::default();
+    let n = inp.poses.len();
+    let mut out = Paired { pose: Vec::with_capacity(n), r: Vec::with_capacity(n), k: Vec::with_capacity(n) };
     for (i, p) in inp.poses.iter().enumerate() {
         let Some((a, b)) = (|| Some((v3(get(p.sensor(reference)?)?), v3(get(p.sensor(k)?)?))))() else { continue };
         out.pose.push(i);
@@ -213,7 +214,14 @@ fn prepare(
             _ => intr.acc[s].as_ref().map(|f| f.apply(x)),
         }
     };
-    let calibrated: Option<(Vec<_>, Vec<_>)> = pairs.r.iter().zip(&pairs.k).map(|(r, kk)| Some((cal(reference, r)?, cal(k, kk)?))).collect();
+    let calibrated = (|| {
+        let (mut cr, mut ck) = (Vec::with_capacity(pairs.len()), Vec::with_capacity(pairs.len()));
+        for (r, kk) in pairs.r.iter().zip(&pairs.k) {
+            cr.push(cal(reference, r)?);
+            ck.push(cal(k, kk)?);
+        }
+        Some((cr, ck))
+    })();
     match calibrated {
         Some((r, kk)) => Some((r, kk, "calibrated")),
         None if pairs.len() >= 3 => {
