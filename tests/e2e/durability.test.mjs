@@ -53,8 +53,23 @@ async function waitStored(page, n) {
 }
 
 /**
- * A session through the fake port stopped in the middle of pose 2 (held,
- * open), the browser ended by `end`, and the same profile opened again.
+ * In `page` of a fresh profile: a session through the fake port stopped in
+ * the middle of pose 2 (held, open), once IndexedDB holds its poses. Their ids.
+ */
+async function sessionStored(page) {
+  await ready(page, server.url);
+  await installRig(page);
+  await connect(page);
+  await pushSimTo(page, 13_500);
+  await waitPoses(page, 3);
+  const ids = await poseIds(page);
+  await waitStored(page, ids.length);
+  return ids;
+}
+
+/**
+ * A session as in sessionStored(), the browser ended by `end`, and the same
+ * profile opened again.
  */
 async function endAndReopen(t, name, end) {
   const profile = fs.mkdtempSync(path.join(os.tmpdir(), 'rodcal-durable-'));
@@ -62,13 +77,7 @@ async function endAndReopen(t, name, end) {
     let ids;
     const first = await launchProfile(profile);
     try {
-      await ready(first.page, server.url);
-      await installRig(first.page);
-      await connect(first.page);
-      await pushSimTo(first.page, 13_500);
-      await waitPoses(first.page, 3);
-      ids = await poseIds(first.page);
-      await waitStored(first.page, ids.length);
+      ids = await sessionStored(first.page);
       await first.page.screenshot({ path: screenshotPath(`${name}-before`), fullPage: true });
       assertNoErrors(assert, first.errors);
       // Still connected, data was flowing: the tab goes.
@@ -115,13 +124,7 @@ async function earlierVersion(t) {
     let ids;
     const first = await launchProfile(profile);
     try {
-      await ready(first.page, server.url);
-      await installRig(first.page);
-      await connect(first.page);
-      await pushSimTo(first.page, 13_500);
-      await waitPoses(first.page, 3);
-      ids = await poseIds(first.page);
-      await waitStored(first.page, ids.length);
+      ids = await sessionStored(first.page);
       assertNoErrors(assert, first.errors);
     } finally {
       await first.close();
