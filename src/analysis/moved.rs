@@ -62,7 +62,8 @@ impl PosePairs {
 }
 
 /// One quantity's pose pairs: the session index of each pose (ascending),
-/// the reference's and the sensor's vectors, and their one weight.
+/// the reference's and the sensor's vectors (as many as poses), and their
+/// one weight.
 pub(crate) struct Group<'a> {
     pub pose: &'a [usize],
     pub r: &'a [Vector3<f64>],
@@ -73,24 +74,16 @@ pub(crate) struct Group<'a> {
 /// The poses' pairs from the accelerometers' and the magnetometers' (each
 /// may be absent): one entry per pose that has either, gravity's pair first.
 pub(crate) fn by_pose(acc: Option<Group>, mag: Option<Group>) -> Vec<PosePairs> {
-    let len = |g: &Option<Group>| g.as_ref().map_or(0, |g| g.pose.len().min(g.r.len()).min(g.k.len()));
-    let (na, nm) = (len(&acc), len(&mag));
-    let mut out: Vec<PosePairs> = Vec::with_capacity(na.max(nm));
-    let (mut ia, mut im) = (0, 0);
-    let pose_at = |g: &Option<Group>, at: usize| g.as_ref().map(|g| g.pose[at]);
-    while ia < na || im < nm {
-        let a = (ia < na).then(|| pose_at(&acc, ia)).flatten();
-        let m = (im < nm).then(|| pose_at(&mag, im)).flatten();
-        let i = match (a, m) {
-            (Some(x), Some(y)) => x.min(y),
-            (Some(x), None) | (None, Some(x)) => x,
-            (None, None) => break,
-        };
+    let groups: Vec<Group> = [acc, mag].into_iter().flatten().collect();
+    let mut at = vec![0; groups.len()];
+    let mut out: Vec<PosePairs> = Vec::with_capacity(groups.iter().map(|g| g.pose.len()).max().unwrap_or(0));
+    // The next pose any group has, until all are used up.
+    while let Some(i) = groups.iter().zip(&at).filter_map(|(g, &j)| g.pose.get(j).copied()).min() {
         let mut p = PosePairs::new(i);
-        for (g, at) in [(&acc, &mut ia), (&mag, &mut im)] {
-            if let Some(g) = g.as_ref().filter(|g| *at < g.pose.len().min(g.r.len()).min(g.k.len()) && g.pose[*at] == i) {
-                p.push((g.r[*at], g.k[*at], g.w));
-                *at += 1;
+        for (g, j) in groups.iter().zip(at.iter_mut()) {
+            if g.pose.get(*j) == Some(&i) {
+                p.push((g.r[*j], g.k[*j], g.w));
+                *j += 1;
             }
         }
         out.push(p);
@@ -216,12 +209,7 @@ pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
     };
     for (i, p) in poses.iter().enumerate() {
         let (mut b, mut h) = (Vector3::zeros(), Matrix3::zeros());
-        for (rv, kv, w) in p.pairs() {
-            let (db, dh) = lin(rv, kv, *w);
-            b += db;
-            h += dh;
-        }
-        if let Some((rv, kv, w)) = &p.turn {
+        for (rv, kv, w) in p.all() {
             let (db, dh) = lin(rv, kv, *w);
             b += db;
             h += dh;
