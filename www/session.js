@@ -232,13 +232,7 @@ export async function restore(reading) {
     try {
       replaceEngine(Engine.restore(saved.session));
       recording.load(saved.recordingBlocks ?? [], saved.tail ?? null, saved.dropped ?? 0);
-      // The tab went away mid-line: the stream breaks there (engine and recording alike).
-      const tail = recording.tailView();
-      const last = tail.length ? tail[tail.length - 1] : recording.blocks.at(-1)?.[BLOCK_LAST];
-      if (last !== undefined && last !== 0x0a && !recording.capped) {
-        call('breakLine');
-        recording.append(BREAK_MARK);
-      }
+      breakIfCut();
       const n = value('stats')?.poses ?? (value('poses') ?? []).length;
       message(`Session restored: ${poseWord(n)}.`);
       $('#message').dataset.restored = String(n);
@@ -250,6 +244,16 @@ export async function restore(reading) {
   }
 }
 
+/** The tab went away mid-line: the restored stream breaks there (engine and recording alike). */
+function breakIfCut() {
+  const tail = recording.tailView();
+  const last = tail.length ? tail[tail.length - 1] : recording.blocks.at(-1)?.[BLOCK_LAST];
+  if (last !== undefined && last !== 0x0a && !recording.capped) {
+    call('breakLine');
+    recording.append(BREAK_MARK);
+  }
+}
+
 /** A session of an earlier version: a new engine fed the saved recording. */
 function rebuildFromRecording(Engine, saved) {
   try {
@@ -258,12 +262,7 @@ function rebuildFromRecording(Engine, saved) {
     for (const b of recording.blocks) call('feed', b);
     const tail = recording.tailView();
     if (tail.length) call('feed', tail);
-    // Cut mid-line, as in restore().
-    const last = tail.length ? tail[tail.length - 1] : recording.blocks.at(-1)?.[BLOCK_LAST];
-    if (last !== undefined && last !== 0x0a && !recording.capped) {
-      call('breakLine');
-      recording.append(BREAK_MARK);
-    }
+    breakIfCut();
     const n = value('stats')?.poses ?? 0;
     $('#message').dataset.restored = String(n);
     message(
