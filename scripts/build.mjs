@@ -15,7 +15,7 @@ import fs from 'node:fs';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
 import { parse as parseToml } from 'smol-toml';
-import { SITE_CSP, metaCsp, singleFileCsp } from './csp.mjs';
+import { SITE_CSP, metaCsp, siteCsp, singleFileCsp } from './csp.mjs';
 
 const ROOT = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '..');
 const WWW = path.join(ROOT, 'www');
@@ -190,24 +190,35 @@ async function buildDist() {
   const before = walk(DIST).filter((f) => /\.(js|css)$/.test(f)).reduce((a, f) => a + fs.statSync(f).size, 0);
   const bundled = new Set();
   const entries = [];
-  for (const m of index.matchAll(/<script\b[^>]*>/gi)) {
+  // The classic scripts (boot.js) import nothing: minified and written into
+  // the page itself, each allowed by its hash in the CSP. boot.js starts the
+  // wasm compile and the IndexedDB open; from a file of its own it would
+  // wait for its own request and hold the parser until it came (a quarter
+  // of a fresh load's time before DOMContentLoaded, bench/RESULTS.md).
+  const inlineHashes = [];
+  for (const m of [...index.matchAll(/<script\b[^>]*>\s*<\/script>/gi)]) {
     const src = attr(m[0], 'src');
     if (src === null || !isLocal(src)) continue;
     if ((attr(m[0], 'type') ?? '').toLowerCase() !== 'module') {
-      // A classic script (boot.js) imports nothing: minified in place.
       const file = path.join(DIST, stripQuery(src));
-      const code = fs.readFileSync(file, 'utf8');
-      fs.writeFileSync(file, minify(esbuild, code, 'js'));
+      const code = inlineScriptText(minify(esbuild, fs.readFileSync(file, 'utf8'), 'js', { charset: 'ascii' }).trim());
+      inlineHashes.push(sha256(code, 'base64'));
+      index = index.replace(m[0], () => `<script>${code}</script>`);
+      fs.rmSync(file);
       continue;
     }
     entries.push(path.join(WWW, stripQuery(src)));
   }
+  const pageEntries = new Set(entries);
+  /** dist/-relative URLs of the chunks the page's module imports statically (preloaded with it). */
+  const pageChunks = [];
   // Module workers the page starts with new Worker(): bundled the same way.
   for (const w of WORKERS) {
     if (!fs.existsSync(path.join(WWW, w))) fail(`www/${w} is missing`);
     entries.push(path.join(WWW, w));
   }
   for (const entry of entries) {
+    const outdir = path.join(DIST, path.dirname(path.relative(WWW, entry)));
     const result = await esbuild.build({
       entryPoints: [entry],
       bundle: true,
@@ -217,6 +228,13 @@ async function buildDist() {
       legalComments: 'none',
       write: false,
       metafile: true,
+      // A module the page loads with import() (Survey mode, www/survey/)
+      // becomes a chunk of its own under chunks/, fetched when first used;
+      // the code it shares with the entry goes to a chunk both import.
+      splitting: true,
+      outdir,
+      entryNames: '[name]',
+      chunkNames: 'chunks/[name]-[hash]',
       plugins: [
         {
           name: 'glue-external',
@@ -232,7 +250,17 @@ async function buildDist() {
         },
       ],
     });
-    fs.writeFileSync(path.join(DIST, path.relative(WWW, entry)), result.outputFiles[0].text);
+    for (const out of result.outputFiles) {
+      fs.mkdirSync(path.dirname(out.path), { recursive: true });
+      fs.writeFileSync(out.path, out.text);
+    }
+    if (pageEntries.has(entry)) {
+      const main = Object.entries(result.metafile.outputs).find(([, o]) => o.entryPoint && path.resolve(ROOT, o.entryPoint) === entry);
+      if (!main) fail(`esbuild wrote no output for ${rel(entry)}`);
+      for (const imp of main[1].imports) {
+        if (imp.kind === 'import-statement' && !imp.external) pageChunks.push(path.relative(DIST, path.resolve(ROOT, imp.path)).split(path.sep).join('/'));
+      }
+    }
     for (const input of Object.keys(result.metafile.inputs)) {
       const abs = path.resolve(ROOT, input);
       if (abs !== entry) bundled.add(abs);
@@ -260,19 +288,29 @@ async function buildDist() {
   // Ahead of the first script: boot.js's fetch of the wasm then takes the
   // preloaded response (a fetch made before the parser has reached the link
   // would not, and the wasm would be downloaded twice).
+  // The page's own module and the chunks it imports are preloaded too: the
+  // parser reaches its <script> only after the first style, and a fresh
+  // renderer's preload scanner does not fetch an async module ahead of it.
+  const modules = [...pageEntries].map((e) => path.relative(WWW, e).split(path.sep).join('/'));
+  const preloads = [...modules, ...pageChunks, glueUrl].map((u) => `<link rel="modulepreload" href="${u}">`).join('\n');
   index = index.replace(
     /(<script\b[^>]*>)/i,
-    `<link rel="modulepreload" href="${glueUrl}">\n<link rel="preload" href="${wasmUrl}" as="fetch" type="application/wasm" crossorigin>\n$1`,
+    `${preloads}\n<link rel="preload" href="${wasmUrl}" as="fetch" type="application/wasm" crossorigin>\n$1`,
   );
 
   // The site's CSP goes into dist/index.html. www/index.html may state it too
   // (for a development server on www/), but then it must be the same policy
   // that scripts/serve.mjs sends, or the two would silently differ.
+  // The inline start script is allowed by its hash, added to that policy.
   const stated = metaCsp(index);
+  const policy = siteCsp(inlineHashes);
   if (stated === null) {
-    index = insertInHead(index, `<meta http-equiv="Content-Security-Policy" content="${SITE_CSP}">`);
+    index = insertInHead(index, `<meta http-equiv="Content-Security-Policy" content="${policy}">`);
   } else if (stated !== SITE_CSP) {
     fail(`www/index.html states a CSP that differs from SITE_CSP in scripts/csp.mjs; make them the same.\n  index.html: ${stated}\n  csp.mjs:    ${SITE_CSP}`);
+  } else {
+    index = index.replace(/(<meta\s[^>]*http-equiv\s*=\s*["']?Content-Security-Policy["']?[^>]*content\s*=\s*")[^"]*(")/i, (_, a, b) => `${a}${policy}${b}`);
+    if (metaCsp(index) !== policy) fail('could not write the CSP into dist/index.html');
   }
   fs.writeFileSync(indexPath, index);
 

@@ -4,7 +4,9 @@
 // header.
 //
 // 'wasm-unsafe-eval' lets WebAssembly compile; it does not allow eval() or
-// new Function(), and neither policy allows 'unsafe-eval' or 'unsafe-inline'.
+// new Function(), and neither policy allows 'unsafe-eval' or 'unsafe-inline':
+// the one inline script of dist/index.html (the start script, www/boot.js)
+// and those of the single file are allowed by their hashes.
 
 /** The policy of the site in dist/: everything from the page's own origin. */
 export const SITE_CSP = [
@@ -19,6 +21,14 @@ export const SITE_CSP = [
   "base-uri 'none'",
   "form-action 'none'",
 ].join('; ');
+
+/**
+ * The policy of dist/index.html: SITE_CSP, plus the page's inline start
+ * script allowed by its hash ('sha256-...', base64) and by nothing else.
+ */
+export function siteCsp(scriptHashes) {
+  return SITE_CSP.replace("script-src 'self' 'wasm-unsafe-eval'", `script-src 'self' 'wasm-unsafe-eval'${scriptHashes.map((h) => ` 'sha256-${h}'`).join('')}`);
+}
 
 /**
  * The policy of dist/rodcal.html: nothing from outside the file. The inline

@@ -7,7 +7,7 @@
 //   import init, * as rodcal from './pkg/rodcal.js';
 //   await init(wasmSource());
 //
-// Served (dist/ or www/): boot.js has begun compiling pkg/rodcal_bg.wasm
+// Served (dist/ or www/): boot.js (inline in dist/index.html) has begun compiling pkg/rodcal_bg.wasm
 // while the page was still being laid out, and init() instantiates that
 // module; if it could not (an old browser, a server sending the wasm with
 // another MIME type), wasmSource() returns undefined and wasm-bindgen's
@@ -38,7 +38,9 @@
 //   loop.js        the frame loop (what each frame draws) and the report's scheduling
 //   connection.js  Connect/Disconnect, the connection badge, the silence warning
 //   demorun.js     the Demo rod button (demo.js paces the Simulator, demoform.js the form)
-//   survey/        Survey mode, which takes the bytes while its tab is shown
+//   survey/        Survey mode, which takes the bytes while its tab is shown;
+//                  loaded when that tab is first opened (openSurvey()), so a
+//                  calibration's first load does not fetch, run or lay it out
 // Imports run one way, down this list (app.js imports them all, none imports
 // app.js); a lower module reaches a higher one only through a callback
 // given to it here (startLoop's onFrameData, onNewSession).
@@ -57,9 +59,43 @@ import { recording, record, isEmpty, poseWord, sessionSummary, confirmNew, newSe
 import { startLoop, requestFrame, frame, noteBytes, noteDataArrived, drawAll, resetViews, forgetPoses, posesEdited, referenceChanged, refreshPoses, refreshCoverage, computeReport, showPaper, isSingleLayout } from './loop.js';
 import { startConnection, connectionNewSession, setConnection, updateControls, checkSilence } from './connection.js';
 import { startDemo, readDemoFormDefaults } from './demorun.js';
-import { Survey } from './survey/survey.js';
-
 let survey = null; // Survey mode (www/survey/): takes the bytes while its tab is shown
+let surveyLoading = null; // its module's import and restore, once begun
+
+/**
+ * Survey mode, loaded on first use: the Survey tab's first press imports
+ * www/survey/ (its own chunk of dist/, precached by the service worker, so
+ * it opens offline too), restores the saved survey, then shows it. Resolves
+ * to the Survey; rejects when the module cannot load or the engine has no
+ * SurveyStream.
+ */
+function openSurvey() {
+  surveyLoading ??= (async () => {
+    if (typeof rodcal.SurveyStream !== 'function') throw new Error('this engine build has no SurveyStream');
+    const { Survey } = await import('./survey/survey.js');
+    const s = new Survey(rodcal, { store: sessionStore(), sessionReport: () => value('reportJson', settings.reference) });
+    await s.restored;
+    survey = s;
+    return s;
+  })();
+  surveyLoading.catch(() => {
+    surveyLoading = null; // a later press tries again
+  });
+  return surveyLoading;
+}
+
+function wireSurveyTab() {
+  const tab = $('#tab-survey');
+  const first = () => {
+    if (survey) return; // the Survey's own listener shows it
+    tab.setAttribute('aria-busy', 'true');
+    openSurvey()
+      .then((s) => s.show(true))
+      .catch((e) => message(`Survey mode could not be opened: ${errorText(e)}`, 'error'))
+      .finally(() => tab.removeAttribute('aria-busy'));
+  };
+  tab.addEventListener('click', first);
+}
 
 // ------------------------------------------------------------ bytes in
 
@@ -271,6 +307,7 @@ async function main() {
     noteMissing('Engine');
   }
   startDemo(rodcal, ingest, () => survey);
+  wireSurveyTab();
   if (typeof rodcal.paperExample !== 'function') {
     noteMissing('paperExample');
     $('#paper').disabled = true;
@@ -292,7 +329,6 @@ async function main() {
   computeReport();
   drawAll(); // the restored state once
 
-  if (typeof rodcal.SurveyStream === 'function') survey = new Survey(rodcal, { store: sessionStore(), sessionReport: () => value('reportJson', settings.reference) });
   document.documentElement.dataset.ready = '1';
   performance.mark('rodcal-ready');
   registerServiceWorker();

@@ -65,6 +65,29 @@ test('dist/ over HTTP: a server sending the wasm as application/octet-stream sti
   });
 });
 
+test('dist/ over HTTP: Survey mode\'s code is fetched when its tab is first opened, not by a calibration\'s load', { timeout: 60_000 }, async (t) => {
+  await openPage(t, 'http lazy survey', async ({ page, errors }) => {
+    await page.goto(server.url);
+    await page.waitForFunction(() => document.documentElement.dataset.ready === '1');
+    const surveyFetches = () => page.evaluate(() => performance.getEntriesByType('resource').filter((e) => /\/chunks\/survey-[^/]*\.js$/.test(e.name)).length);
+    // The page's own fetches (the service worker's precache is not among them).
+    assert.equal(await surveyFetches(), 0, 'the survey chunk was fetched before the Survey tab was opened');
+    assert.equal(await page.locator('#survey').isHidden(), true);
+    await page.locator('#tab-survey').click();
+    await page.locator('#survey').waitFor({ state: 'visible' });
+    assert.equal(await surveyFetches(), 1, 'opening the Survey tab did not fetch its chunk once');
+    assert.equal(await page.locator('#tab-survey').getAttribute('aria-selected'), 'true');
+    // Its own listeners now switch the tabs both ways.
+    await page.locator('#tab-calibrate').click();
+    await page.locator('main.layout').waitFor({ state: 'visible' });
+    assert.equal(await page.locator('#survey').isHidden(), true);
+    await page.locator('#tab-survey').click();
+    await page.locator('#survey').waitFor({ state: 'visible' });
+    assert.equal(await surveyFetches(), 1);
+    assertNoErrors(assert, errors);
+  });
+});
+
 test('dist/ over HTTP: the service worker caches the site under its stamped version and serves it offline', { timeout: 60_000 }, async (t) => {
   const sw = fs.readFileSync(path.join(DIST, 'sw.js'), 'utf8');
   assert.ok(!sw.includes('__VERSION__'), 'dist/sw.js still has the __VERSION__ placeholder');
@@ -84,6 +107,9 @@ test('dist/ over HTTP: the service worker caches the site under its stamped vers
     await context.setOffline(true);
     await page.reload();
     await waitForText(page.getByTestId('version'), crateVersion());
+    // Survey mode's chunk, loaded on first use, comes from the precache too.
+    await page.locator('#tab-survey').click();
+    await page.locator('#survey').waitFor({ state: 'visible' });
     await context.setOffline(false);
     assertNoErrors(assert, errors);
   });

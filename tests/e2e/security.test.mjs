@@ -393,18 +393,20 @@ const SECURITY = {
       checkPolicy(`${rel} (meta)`, meta);
       assert.doesNotMatch(html, /\son[a-z]+\s*=/i, `${rel}: an inline event handler attribute`);
       assert.doesNotMatch(html, /javascript:/i, `${rel}: a javascript: URL`);
+      // The single file's scripts are all inline; the served page has one,
+      // the start script (www/boot.js). Each is allowed by its hash only,
+      // and the policy allows no other inline script.
       const inline = inlineScripts(html);
-      if (rel === 'rodcal.html') {
-        // The single file: its scripts are inline, each allowed by its hash only.
-        const allowed = parseCsp(meta)['script-src'];
-        assert.ok(inline.length > 0);
-        for (const body of inline) {
-          const hash = `'sha256-${crypto.createHash('sha256').update(body, 'utf8').digest('base64')}'`;
-          assert.ok(allowed.includes(hash), `rodcal.html: an inline script not allowed by hash ${hash}`);
-        }
-      } else {
-        assert.deepEqual(inline, [], `${rel}: inline script in the served site`);
-      }
+      const allowed = parseCsp(meta)['script-src'];
+      assert.ok(inline.length > 0, `${rel}: no inline start script`);
+      if (rel !== 'rodcal.html') assert.equal(inline.length, 1, `${rel}: inline scripts other than the start script`);
+      const hashes = inline.map((body) => `'sha256-${crypto.createHash('sha256').update(body, 'utf8').digest('base64')}'`);
+      for (const hash of hashes) assert.ok(allowed.includes(hash), `${rel}: an inline script not allowed by hash ${hash}`);
+      assert.deepEqual(
+        allowed.filter((v) => v.startsWith("'sha256-")).sort(),
+        [...hashes].sort(),
+        `${rel}: the policy allows a hash no script of the page has`,
+      );
     }
   },
 
@@ -528,15 +530,17 @@ const SECURITY = {
     }),
 
   'no-html-sink-static': () => {
-    const dirs = [path.join(ROOT, 'www'), path.join(ROOT, 'www', 'pkg'), DIST, path.join(DIST, 'pkg')];
-    const sources = dirs
-      .filter((d) => fs.existsSync(d))
-      .flatMap((d) => fs.readdirSync(d).filter((f) => /\.m?js$/.test(f)).map((f) => path.join(d, f)));
-    // The single file's inline scripts are the same modules, bundled: scan them too.
-    const single = path.join(DIST, 'rodcal.html');
+    // Every script of www/ and dist/, their subfolders (survey/, chunks/, pkg/) included.
+    const scripts = (d) =>
+      fs.existsSync(d) ? fs.readdirSync(d, { withFileTypes: true }).flatMap((e) => (e.isDirectory() ? scripts(path.join(d, e.name)) : /\.m?js$/.test(e.name) ? [path.join(d, e.name)] : [])) : [];
+    const sources = [...scripts(path.join(ROOT, 'www')), ...scripts(DIST)];
     const texts = sources.map((f) => [path.relative(ROOT, f), fs.readFileSync(f, 'utf8')]);
-    if (fs.existsSync(single)) inlineScripts(fs.readFileSync(single, 'utf8')).forEach((s, i) => texts.push([`dist/rodcal.html <script> ${i + 1}`, s]));
-    assert.ok(texts.some(([f]) => f === 'www/app.js'), 'www/app.js was scanned');
+    // The pages' inline scripts (the start script; the single file's bundled modules): scan them too.
+    for (const page of ['index.html', 'rodcal.html']) {
+      const file = path.join(DIST, page);
+      if (fs.existsSync(file)) inlineScripts(fs.readFileSync(file, 'utf8')).forEach((s, i) => texts.push([`dist/${page} <script> ${i + 1}`, s]));
+    }
+    for (const f of ['www/app.js', 'www/survey/survey.js', 'dist/index.html <script> 1']) assert.ok(texts.some(([g]) => g === f), `${f} was scanned`);
     const found = [];
     for (const [file, text] of texts) {
       codeOnly(text).forEach((line, i) => {

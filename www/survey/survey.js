@@ -73,7 +73,8 @@ export class Survey {
     this.frames = new FrameScheduler((now, { returned }) => this.#draw(returned));
     this.#bind();
     this.#layout();
-    this.#restore();
+    /** Settles once the saved survey (if any) is back on the page. */
+    this.restored = this.#restore();
   }
 
   // ------------------------------------------------------------ calibration
@@ -369,18 +370,19 @@ export class Survey {
     return !$('#survey').hidden;
   }
 
+  /** Shows Survey mode (`on`) or the Calibrate tab instead. */
+  show(on) {
+    $('#tab-calibrate').setAttribute('aria-selected', String(!on));
+    $('#tab-survey').setAttribute('aria-selected', String(on));
+    setHidden($('#survey'), !on);
+    setHidden($('main.layout'), on);
+    if (on) this.frames.request({ force: true });
+    else this.onHide?.();
+  }
+
   #bind() {
-    const tabs = [$('#tab-calibrate'), $('#tab-survey')];
-    const show = (survey) => {
-      tabs[0].setAttribute('aria-selected', String(!survey));
-      tabs[1].setAttribute('aria-selected', String(survey));
-      setHidden($('#survey'), !survey);
-      setHidden($('main.layout'), survey);
-      if (survey) this.frames.request({ force: true });
-      else this.onHide?.();
-    };
-    tabs[0].addEventListener('click', () => show(false));
-    tabs[1].addEventListener('click', () => show(true));
+    $('#tab-calibrate').addEventListener('click', () => this.show(false));
+    $('#tab-survey').addEventListener('click', () => this.show(true));
     const load = $('#survey-load');
     load.addEventListener('change', async () => {
       const f = load.files?.[0];
