@@ -13,7 +13,8 @@
 #
 # A case is one `rodcal` call: its standard output, standard error and exit
 # code, each in a file. The cases: `rodcal simulate` with several seeds, motions,
-# sensor counts, formats and settings (with --truth), `rodcal solve` of each of
+# sensor counts, formats and settings (with --truth; four send a quantity in
+# other units, as tests/faults.rs does, for the units_suspect warnings), `rodcal solve` of each of
 # those recordings in every report format and with two reference sensors, the
 # same recordings edited the way tests/cli.rs edits them (a dead sensor, a
 # missing sensor, saturated readings), inputs that cannot be read, and
@@ -60,6 +61,10 @@ record() {
     "three|--seed 13 --sensors 3 --poses 8"
     "noisy|--seed 17 --set mag_noise_ut=0.4 --set acc_noise=0.05 --set misalignment_deg=6"
     "short|--seed 19 --poses 3"
+    "mag_mg|--seed 21 --poses 14 --set mag_units=\"mG\""
+    "acc_g|--seed 23 --poses 14 --set acc_units=\"g\""
+    "gyro_rad|--seed 25 --poses 14 --set gyro_units_per_dps=0.017453292519943295"
+    "gyro_raw|--seed 27 --poses 14 --set gyro_units_per_dps=131"
   )
   local entry name args
   for entry in "${sims[@]}"; do
@@ -83,7 +88,7 @@ record() {
   head -c 4096 /dev/zero | tr '\0' 'z' >"$work/binary.rec"
 
   local rec fmt
-  for rec in default wide motioncal iron_sweep yaw_turned three noisy short dead missing magsat accsat garbled; do
+  for rec in default wide motioncal iron_sweep yaw_turned three noisy short mag_mg acc_g gyro_rad gyro_raw dead missing magsat accsat garbled; do
     for fmt in text json csv c motioncal; do
       run "solve_${rec}_$fmt" solve "$rec.rec" --format "$fmt"
     done
