@@ -570,17 +570,16 @@ fn gyro_units(fits: &[(usize, AlignmentFit)], warnings: &mut Vec<Warning>) {
         let Some(super::units::GyroGroup { sensors, all, who }) = super::units::gyro_group(&hits, ratios.len()) else { continue };
         let mean = hits.iter().map(|h| h.1.ln()).sum::<f64>() / hits.len() as f64;
         let factor = (-mean).exp();
-        let mut w = warn(
-            WarningCode::UnitsSuspect,
+        super::units::push_suspect(
+            warnings,
             (!all).then_some(sensors[0]),
-            Some(Quantity::Gyroscope),
+            Quantity::Gyroscope,
+            1.0 / per_dps,
             format!(
                 "The rates of {who} are {factor:.4} times the rate at which the field turned in them, not deg/s: the firmware probably sends {name} (a factor of {:.4}). The rotations do not depend on the gyroscope's scale; the magnetometer's alignment is made from the poses alone. Convert the rates to deg/s for rates in deg/s.",
                 1.0 / per_dps
             ),
         );
-        w.factor = Some(1.0 / per_dps);
-        warnings.push(w);
     }
 }
 

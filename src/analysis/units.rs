@@ -157,17 +157,26 @@ pub(crate) fn check_gyro_path(inp: &Inputs, health: &SensorHealth, warnings: &mu
     let hits: Vec<(usize, f64)> = ratios.iter().copied().filter(|(_, m)| *m < MAX_RAD_PATH_RATIO && *m * DEG_PER_RAD >= MIN_PATH_RATIO).collect();
     let Some(GyroGroup { sensors, all, who }) = gyro_group(&hits, ratios.len()) else { return };
     let pct = 100.0 * hits.iter().map(|h| h.1).sum::<f64>() / hits.len() as f64;
-    let mut w = super::warn(
-        WarningCode::UnitsSuspect,
+    push_suspect(
+        warnings,
         (!all).then_some(sensors[0]),
-        Some(Quantity::Gyroscope),
+        Quantity::Gyroscope,
+        1.0 / DEG_PER_RAD,
         format!(
             "Between poses, the rates of {who} add up to only {pct:.1} % of the turn its accelerometer shows (a gyroscope in deg/s turns at least that far): the firmware probably sends rad/s (a factor of {:.5}: one deg/s is that many rad/s). Its rates stay below the rates this tool reads as turning in deg/s, so the gyroscope takes no part in the rotations or the magnetometer's alignment; the rotations come from the other quantities. Convert the rates to deg/s to use it.",
             1.0 / DEG_PER_RAD
         ),
     );
-    // As every `factor`: units received per protocol unit.
-    w.factor = Some(1.0 / DEG_PER_RAD);
+}
+
+/// Pushes a `units_suspect` warning of `q`, for `sensor` (`None`: the
+/// rod): the values are off by `factor`, as every `factor` the units
+/// received per protocol unit. Every `units_suspect` warning is made here:
+/// the magnitude and path tests of this file and the alignment's turn
+/// windows.
+pub(crate) fn push_suspect(warnings: &mut Vec<Warning>, sensor: Option<usize>, q: Quantity, factor: f64, message: String) {
+    let mut w = super::warn(WarningCode::UnitsSuspect, sensor, Some(q), message);
+    w.factor = Some(factor);
     warnings.push(w);
 }
 
@@ -195,10 +204,11 @@ fn report(
         } else {
             format!("sensor {}'s {}", fmt_list(&sensors), q.name())
         };
-        let mut w = super::warn(
-            WarningCode::UnitsSuspect,
+        push_suspect(
+            warnings,
             (!shared || sensors.len() == 1).then_some(sensors[0]),
-            Some(q),
+            q,
+            u.per_protocol_unit,
             format!(
                 "The {} of {who} reads {mean:.4} in magnitude, far from {what} in {unit} ({:.0}–{:.0}), but {:.3} {unit} if it is in {}: the firmware probably sends that unit (a factor of {}). It is calibrated in the units received (rotations do not depend on scale); convert it, or set the firmware to {unit}, for field values in {unit}.",
                 if q == Quantity::Magnetometer { "field" } else { "gravity at rest" },
@@ -209,8 +219,6 @@ fn report(
                 fmt_factor(u.per_protocol_unit),
             ),
         );
-        w.factor = Some(u.per_protocol_unit);
-        warnings.push(w);
     }
 }
 
