@@ -16,8 +16,8 @@ fn angle_deg(r: &Matrix3<f64>) -> f64 {
     ((r.trace() - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees()
 }
 
-/// No noise, no intrinsic errors.
-fn ideal_cfg() -> SimConfig {
+/// No noise, no intrinsic errors (the survey walk's tests use it too).
+pub(super) fn ideal_cfg() -> SimConfig {
     SimConfig {
         hard_iron_ut: 0.0,
         gain_error: 0.0,

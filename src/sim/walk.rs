@@ -260,18 +260,7 @@ mod tests {
     /// field at each sensor, turned into the rod frame by the heading.
     #[test]
     fn a_perfect_rod_reads_the_buildings_field_while_it_stands() {
-        let rod = SimConfig {
-            misalignment_deg: 0.0,
-            hard_iron_ut: 0.0,
-            gain_error: 0.0,
-            mag_noise_ut: 0.0,
-            acc_bias: 0.0,
-            acc_scale_error: 0.0,
-            acc_noise: 0.0,
-            gyro_bias_dps: 0.0,
-            gyro_noise_dps: 0.0,
-            ..SimConfig::default()
-        };
+        let rod = SimConfig { misalignment_deg: 0.0, ..crate::sim::tests::ideal_cfg() };
         let mut w = SurveyWalk::new(rod, small()).unwrap();
         let bytes = w.generate_all();
         assert!(w.is_done());
