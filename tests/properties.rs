@@ -29,8 +29,9 @@ use proptest::test_runner::TestCaseError;
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 
+use common::feed_all;
+use common::parse::parse_chunks;
 use common::split::split_at_points;
-use common::{feed_all, parse_chunks};
 use rodcal::engine::Engine;
 use rodcal::error::ErrorKind;
 use rodcal::protocol::{ParserConfig, Record};

@@ -3,26 +3,15 @@
 
 use super::*;
 
-/// The integration tests' own splitter (tests/common/split.rs), so that the
-/// unit tests cut a stream by the same rule.
+/// The integration tests' own splitter and chunked parse
+/// (tests/common/split.rs, parse.rs), so that the unit tests cut a stream
+/// by the same rule and feed it the same way.
 #[path = "../../tests/common/split.rs"]
 mod split;
 pub(crate) use split::split_at_points;
-
-/// The chunks fed in order to a new parser, then finished: its records,
-/// counters and format. Panics if the line buffer grows past its bound
-/// (`max_line_bytes + 1` bytes) after any chunk or after the finish.
-pub(crate) fn parse_chunks(cfg: ParserConfig, chunks: &[&[u8]]) -> (Vec<Record>, ParseStats, Option<Format>) {
-    let mut p = Parser::new(cfg);
-    let mut out = Vec::new();
-    for c in chunks {
-        p.feed(c, &mut out);
-        assert!(p.buffer_capacity() <= cfg.max_line_bytes + 1, "line buffer grew to {}", p.buffer_capacity());
-    }
-    p.finish(&mut out);
-    assert!(p.buffer_capacity() <= cfg.max_line_bytes + 1, "line buffer grew to {}", p.buffer_capacity());
-    (out, p.stats().clone(), p.format())
-}
+#[path = "../../tests/common/parse.rs"]
+mod parse;
+pub(crate) use parse::parse_chunks;
 
 pub(crate) fn parse_with(cfg: ParserConfig, bytes: &[u8]) -> (Vec<Record>, ParseStats, Option<Format>) {
     parse_chunks(cfg, &[bytes])

@@ -4,6 +4,7 @@
 
 #![allow(dead_code)] // each test binary uses what it needs
 
+pub mod parse;
 pub mod split;
 
 use rodcal::engine::{Engine, EngineConfig};
@@ -62,22 +63,6 @@ pub fn feed_all(chunks: &[&[u8]]) -> Engine {
     }
     e.finish();
     e
-}
-
-/// The chunks fed in order to a new parser, then finished: its records,
-/// counters and format. Panics (a failure that proptest shrinks like any
-/// other) if the line buffer grows past its bound (`max_line_bytes + 1`
-/// bytes) after any chunk or after the finish.
-pub fn parse_chunks(cfg: ParserConfig, chunks: &[&[u8]]) -> (Vec<Record>, ParseStats, Option<Format>) {
-    let mut p = Parser::new(cfg);
-    let mut out = Vec::new();
-    for c in chunks {
-        p.feed(c, &mut out);
-        assert!(p.buffer_capacity() <= cfg.max_line_bytes + 1, "line buffer grew to {}", p.buffer_capacity());
-    }
-    p.finish(&mut out);
-    assert!(p.buffer_capacity() <= cfg.max_line_bytes + 1, "line buffer grew to {}", p.buffer_capacity());
-    (out, p.stats().clone(), p.format())
 }
 
 /// The `rodcal` binary the integration tests run.
