@@ -48,6 +48,44 @@ fn err(e: rodcal::Error) -> JsError {
     JsError::new(&e.to_string())
 }
 
+/// JS options → a `T`: any of its fields, its defaults for `undefined` or
+/// `null`; an error names the options (`what`) and says what is wrong.
+fn options_or_default<T: serde::de::DeserializeOwned + Default>(options: JsValue, what: &str) -> Result<T, JsError> {
+    if options.is_undefined() || options.is_null() {
+        Ok(T::default())
+    } else {
+        serde_wasm_bindgen::from_value(options).map_err(|e| JsError::new(&format!("{what}: {e}")))
+    }
+}
+
+/// `next`, `done` and `durationMs` of an export that plays a simulated
+/// stream (`Simulator`, `SurveyDemo`, so that the page paces both the same
+/// way): `$ty`'s `inner` has `next_chunk`, `is_done` and `duration_ms`, and
+/// `buf` holds the last chunk's bytes. An impl block of its own, exported
+/// to the JavaScript class `$js` with the type's other methods.
+macro_rules! stream_exports {
+    ($ty:ident, $js:ident) => {
+        #[wasm_bindgen(js_class = $js)]
+        impl $ty {
+            /// The protocol bytes of the next `ms` of simulated time.
+            pub fn next(&mut self, ms: f64) -> Uint8Array {
+                self.buf.clear();
+                self.inner.next_chunk(ms, &mut self.buf);
+                Uint8Array::from(self.buf.as_slice())
+            }
+
+            pub fn done(&self) -> bool {
+                self.inner.is_done()
+            }
+
+            #[wasm_bindgen(js_name = durationMs)]
+            pub fn duration_ms(&self) -> f64 {
+                self.inner.duration_ms()
+            }
+        }
+    };
+}
+
 /// How much a magnetometer's data may grow before the live report refits it.
 const LIVE_STALE: f64 = 0.05;
 
@@ -197,34 +235,16 @@ impl WasmSimulator {
     /// `options`: any fields of `SimConfig` (docs/simulator.md).
     #[wasm_bindgen(constructor)]
     pub fn new(options: JsValue) -> Result<WasmSimulator, JsError> {
-        let cfg: SimConfig = if options.is_undefined() || options.is_null() {
-            SimConfig::default()
-        } else {
-            serde_wasm_bindgen::from_value(options).map_err(|e| JsError::new(&format!("demo rod options: {e}")))?
-        };
+        let cfg: SimConfig = options_or_default(options, "demo rod options")?;
         Ok(WasmSimulator { inner: Simulator::new(cfg).map_err(err)?, buf: Vec::new() })
-    }
-
-    /// The protocol bytes of the next `ms` of simulated time.
-    pub fn next(&mut self, ms: f64) -> Uint8Array {
-        self.buf.clear();
-        self.inner.next_chunk(ms, &mut self.buf);
-        Uint8Array::from(self.buf.as_slice())
-    }
-
-    pub fn done(&self) -> bool {
-        self.inner.is_done()
-    }
-
-    #[wasm_bindgen(js_name = durationMs)]
-    pub fn duration_ms(&self) -> f64 {
-        self.inner.duration_ms()
     }
 
     pub fn truth(&self) -> Result<JsValue, JsError> {
         to_js(self.inner.truth())
     }
 }
+
+stream_exports!(WasmSimulator, Simulator);
 
 /// The demo form's starting values (`DemoForm`: `rod`, `misalignment_deg`,
 /// `mag_noise_ut`, `hard_iron_ut`, `gain_error_pct`, `poses`, `seed`, `iron`,
@@ -239,11 +259,7 @@ pub fn demo_defaults() -> Result<JsValue, JsError> {
 /// `demoDefaults()` values.
 #[wasm_bindgen(js_name = demoConfig)]
 pub fn demo_config(form: JsValue) -> Result<JsValue, JsError> {
-    let form: DemoForm = if form.is_undefined() || form.is_null() {
-        DemoForm::default()
-    } else {
-        serde_wasm_bindgen::from_value(form).map_err(|e| JsError::new(&format!("demo form: {e}")))?
-    };
+    let form: DemoForm = options_or_default(form, "demo form")?;
     #[derive(Serialize)]
     struct Demo {
         options: SimConfig,
@@ -311,11 +327,7 @@ pub struct WasmFieldMap {
 }
 
 fn fit_js(samples: &[f64], options: JsValue, fixed: Option<Vec<Hyper>>) -> Result<WasmFieldMap, JsError> {
-    let o: MapFitOptions = if options.is_undefined() || options.is_null() {
-        MapFitOptions::default()
-    } else {
-        serde_wasm_bindgen::from_value(options).map_err(|e| JsError::new(&format!("map options: {e}")))?
-    };
+    let o: MapFitOptions = options_or_default(options, "map options")?;
     let s = samples_from(samples)?;
     let kind = o.kind.unwrap_or(MapKind::Vector);
     let mut opt = FitOptions::default();
@@ -508,11 +520,7 @@ impl WasmSurveyDemo {
     /// every 0.5 m through the building of seed 5). Throws on bad options.
     #[wasm_bindgen(constructor)]
     pub fn new(rod: JsValue) -> Result<WasmSurveyDemo, JsError> {
-        let cfg: SimConfig = if rod.is_undefined() || rod.is_null() {
-            SimConfig::default()
-        } else {
-            serde_wasm_bindgen::from_value(rod).map_err(|e| JsError::new(&format!("demo rod options: {e}")))?
-        };
+        let cfg: SimConfig = options_or_default(rod, "demo rod options")?;
         let walk = rodcal::sim::SurveyWalk::new(cfg, rodcal::sim::WalkConfig::default()).map_err(err)?;
         Ok(WasmSurveyDemo { inner: walk, buf: Vec::new() })
     }
@@ -531,20 +539,6 @@ impl WasmSurveyDemo {
         let c = self.inner.config();
         to_js(&Plan { width_m: c.width_m, depth_m: c.depth_m, spacing_m: c.spacing_m, heights_m: self.inner.heights_m(), points: self.inner.positions().len() })
     }
-
-    /// The protocol bytes of the next `ms` of simulated time.
-    pub fn next(&mut self, ms: f64) -> Uint8Array {
-        self.buf.clear();
-        self.inner.next_chunk(ms, &mut self.buf);
-        Uint8Array::from(self.buf.as_slice())
-    }
-
-    pub fn done(&self) -> bool {
-        self.inner.is_done()
-    }
-
-    #[wasm_bindgen(js_name = durationMs)]
-    pub fn duration_ms(&self) -> f64 {
-        self.inner.duration_ms()
-    }
 }
+
+stream_exports!(WasmSurveyDemo, SurveyDemo);
