@@ -9,40 +9,20 @@ import os from 'node:os';
 import path from 'node:path';
 import { after, before, test } from 'node:test';
 import { pathToFileURL } from 'node:url';
-import { DIST, assertNoErrors, openPage, serveDist, waitForText } from './harness.mjs';
-import { VIEWPORTS, cli, download, ready, run, scratch, shot } from './scenario.mjs';
-import { largeSurvey, saveSurvey } from './survey-stream.mjs';
+import { DIST, assertNoErrors, openPage, waitForText } from './harness.mjs';
+import { VIEWPORTS, cli, download, ready, run, shot } from './scenario.mjs';
+import { largeSurvey, saveSurvey, simulateBuilding, surveySetup, surveyTeardown } from './survey-stream.mjs';
 
 let server;
 let dir;
 let reportText;
 
-before(async () => {
-  server = await serveDist();
-  dir = scratch();
-  const cal = path.join(dir, 'cal.csv');
-  fs.writeFileSync(cal, run(['simulate', '--seed', '3']));
-  reportText = run(['solve', cal, '--json']).toString('utf8');
-});
-
-after(() => {
-  server?.close();
-  if (dir) fs.rmSync(dir, { recursive: true, force: true });
-});
+before(async () => ({ server, dir, reportText } = await surveySetup()));
+after(() => surveyTeardown({ server, dir }));
 
 async function showSurvey(page) {
   await page.getByRole('tab', { name: 'Survey' }).click();
   await page.locator('#survey').waitFor({ state: 'visible' });
-}
-
-/** `rodcal simulate building` rows: { x, y, z, b: [bx, by, bz] }. */
-function building(args) {
-  const csv = run(['simulate', 'building', '--noise', '0', ...args]).toString('utf8').trim().split('\n');
-  assert.equal(csv[0], 't_s,x_m,y_m,z_m,bx,by,bz');
-  return csv.slice(1).map((l) => {
-    const v = l.split(',').map(Number);
-    return { x: v[1], y: v[2], z: v[3], b: [v[4], v[5], v[6]] };
-  });
 }
 
 /** |B| of `map` (a rodcal.map/1 file) at the points of `truth` (`rodcal map predict`), against the true |B|: { rms, max, spread } in µT. */
@@ -99,9 +79,9 @@ test("Survey mode's Demo rod walks the simulated building: the map's |B| is the 
       // and floor of the demo's walk) at the rod's sensors on every grid point,
       // and half-way between the grid points (where the map interpolates).
       const args = ['--seed', '5', '--width', plan[0], '--depth', plan[1], '--spacing', plan[2], '--heights', plan[3]];
-      const onGrid = building(args);
+      const onGrid = simulateBuilding(args);
       assert.equal(onGrid.length, 6 * n);
-      const between = building([...args, '--offset', String(plan[2] / 2) + ',' + String(plan[2] / 2)]).filter((p) => p.x < Number(plan[0]) && p.y < Number(plan[1]));
+      const between = simulateBuilding([...args, '--offset', String(plan[2] / 2) + ',' + String(plan[2] / 2)]).filter((p) => p.x < Number(plan[0]) && p.y < Number(plan[1]));
       // The corrected samples: the true field, but for the calibration's errors.
       const samples = await download(page, 'Export samples');
       const rows = samples.utf8.trim().split('\n').slice(1).map((r) => r.split(',').map(Number));

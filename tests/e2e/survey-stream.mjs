@@ -1,7 +1,49 @@
 // The raw stream of a calibrated rod standing on survey points (the survey
 // tests' fake rod): each sensor's reference-frame field with the calibration
 // report's correction undone, so the page's corrected samples must give the
-// field back.
+// field back. And what the survey tests set up alike: the served site, a
+// scratch folder, the calibration report, the simulated building's field.
+
+import assert from 'node:assert/strict';
+import fs from 'node:fs';
+import path from 'node:path';
+import { serveDist } from './harness.mjs';
+import { run, scratch } from './scenario.mjs';
+
+/**
+ * The survey tests' `before`: the built site served, a scratch folder, and
+ * in it `cal.csv` (`rodcal simulate --seed 3`), whose calibration report
+ * (`rodcal solve --json`) is `reportText`. `surveyTeardown` undoes it.
+ */
+export async function surveySetup() {
+  const server = await serveDist();
+  const dir = scratch();
+  const cal = path.join(dir, 'cal.csv');
+  fs.writeFileSync(cal, run(['simulate', '--seed', '3']));
+  const reportText = run(['solve', cal, '--json']).toString('utf8');
+  return { server, dir, reportText };
+}
+
+/** The survey tests' `after`: the server closed, the scratch folder removed (either may be missing when the setup failed). */
+export function surveyTeardown({ server, dir }) {
+  server?.close();
+  if (dir) fs.rmSync(dir, { recursive: true, force: true });
+}
+
+/** The rows of `rodcal simulate building`'s CSV text: { x, y, z, b: [bx, by, bz] } each, in its order. */
+export function buildingRows(text) {
+  const csv = text.trim().split('\n');
+  assert.equal(csv[0], 't_s,x_m,y_m,z_m,bx,by,bz');
+  return csv.slice(1).map((l) => {
+    const v = l.split(',').map(Number);
+    return { x: v[1], y: v[2], z: v[3], b: [v[4], v[5], v[6]] };
+  });
+}
+
+/** `rodcal simulate building --noise 0 ARGS` (the true field), as rows of {@link buildingRows}. */
+export function simulateBuilding(args) {
+  return buildingRows(run(['simulate', 'building', '--noise', '0', ...args]).toString('utf8'));
+}
 
 const mul = (A, v) => A.map((r) => r[0] * v[0] + r[1] * v[1] + r[2] * v[2]);
 const T = (A) => [0, 1, 2].map((i) => [0, 1, 2].map((j) => A[j][i]));
@@ -69,11 +111,7 @@ export function rodStream(report, points, seed = 12345) {
  * `simulate(args)`: runs `rodcal simulate building ARGS` and returns its CSV text.
  */
 export function largeSurvey(reportText, simulate, n = 5000) {
-  const csv = simulate(['--seed', '5', '--width', '99', '--depth', '49', '--spacing', '1', '--noise', '0']).trim().split('\n').slice(1);
-  const field = csv.map((l) => {
-    const v = l.split(',').map(Number);
-    return { x: v[1], y: v[2], z: v[3], b: [v[4], v[5], v[6]] };
-  });
+  const field = buildingRows(simulate(['--seed', '5', '--width', '99', '--depth', '49', '--spacing', '1', '--noise', '0']));
   const byPoint = [];
   for (let i = 0; i < field.length && byPoint.length < n; i += 6) byPoint.push(field.slice(i, i + 6));
   const points = byPoint.slice(0, n - 1).map((p, i) => ({ i, x: p[0].x, y: p[0].y, t_ms: i * 2800, fields: p.map((s) => s.b) }));

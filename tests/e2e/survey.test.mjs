@@ -10,9 +10,9 @@ import { spawnSync } from 'node:child_process';
 import fs from 'node:fs';
 import path from 'node:path';
 import { after, before, test } from 'node:test';
-import { assertNoErrors, openPage, serveDist, waitForText } from './harness.mjs';
-import { VIEWPORTS, cli, download, ready, run, scratch, shot } from './scenario.mjs';
-import { rodStream } from './survey-stream.mjs';
+import { assertNoErrors, openPage, waitForText } from './harness.mjs';
+import { VIEWPORTS, cli, download, ready, shot } from './scenario.mjs';
+import { rodStream, simulateBuilding, surveySetup, surveyTeardown } from './survey-stream.mjs';
 
 let server;
 let dir;
@@ -23,30 +23,12 @@ const GRID = { width: 3, depth: 2, spacing: 0.5 };
 const HEIGHTS = [0.2, 0.5, 0.8, 1.1, 1.4, 1.7];
 
 before(async () => {
-  server = await serveDist();
-  dir = scratch();
-  const cal = path.join(dir, 'cal.csv');
-  fs.writeFileSync(cal, run(['simulate', '--seed', '3']));
-  reportText = run(['solve', cal, '--json']).toString('utf8');
-  const field = (extra) => {
-    const csv = run(['simulate', 'building', '--seed', '5', '--width', String(GRID.width), '--depth', String(GRID.depth), '--spacing', String(GRID.spacing), '--noise', '0', ...extra])
-      .toString('utf8')
-      .trim()
-      .split('\n');
-    assert.equal(csv[0], 't_s,x_m,y_m,z_m,bx,by,bz');
-    return csv.slice(1).map((l) => {
-      const v = l.split(',').map(Number);
-      return { x: v[1], y: v[2], z: v[3], b: [v[4], v[5], v[6]] };
-    });
-  };
-  building = field([]);
-  moved = field(['--move-dipole', '1,0']);
+  ({ server, dir, reportText } = await surveySetup());
+  const grid = ['--seed', '5', '--width', String(GRID.width), '--depth', String(GRID.depth), '--spacing', String(GRID.spacing)];
+  building = simulateBuilding(grid);
+  moved = simulateBuilding([...grid, '--move-dipole', '1,0']);
 });
-
-after(() => {
-  server?.close();
-  if (dir) fs.rmSync(dir, { recursive: true, force: true });
-});
+after(() => surveyTeardown({ server, dir }));
 
 /** Where two JSON values differ (at most `max` paths), to say what a byte difference is. */
 function docDiff(a, b, where = '', out = [], max = 8) {
