@@ -56,8 +56,7 @@ import { spawnSync } from 'node:child_process';
 import fs from 'node:fs';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
-import { chromium } from 'playwright-core';
-import { CHROMIUM, CHROMIUM_ARGS, FAKE_SERIAL, serveDist } from '../tests/e2e/harness.mjs';
+import { FAKE_SERIAL, launchChromium, serveDist } from '../tests/e2e/harness.mjs';
 import { rodStream } from '../tests/e2e/survey-stream.mjs';
 import { surveyRefit } from './survey-refit.mjs';
 
@@ -532,7 +531,7 @@ const server = await serveDist(process.env.PAGE_COST_DIST ? path.resolve(process
 const results = { chromium: null, window_s: WINDOW_S, loadavg_start: fs.readFileSync('/proc/loadavg', 'utf8').trim(), runs: [] };
 let browser;
 try {
-  browser = await chromium.launch({ executablePath: CHROMIUM, headless: true, args: CHROMIUM_ARGS });
+  browser = await launchChromium();
   results.chromium = browser.version();
   const only = (process.env.PAGE_COST_ONLY ?? '').split(',').filter(Boolean);
   for (const r of [

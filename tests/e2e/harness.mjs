@@ -34,6 +34,14 @@ export const CHROMIUM_ARGS = [
   '--disable-quic',
 ];
 
+/**
+ * A headless Chromium for the benchmarks (playwright-core's `launch`): the
+ * page tests' browser and flags, `extraArgs` after them.
+ */
+export function launchChromium(extraArgs = []) {
+  return chromium.launch({ executablePath: CHROMIUM, headless: true, args: [...CHROMIUM_ARGS, ...extraArgs] });
+}
+
 /** The crate version from Cargo.toml (the workspace's, which the core and the wasm crate share), which the page must show. */
 export function crateVersion() {
   const toml = fs.readFileSync(path.join(ROOT, 'Cargo.toml'), 'utf8');
