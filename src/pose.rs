@@ -201,6 +201,17 @@ impl SensorSums {
     }
 }
 
+/// The pose of each sensor with samples in `sums`, ascending sensor id, in a
+/// list of exactly that length. A pose is kept for the whole session (up to
+/// `MAX_POSES` of them): collected from a filter, the list would start at 4
+/// and double to 8 places for 6 sensors, 400 bytes a pose held for nothing
+/// (200 kB at the cap).
+fn sensor_poses(sums: &[SensorSums; MAX_SENSORS]) -> Vec<SensorPose> {
+    let mut sensors: Vec<SensorPose> = (0..MAX_SENSORS).filter_map(|k| sums[k].pose(k as u8)).collect();
+    sensors.shrink_to_fit();
+    sensors
+}
+
 fn average(cycles: impl Iterator<Item = Cycle>) -> (Vec<SensorPose>, f64, f64) {
     let mut sums = [SensorSums::default(); MAX_SENSORS];
     let (mut t0, mut t1) = (f64::INFINITY, f64::NEG_INFINITY);
@@ -211,8 +222,7 @@ fn average(cycles: impl Iterator<Item = Cycle>) -> (Vec<SensorPose>, f64, f64) {
             sums[s.sensor as usize % MAX_SENSORS].add(s);
         }
     }
-    let sensors = (0..MAX_SENSORS).filter_map(|k| sums[k].pose(k as u8)).collect();
-    (sensors, t0, t1)
+    (sensor_poses(&sums), t0, t1)
 }
 
 /// The factor of the unit a vector of length `len` is most plausibly in,
@@ -520,7 +530,7 @@ impl PoseDetector {
         if end - start < self.cfg.min_still_ms || !(t1 >= t0) {
             return None;
         }
-        let sensors: Vec<SensorPose> = (0..MAX_SENSORS).filter_map(|k| sums[k].pose(k as u8)).collect();
+        let sensors = sensor_poses(&sums);
         if sensors.is_empty() {
             return None;
         }
@@ -537,7 +547,7 @@ impl PoseDetector {
         if !self.still_now || end - start < self.cfg.min_still_ms || !(self.committed_t.1 >= self.committed_t.0) {
             return None;
         }
-        let sensors: Vec<SensorPose> = (0..MAX_SENSORS).filter_map(|k| self.committed[k].pose(k as u8)).collect();
+        let sensors = sensor_poses(&self.committed);
         (!sensors.is_empty()).then_some((sensors, self.committed_t.0, self.committed_t.1))
     }
 
@@ -655,6 +665,31 @@ mod tests {
         }
         out.extend(d.end_run());
         out
+    }
+
+    #[test]
+    fn a_pose_holds_its_sensors_in_a_list_of_their_number() {
+        // The poses are kept all session: six sensors take six places, not
+        // the eight a collected filter grows to.
+        let poses = run(3, 1500.0, 500.0);
+        assert_eq!(poses.len(), 3);
+        for (sensors, _, _) in &poses {
+            assert_eq!(sensors.len(), 6);
+            assert_eq!(sensors.capacity(), 6);
+        }
+        let mut d = PoseDetector::new(PoseConfig::default());
+        let mut cb = CycleBuilder::new(5.0);
+        for i in 0..200 {
+            for k in 0..6 {
+                if let Some(c) = cb.push(sample(i as f64 * 10.0, k, [0.0, 0.0, 9.8], [0.2, -0.1, 0.0])) {
+                    d.push(&c);
+                }
+            }
+        }
+        let (held, _, _) = d.provisional().expect("a still run long enough to show");
+        let (captured, _, _) = d.capture().expect("recent data to capture");
+        assert_eq!((held.len(), held.capacity()), (6, 6));
+        assert_eq!((captured.len(), captured.capacity()), (6, 6));
     }
 
     /// Holds of 3 s, a move, `turn` for 2 s at a steady rate (deg/s) with
