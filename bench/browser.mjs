@@ -85,7 +85,8 @@ async function coldLoads(browser, url, n) {
       const nav = performance.getEntriesByType('navigation')[0];
       const mark = performance.getEntriesByName('rodcal-ready')[0];
       const wasm = performance.getEntriesByType('resource').find((r) => r.name.endsWith('.wasm'));
-      // The page's own marks (www/app.js): wasm instantiated, saved session read.
+      // The page's own marks (www/app.js): its module runs, the wasm compiled
+      // (boot.js's promise settled), instantiated, the saved session read.
       const at = (name) => performance.getEntriesByName(name)[0]?.startTime ?? null;
       return {
         ready: document.documentElement.dataset.ready,
@@ -93,6 +94,8 @@ async function coldLoads(browser, url, n) {
         response_end_ms: nav?.responseEnd ?? null,
         dom_content_loaded_ms: nav?.domContentLoadedEventEnd ?? null,
         wasm_response_end_ms: wasm?.responseEnd ?? null,
+        module_ms: at('rodcal-module'),
+        wasm_compiled_ms: at('rodcal-wasm-compiled'),
         wasm_ready_ms: at('rodcal-wasm'),
         restored_ms: at('rodcal-restored'),
       };

@@ -477,15 +477,21 @@ def main(work, out_json, out_md):
     loads = [l for l in ld["loads"] if l["ready_ms"] is not None]
     if loads:
         med = lambda k: statistics.median(l[k] for l in loads if l[k] is not None)
+        mark_med = lambda k: f"{med(k):.0f} ms" if all(l.get(k) is not None for l in loads) else "?"
         each = ", ".join(f"{l['ready_ms']:.0f}" for l in loads)
         findings.append(
             f"**Cold load.** Median over the 10 loads: HTML response end {med('response_end_ms'):.0f} ms, "
             f"wasm response end {med('wasm_response_end_ms'):.0f} ms, DOMContentLoaded {med('dom_content_loaded_ms'):.0f} ms, "
             f"ready {med('ready_ms'):.0f} ms (each: {each} ms). "
-            f"{loads[0]['requests']} requests per load. The page is one module beside the wasm-bindgen glue, the HTML "
-            "preloads both and the wasm, and a small classic script in the head (boot.js) starts the wasm compile and "
-            "the IndexedDB open before the module runs (a fresh renderer spends the time in between on the first style "
-            "and layout). The page's marks split the rest: wasm instantiated at "
+            f"{loads[0]['requests']} requests per load. The page is one module (and a chunk it shares with Survey mode, "
+            "whose own chunk is fetched when its tab is first opened) beside the wasm-bindgen glue; the HTML preloads "
+            "them and the wasm, and a small script inline in the head (www/boot.js, allowed by its hash) starts the wasm "
+            "compile and the IndexedDB open before the module runs (a fresh renderer spends the time in between on the "
+            "first style and layout). The page's marks split the rest: the module runs at "
+            + mark_med("module_ms")
+            + ", the wasm compiled at "
+            + mark_med("wasm_compiled_ms")
+            + ", instantiated at "
             + (f"{med('wasm_ready_ms'):.0f} ms" if all(l.get('wasm_ready_ms') is not None for l in loads) else "?")
             + ", saved session read from IndexedDB at "
             + (f"{med('restored_ms'):.0f} ms" if all(l.get('restored_ms') is not None for l in loads) else "?")

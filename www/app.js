@@ -279,11 +279,13 @@ function documentParsed() {
 }
 
 async function main() {
+  performance.mark('rodcal-module'); // this module runs (bench/browser.mjs reads the marks)
   const reading = readSaved();
   const parsed = documentParsed();
   try {
     // Compiling since boot.js ran (null: init() loads it).
     const compiled = await globalThis.__rodcalBoot?.wasm;
+    performance.mark('rodcal-wasm-compiled');
     await init(compiled ? { module_or_path: compiled } : wasmSource());
     performance.mark('rodcal-wasm');
   } catch (e) {
