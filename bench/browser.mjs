@@ -25,8 +25,7 @@ import { spawn } from 'node:child_process';
 import fs from 'node:fs';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
-import { chromium } from 'playwright-core';
-import { CHROMIUM, CHROMIUM_ARGS } from '../tests/e2e/harness.mjs';
+import { launchChromium } from '../tests/e2e/harness.mjs';
 import { siteSize } from '../scripts/site-size.mjs';
 
 const ROOT = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '..');
@@ -34,8 +33,6 @@ const DIST = path.join(ROOT, 'dist');
 const WORK = path.resolve(process.argv[2] ?? path.join(ROOT, 'bench', 'work'));
 const OUT = path.resolve(process.argv[3] ?? path.join(WORK, 'browser.json'));
 const SOLVE_JSON = process.argv[4] ? path.resolve(process.argv[4]) : path.join(WORK, 'solve.json');
-// The same browser and flags as the page tests.
-const ARGS = CHROMIUM_ARGS;
 const ONLY = (process.env.BENCH_ONLY ?? '').split(',').filter(Boolean);
 const want = (name) => ONLY.length === 0 || ONLY.includes(name);
 const log = (...a) => console.error('bench/browser:', ...a);
@@ -465,7 +462,8 @@ log(`serving dist/ at ${server.url}`);
 const results = { chromium: null };
 let browser;
 try {
-  browser = await chromium.launch({ executablePath: CHROMIUM, headless: true, args: [...ARGS, '--enable-precise-memory-info', '--js-flags=--expose-gc'] });
+  // The same browser and flags as the page tests, and the memory and GC hooks the rows read.
+  browser = await launchChromium(['--enable-precise-memory-info', '--js-flags=--expose-gc']);
   results.chromium = browser.version();
   if (want('load')) {
     results.site = siteSize(DIST);
