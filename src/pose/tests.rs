@@ -1,0 +1,217 @@
+//! Pose detection tests: holds and moves of simulated samples, gyroscope
+//! bias, units, and what a pose keeps.
+
+use super::*;
+
+fn sample(t: f64, k: u8, acc: [f64; 3], gyro: [f64; 3]) -> Sample {
+    Sample { t_ms: t, sensor: k, acc: Some(acc), gyro: Some(gyro), mag: Some([20.0, 0.0, -44.0]) }
+}
+
+/// Holds of `hold` ms separated by `mv` ms of turning at 30 deg/s.
+fn run(holds: usize, hold: f64, mv: f64) -> Vec<(Vec<SensorPose>, f64, f64)> {
+    let mut d = PoseDetector::new(PoseConfig::default());
+    let mut cb = CycleBuilder::new(5.0);
+    let mut out = Vec::new();
+    let mut t = 0.0;
+    for h in 0..holds {
+        let acc = [0.1 * h as f64, 0.0, 9.8];
+        let end = t + hold;
+        while t < end {
+            for k in 0..6 {
+                if let Some(c) = cb.push(sample(t, k, acc, [0.2, -0.1, 0.0])) {
+                    out.extend(d.push(&c));
+                }
+            }
+            t += 10.0;
+        }
+        let end = t + mv;
+        while t < end {
+            for k in 0..6 {
+                if let Some(c) = cb.push(sample(t, k, [3.0, 1.0, 9.0], [30.0, 0.0, 0.0])) {
+                    out.extend(d.push(&c));
+                }
+            }
+            t += 10.0;
+        }
+    }
+    if let Some(c) = cb.flush() {
+        out.extend(d.push(&c));
+    }
+    out.extend(d.end_run());
+    out
+}
+
+#[test]
+fn a_pose_holds_its_sensors_in_a_list_of_their_number() {
+    // The poses are kept all session: six sensors take six places, not
+    // the eight a collected filter grows to.
+    let poses = run(3, 1500.0, 500.0);
+    assert_eq!(poses.len(), 3);
+    for (sensors, _, _) in &poses {
+        assert_eq!(sensors.len(), 6);
+        assert_eq!(sensors.capacity(), 6);
+    }
+    let mut d = PoseDetector::new(PoseConfig::default());
+    let mut cb = CycleBuilder::new(5.0);
+    for i in 0..200 {
+        for k in 0..6 {
+            if let Some(c) = cb.push(sample(i as f64 * 10.0, k, [0.0, 0.0, 9.8], [0.2, -0.1, 0.0])) {
+                d.push(&c);
+            }
+        }
+    }
+    let (held, _, _) = d.provisional().expect("a still run long enough to show");
+    let (captured, _, _) = d.capture().expect("recent data to capture");
+    assert_eq!((held.len(), held.capacity()), (6, 6));
+    assert_eq!((captured.len(), captured.capacity()), (6, 6));
+}
+
+/// Holds of 3 s, a move, `turn` for 2 s at a steady rate (deg/s) with
+/// the accelerometer and magnetometer as in the hold, another move; all
+/// with gyroscope bias `bias`: the poses found.
+fn biased(bias: [f64; 3], holds: usize, turn: [f64; 3]) -> usize {
+    let mut d = PoseDetector::new(PoseConfig::default());
+    let mut cb = CycleBuilder::new(5.0);
+    let mut n = 0;
+    let mut t = 0.0;
+    let add = |g: [f64; 3]| [g[0] + bias[0], g[1] + bias[1], g[2] + bias[2]];
+    let feed = |t: f64, acc: [f64; 3], g: [f64; 3], n: &mut usize, d: &mut PoseDetector, cb: &mut CycleBuilder| {
+        for k in 0..6 {
+            if let Some(c) = cb.push(sample(t, k, acc, g)) {
+                *n += d.push(&c).is_some() as usize;
+            }
+        }
+    };
+    for h in 0..holds {
+        let acc = [0.1 * h as f64, 0.0, 9.8];
+        for _ in 0..300 {
+            feed(t, acc, add([0.0; 3]), &mut n, &mut d, &mut cb);
+            t += 10.0;
+        }
+        for _ in 0..100 {
+            feed(t, [3.0, 1.0, 9.0], add([40.0, 0.0, 0.0]), &mut n, &mut d, &mut cb);
+            t += 10.0;
+        }
+        for _ in 0..200 {
+            feed(t, acc, add(turn), &mut n, &mut d, &mut cb);
+            t += 10.0;
+        }
+        for _ in 0..100 {
+            feed(t, [3.0, 1.0, 9.0], add([0.0, 40.0, 0.0]), &mut n, &mut d, &mut cb);
+            t += 10.0;
+        }
+    }
+    n + d.end_run().is_some() as usize
+}
+
+#[test]
+fn a_gyroscope_biased_within_its_datasheet_still_finds_poses() {
+    // An MPU-9250's zero-rate offset may be 5 °/s: absolute rates would
+    // never be still. Each hold is a pose; the steady turns are not
+    // (the accelerometer and magnetometer do not show them here: only
+    // the rate away from the rest rate does, once a pose has told it).
+    let bias = [4.0, -2.5, 1.5];
+    assert_eq!(biased(bias, 5, [0.0; 3]), 10, "the holds and the still stretches between the moves");
+    assert_eq!(biased(bias, 5, [4.0, 0.0, 0.0]), 5, "a steady 4 °/s turn off the rest rate is motion");
+    // Beyond any MEMS offset a rate every gyroscope shares is one turn
+    // of the rod: motion, pose or not.
+    assert_eq!(biased([25.0, 0.0, 0.0], 5, [0.0; 3]), 0);
+}
+
+/// Offsets far beyond any datasheet, different on every sensor (raw
+/// counts, a damaged part): the gyroscopes cannot all be measuring one
+/// turn, the accelerometers and magnetometers are still, so the holds
+/// are poses; the moves (every gyroscope at the same rate) are not.
+#[test]
+fn gyroscopes_far_off_zero_that_disagree_still_find_poses() {
+    let mut d = PoseDetector::new(PoseConfig::default());
+    let mut cb = CycleBuilder::new(5.0);
+    let mut n = 0;
+    let mut t = 0.0;
+    let bias = |k: u8| [25.0 + 7.0 * k as f64, -12.0 * k as f64, 40.0 - 5.0 * k as f64];
+    for h in 0..4 {
+        let acc = [0.1 * h as f64, 0.0, 9.8];
+        for _ in 0..300 {
+            for k in 0..6u8 {
+                if let Some(c) = cb.push(sample(t, k, acc, bias(k))) {
+                    n += d.push(&c).is_some() as usize;
+                }
+            }
+            t += 10.0;
+        }
+        for _ in 0..100 {
+            for k in 0..6u8 {
+                let b = bias(k);
+                if let Some(c) = cb.push(sample(t, k, [3.0, 1.0, 9.0], [b[0] + 300.0, b[1], b[2]])) {
+                    n += d.push(&c).is_some() as usize;
+                }
+            }
+            t += 10.0;
+        }
+    }
+    assert_eq!(n, 4);
+    let rest = d.rest_rate(3).expect("the pose told the bias");
+    assert!((rest[0] - 46.0).abs() < 1e-9 && (rest[1] + 36.0).abs() < 1e-9, "{rest:?}");
+}
+
+#[test]
+fn one_pose_per_hold_none_from_motion() {
+    let poses = run(13, 3000.0, 1500.0);
+    assert_eq!(poses.len(), 13);
+    for (i, (s, t0, t1)) in poses.iter().enumerate() {
+        assert_eq!(s.len(), 6);
+        let acc = s[0].acc.expect("acc");
+        assert!((acc[0] - 0.1 * i as f64).abs() < 1e-12, "pose {i} mixes in motion: {acc:?}");
+        assert!(t1 - t0 > 2000.0 && t1 - t0 < 3000.0);
+    }
+}
+
+#[test]
+fn short_holds_are_not_poses() {
+    assert_eq!(run(5, 800.0, 1500.0).len(), 0);
+}
+
+#[test]
+fn cycles_close_on_repeat_or_time() {
+    let mut cb = CycleBuilder::new(5.0);
+    assert!(cb.push(sample(0.0, 0, [0.0; 3], [0.0; 3])).is_none());
+    assert!(cb.push(sample(0.0, 1, [0.0; 3], [0.0; 3])).is_none());
+    let c = cb.push(sample(10.0, 0, [0.0; 3], [0.0; 3])).expect("closed");
+    assert!(c.samples[0].is_some() && c.samples[1].is_some() && c.samples[2].is_none());
+    let c = cb.push(sample(10.0, 0, [0.0; 3], [0.0; 3])).expect("repeat closes");
+    assert_eq!(c.t_ms, 10.0);
+}
+
+#[test]
+fn capture_averages_recent_data() {
+    let mut d = PoseDetector::new(PoseConfig::default());
+    assert!(d.capture().is_none());
+    let mut cb = CycleBuilder::new(5.0);
+    for i in 0..300 {
+        if let Some(c) = cb.push(sample(i as f64 * 10.0, 0, [1.0, 2.0, 9.0], [0.0; 3])) {
+            d.push(&c);
+        }
+    }
+    let (s, t0, t1) = d.capture().expect("data");
+    assert_eq!(s[0].acc, Some([1.0, 2.0, 9.0]));
+    assert!(t1 - t0 <= 1000.0);
+}
+
+#[test]
+fn slow_turning_without_gyroscope_is_not_a_pose() {
+    // 5 deg/s about gravity: the accelerometer does not change, the
+    // magnetometer turns; the gyroscope sends nothing.
+    let mut d = PoseDetector::new(PoseConfig::default());
+    let mut cb = CycleBuilder::new(5.0);
+    let mut poses = Vec::new();
+    for i in 0..2000 {
+        let t = i as f64 * 10.0;
+        let a = (5.0f64 * t / 1000.0).to_radians();
+        let s = Sample { t_ms: t, sensor: 0, acc: Some([0.0, 0.0, 9.8]), gyro: None, mag: Some([20.0 * a.cos(), 20.0 * a.sin(), -44.0]) };
+        if let Some(c) = cb.push(s) {
+            poses.extend(d.push(&c));
+        }
+    }
+    poses.extend(d.end_run());
+    assert!(poses.is_empty(), "{} poses from turning", poses.len());
+}
