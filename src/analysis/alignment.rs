@@ -551,7 +551,7 @@ pub(crate) fn estimate_all(inp: &Inputs, health: &SensorHealth, intr: &mut Intri
 /// full-scale range (MPU-6050/MPU-9250 datasheets: 131, 65.5, 32.8 and
 /// 16.4 LSB per °/s at ±250, ±500, ±1000, ±2000 °/s).
 const GYRO_UNITS: [(&str, f64); 5] = [
-    ("rad/s", 57.295_779_513_082_32),
+    ("rad/s", super::units::DEG_PER_RAD),
     ("raw counts at ±250 °/s (131 per °/s)", 1.0 / 131.0),
     ("raw counts at ±500 °/s (65.5 per °/s)", 1.0 / 65.5),
     ("raw counts at ±1000 °/s (32.8 per °/s)", 1.0 / 32.8),

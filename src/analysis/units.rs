@@ -111,7 +111,7 @@ const MAX_RAD_PATH_RATIO: f64 = 0.3;
 /// …and rad/s must bring it to at least this (a scale error of 20 % at most).
 const MIN_PATH_RATIO: f64 = 0.8;
 /// deg/s per rad/s.
-const DEG_PER_RAD: f64 = 57.295_779_513_082_32;
+pub(crate) const DEG_PER_RAD: f64 = 180.0 / std::f64::consts::PI;
 
 /// `units_suspect` for a gyroscope whose rates are too small to be deg/s:
 /// between two poses the sensor's path, the integral of its rate, can be
