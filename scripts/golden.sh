@@ -116,9 +116,10 @@ compare() {
 
 against() {
   local rev=${1:-HEAD~1}
-  local tmp
+  # Global, and removed on EXIT: a RETURN trap here would be replaced by
+  # the one record() sets, and the worktree would be left behind.
   tmp=$(mktemp -d)
-  trap 'git -C "$root" worktree remove --force "$tmp/tree" >/dev/null 2>&1 || true; rm -rf "$tmp"' RETURN
+  trap 'git -C "$root" worktree remove --force "$tmp/tree" >/dev/null 2>&1 || true; rm -rf "$tmp"' EXIT
   git -C "$root" worktree add --detach "$tmp/tree" "$rev" >/dev/null 2>&1
   # The same target directory: dependencies are built once; each tree's crate has its own artifacts.
   (cd "$tmp/tree" && CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$root/target}" cargo build --quiet --bin rodcal)
