@@ -23,6 +23,11 @@
 //!
 //! [`path`] joins the corrected cycles with a positions file into survey
 //! samples (`rodcal survey`).
+//!
+//! May import: `protocol` (the stream's records), `pose` (cycles and the
+//! stillness detection), `report` (the calibration's schema), `map` (its
+//! samples and the heading-free quantities), `error`, nalgebra. Imported by
+//! the CLI and the wasm exports only.
 
 pub mod path;
 
