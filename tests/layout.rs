@@ -34,20 +34,25 @@ fn lines_outside_tests(text: &str) -> usize {
     lines.windows(2).position(|w| w[0].trim() == "#[cfg(test)]" && w[1].starts_with("mod tests")).unwrap_or(lines.len())
 }
 
+/// "path: n lines" for each file whose `count` of lines is over `max`.
+fn longer_than(paths: &[PathBuf], max: usize, count: impl Fn(&str) -> usize) -> Vec<String> {
+    paths
+        .iter()
+        .filter_map(|p| {
+            let n = count(&fs::read_to_string(p).expect("read"));
+            (n > max).then(|| format!("{}: {n} lines", rel(p)))
+        })
+        .collect()
+}
+
 #[test]
 fn no_rust_source_is_over_800_lines_outside_its_tests() {
     let mut rs = Vec::new();
     files(&Path::new(ROOT).join("src"), "rs", &mut rs);
     files(&Path::new(ROOT).join("wasm").join("src"), "rs", &mut rs);
     assert!(rs.len() > 40, "found only {} Rust files", rs.len());
-    let too_long: Vec<String> = rs
-        .iter()
-        .filter(|p| !matches!(p.file_name().and_then(|n| n.to_str()), Some("tests.rs" | "proptests.rs")))
-        .filter_map(|p| {
-            let n = lines_outside_tests(&fs::read_to_string(p).expect("read"));
-            (n > MAX_RUST_LINES).then(|| format!("{}: {n} lines", rel(p)))
-        })
-        .collect();
+    rs.retain(|p| !matches!(p.file_name().and_then(|n| n.to_str()), Some("tests.rs" | "proptests.rs")));
+    let too_long = longer_than(&rs, MAX_RUST_LINES, lines_outside_tests);
     assert!(too_long.is_empty(), "over {MAX_RUST_LINES} lines: {too_long:?}");
 }
 
@@ -57,13 +62,7 @@ fn no_page_script_is_over_600_lines() {
     files(&Path::new(ROOT).join("www"), "js", &mut js);
     js.retain(|p| !p.starts_with(Path::new(ROOT).join("www").join("pkg")));
     assert!(js.len() > 20, "found only {} page scripts", js.len());
-    let too_long: Vec<String> = js
-        .iter()
-        .filter_map(|p| {
-            let n = fs::read_to_string(p).expect("read").lines().count();
-            (n > MAX_JS_LINES).then(|| format!("{}: {n} lines", rel(p)))
-        })
-        .collect();
+    let too_long = longer_than(&js, MAX_JS_LINES, |text| text.lines().count());
     assert!(too_long.is_empty(), "over {MAX_JS_LINES} lines: {too_long:?}");
 }
 
