@@ -215,3 +215,86 @@ fn survey_demo_walk_corrected_with_its_own_calibration() {
     let msg = bad.err().map(JsValue::from).and_then(|e| Reflect::get(&e, &"message".into()).ok()).and_then(|m| m.as_string());
     assert!(msg.is_some_and(|m| !m.is_empty()), "a bad rod is an error with a message");
 }
+
+/// `a` and `b` are the same JS value: the same keys, the same arrays, and
+/// numbers equal by `Object.is` (a NaN or an infinity where `JSON.parse`
+/// gives `null` is a difference). The path of the first difference.
+fn same(a: &JsValue, b: &JsValue, path: &str) -> Result<(), String> {
+    if Array::is_array(a) || Array::is_array(b) {
+        let (x, y) = (Array::from(a), Array::from(b));
+        if !(Array::is_array(a) && Array::is_array(b)) || x.length() != y.length() {
+            return Err(format!("{path}: arrays differ ({a:?} / {b:?})"));
+        }
+        return (0..x.length()).try_for_each(|i| same(&x.get(i), &y.get(i), &format!("{path}[{i}]")));
+    }
+    if a.is_object() && b.is_object() {
+        let keys = |v: &JsValue| -> Vec<String> {
+            let mut k: Vec<String> = js_sys::Object::keys::<js_sys::Object>(v.unchecked_ref()).iter().filter_map(|k| k.as_string()).collect();
+            k.sort();
+            k
+        };
+        let (ka, kb) = (keys(a), keys(b));
+        if ka != kb {
+            return Err(format!("{path}: keys {ka:?} / {kb:?}"));
+        }
+        return ka.iter().try_for_each(|k| same(&get(a, k), &get(b, k), &format!("{path}.{k}")));
+    }
+    if js_sys::Object::is(a, b) {
+        Ok(())
+    } else {
+        Err(format!("{path}: {a:?} / {b:?}"))
+    }
+}
+
+fn parsed(text: &str) -> JsValue {
+    js_sys::JSON::parse(text).expect("json")
+}
+
+/// serde_json's compact text of `v`.
+fn text<T: serde::Serialize + ?Sized>(v: &T) -> String {
+    serde_json::to_string(v).expect("json")
+}
+
+/// Every object the page reads is what `JSON.parse` makes of serde_json's
+/// text for the same value (wasm/src/lib.rs `to_js` builds them without the
+/// text), on rods with the battery's faults (tests/faults.rs): the report
+/// against its own JSON text, the rest against the core's values written
+/// by serde_json.
+#[wasm_bindgen_test]
+fn objects_are_what_json_parse_makes_of_the_json_text() {
+    let rods = [
+        r#"{"poses": 14, "dead": {"sensor": 2, "quantity": "magnetometer"}}"#,
+        r#"{"poses": 14, "saturated": {"sensor": 4, "quantity": "magnetometer"}}"#,
+        r#"{"poses": 6}"#,
+        r#"{"poses": 14, "motion": "yaw_only"}"#,
+        r#"{"poses": 14, "mag_units": "mG", "acc_units": "g"}"#,
+        r#"{"poses": 14, "gyro_units_per_dps": 131}"#,
+        r#"{"poses": 14, "slip": {"sensor": 3, "after_pose": 6, "angle_deg": 1.5}}"#,
+        r#"{"poses": 14, "iron": true, "mag_axes": "mpu9250"}"#,
+    ];
+    for opts in rods {
+        let mut s = sim(opts);
+        let mut bytes = Vec::new();
+        while !s.done() {
+            bytes.extend(s.next(10_000.0).to_vec());
+        }
+        let mut e = WasmEngine::new();
+        e.feed(&bytes);
+        e.finish();
+        let mut native = rodcal::engine::Engine::new(rodcal::engine::EngineConfig::new());
+        native.feed(&bytes);
+        native.finish();
+        let checks: [(&str, JsValue, String); 5] = [
+            ("report(0)", e.report(0).map_err(JsValue::from).expect("report"), e.report_json(0).map_err(JsValue::from).expect("reportJson")),
+            ("stats()", e.stats().map_err(JsValue::from).expect("stats"), text(&native.stats())),
+            ("live()", e.live().map_err(JsValue::from).expect("live"), text(&native.live())),
+            ("poses()", e.poses().map_err(JsValue::from).expect("poses"), text(&native.poses())),
+            ("coverage(0)", e.coverage(0).map_err(JsValue::from).expect("coverage"), text(&native.coverage(0))),
+        ];
+        for (what, object, json) in checks {
+            if let Err(d) = same(&object, &parsed(&json), what) {
+                panic!("{opts}: {d}");
+            }
+        }
+    }
+}

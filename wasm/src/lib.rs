@@ -13,33 +13,19 @@ use wasm_bindgen::prelude::*;
 use rodcal::engine::{Engine, EngineConfig};
 use rodcal::sim::{DemoForm, SimConfig, Simulator};
 
-/// Rust value → JS object. Written as JSON text by serde_json and read by
-/// the browser's JSON.parse: smaller and faster than building the object
-/// field by field across the boundary.
+/// Rust value → JS object, built field by field by serde-wasm-bindgen
+/// with maps as plain objects and `None` as `null`: the object `JSON.parse`
+/// makes of serde_json's text for the same value (tests/web.rs checks it on
+/// every fault of the battery), made without the text. In Node's V8 on 100
+/// poses of a streamed rod, against serde_json's text and `JSON.parse`:
+/// report() 0.68 times the time, poses() 0.24, live() 0.26, stats() 0.20,
+/// coverage() 0.39; the module 4 kB of gzip larger.
 fn to_js<T: Serialize + ?Sized>(v: &T) -> Result<JsValue, JsError> {
-    js_sys::JSON::parse(&json(v)?).map_err(|_| JsError::new("cannot read JSON"))
+    v.serialize(&serde_wasm_bindgen::Serializer::json_compatible()).map_err(|e| JsError::new(&e.to_string()))
 }
 
-/// The report as a JS object, as [`to_js`] makes one, but from the core's
-/// JSON writer ([`rodcal::report::Report::write_json`]): the report is the
-/// one large value the page reads again and again, and the core is
-/// compiled for speed where this crate is compiled for size (report() 1.44
-/// -> 1.32 ms in Node's V8 for 100 poses, the module 0.7 kB of gzip
-/// larger). The text goes into a buffer of the size the last one took, so
-/// it is not copied up through every doubling on the way.
-fn report_to_js(r: &rodcal::report::Report, last_len: &std::cell::Cell<usize>) -> Result<JsValue, JsError> {
-    let mut text = Vec::with_capacity(last_len.get());
-    r.write_json(&mut text).map_err(|e| JsError::new(&e.to_string()))?;
-    last_len.set(text.len());
-    // serde_json writes UTF-8 only.
-    let text = String::from_utf8(text).map_err(|_| JsError::new("cannot read JSON"))?;
-    js_sys::JSON::parse(&text).map_err(|_| JsError::new("cannot read JSON"))
-}
-
-/// Rust value → compact JSON text. Every export but the report's two
-/// serialises through this crate's copy of the serde code (compiled for
-/// size; see Cargo.toml); the report's serialiser is the core's alone
-/// ([`report_to_js`]), so the module holds one copy of it.
+/// Rust value → compact JSON text: the documents the page saves or
+/// exports (the report's text, the map document), as the CLI writes them.
 fn json<T: Serialize + ?Sized>(v: &T) -> Result<String, JsError> {
     serde_json::to_string(v).map_err(|e| JsError::new(&e.to_string()))
 }
@@ -99,8 +85,6 @@ pub fn version() -> String {
 #[wasm_bindgen(js_name = Engine)]
 pub struct WasmEngine {
     inner: Engine,
-    /// The length of the last report's text ([`to_js_sized`]).
-    report_len: std::cell::Cell<usize>,
 }
 
 /// Public methods, exported to JavaScript.
@@ -108,7 +92,7 @@ pub struct WasmEngine {
 impl WasmEngine {
     #[wasm_bindgen(constructor)]
     pub fn new() -> WasmEngine {
-        WasmEngine { inner: Engine::new(EngineConfig::new()), report_len: Default::default() }
+        WasmEngine { inner: Engine::new(EngineConfig::new()) }
     }
 
     /// Feeds a chunk of bytes; never throws on bad data.
@@ -167,7 +151,7 @@ impl WasmEngine {
     /// The report for the live view: motion fits are refreshed once their
     /// data grew by 5 % (`reportJson` and the exports are always exact).
     pub fn report(&self, reference: usize) -> Result<JsValue, JsError> {
-        report_to_js(&self.inner.report_live(reference, LIVE_STALE).map_err(err)?, &self.report_len)
+        to_js(&self.inner.report_live(reference, LIVE_STALE).map_err(err)?)
     }
 
     /// The report as pretty JSON text, the document `rodcal solve
@@ -176,11 +160,8 @@ impl WasmEngine {
     /// libm here and from the platform's natively, which may round apart.
     #[wasm_bindgen(js_name = reportJson)]
     pub fn report_json(&self, reference: usize) -> Result<String, JsError> {
-        // What Report::to_json does (the CLI's text), from the core's writer
-        // as report() (one copy of the report's serialiser in the module).
-        let mut text = Vec::new();
-        self.inner.report(reference).map_err(err)?.write_json(&mut text).map_err(|e| JsError::new(&e.to_string()))?;
-        Ok(rodcal::report::pretty_json(&String::from_utf8(text).map_err(|_| JsError::new("cannot read JSON"))?))
+        // What Report::to_json does (the CLI's text).
+        Ok(rodcal::report::pretty_json(&json(&self.inner.report(reference).map_err(err)?)?))
     }
 
     #[wasm_bindgen(js_name = exportCsv)]
@@ -213,7 +194,7 @@ impl WasmEngine {
     /// gives; throws on damaged bytes.
     pub fn restore(bytes: &[u8]) -> Result<WasmEngine, JsError> {
         let s = rodcal::engine::Session::from_bytes(bytes, EngineConfig::new()).map_err(err)?;
-        Ok(WasmEngine { inner: Engine::from_session(s).map_err(err)?, report_len: Default::default() })
+        Ok(WasmEngine { inner: Engine::from_session(s).map_err(err)? })
     }
 }
 
