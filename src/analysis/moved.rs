@@ -120,10 +120,13 @@ const TURN_ABS_FLOOR_DEG: f64 = 0.05;
 /// of the poses (and the turns), as the poses' pairs carry 1/σ² of their
 /// own quantity's misfit per axis: every pair's weighted misfit is about 3
 /// (its three axes). Nothing is added with fewer than
-/// [`MIN_TURNS`] turns.
-pub(crate) fn add_turns(poses: &mut Vec<PosePairs>, turns: &[(usize, Vector3<f64>, Vector3<f64>)]) {
-    let turns: Vec<_> = turns.iter().filter(|t| t.2.norm() >= MIN_TURN_DEG && t.1.norm() >= MIN_TURN_DEG).collect();
-    if turns.len() < MIN_TURNS {
+/// [`MIN_TURNS`] turns. `turns` is walked three times instead of being
+/// collected (a stretch per pose: 28 kB of the report's peak memory at the
+/// 500-pose cap).
+pub(crate) fn add_turns(poses: &mut Vec<PosePairs>, turns: impl Iterator<Item = (usize, Vector3<f64>, Vector3<f64>)> + Clone) {
+    let turns = turns.filter(|t| t.2.norm() >= MIN_TURN_DEG && t.1.norm() >= MIN_TURN_DEG);
+    let count = turns.clone().count();
+    if count < MIN_TURNS {
         return;
     }
     let mut all = WahbaSums::default();
@@ -133,17 +136,17 @@ pub(crate) fn add_turns(poses: &mut Vec<PosePairs>, turns: &[(usize, Vector3<f64
         }
     }
     let Ok(fit) = all.solve() else { return };
-    let rel2 = turns.iter().map(|(_, r, k)| (r - fit.rotation * k).norm_squared() / (3.0 * k.norm_squared())).sum::<f64>() / turns.len() as f64;
+    let rel2 = turns.clone().map(|(_, r, k)| (r - fit.rotation * k).norm_squared() / (3.0 * k.norm_squared())).sum::<f64>() / count as f64;
     let rel2 = rel2.max(TURN_REL_FLOOR * TURN_REL_FLOOR);
     // `poses` is in pose order: found by bisection, and sorted again only
     // when a turn ends at a pose that has no pairs.
     let mut pushed = false;
     for (i, r, k) in turns {
         let w = 1.0 / (rel2 * k.norm_squared() + TURN_ABS_FLOOR_DEG * TURN_ABS_FLOOR_DEG);
-        match poses.binary_search_by_key(i, |p| p.pose) {
-            Ok(at) => poses[at].turn = Some((*r, *k, w)),
+        match poses.binary_search_by_key(&i, |p| p.pose) {
+            Ok(at) => poses[at].turn = Some((r, k, w)),
             Err(_) => {
-                poses.push(PosePairs { turn: Some((*r, *k, w)), ..PosePairs::new(*i) });
+                poses.push(PosePairs { turn: Some((r, k, w)), ..PosePairs::new(i) });
                 pushed = true;
             }
         }
@@ -196,9 +199,10 @@ pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
     // Linearised about the one-rotation fit R: a small turn φ of a set of
     // pairs reduces the weighted residual by b' H⁻¹ b, with u = R k,
     // e = r − u, b = Σ w u × e and H = Σ w (‖u‖² I − u u'). Prefix sums of
-    // b and H make every split O(1); only the best is solved exactly.
-    let mut pb = vec![Vector3::zeros(); n + 1];
-    let mut ph = vec![Matrix3::zeros(); n + 1];
+    // b and H make every split O(1); only the best is solved exactly. The
+    // totals first, then the prefix sums again pose by pose, the same sums
+    // in the same order as an array of them would hold (none is kept: at
+    // the 500-pose cap it would be 48 kB of the report's peak memory).
     let lin = |rv: &Vector3<f64>, kv: &Vector3<f64>, w: f64| {
         let u = r * kv;
         let n2 = u.norm_squared();
@@ -207,25 +211,37 @@ pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
         let h = Matrix3::new((n2 - u.x * u.x) * w, xy, xz, xy, (n2 - u.y * u.y) * w, yz, xz, yz, (n2 - u.z * u.z) * w);
         ((u.cross(&(rv - u))) * w, h)
     };
-    for (i, p) in poses.iter().enumerate() {
+    let of_pose = |p: &PosePairs| {
         let (mut b, mut h) = (Vector3::zeros(), Matrix3::zeros());
         for (rv, kv, w) in p.all() {
             let (db, dh) = lin(rv, kv, *w);
             b += db;
             h += dh;
         }
-        pb[i + 1] = pb[i] + b;
-        ph[i + 1] = ph[i] + h;
+        (b, h)
+    };
+    let (mut total_b, mut total_h) = (Vector3::zeros(), Matrix3::zeros());
+    for p in poses {
+        let (b, h) = of_pose(p);
+        total_b += b;
+        total_h += h;
     }
     let gain_of = |b: Vector3<f64>, h: Matrix3<f64>| quadratic_over(&h, &b).max(0.0);
     let mut best: Option<(f64, usize)> = None;
-    for j in side..=n - side {
-        // The stretch into pose j spans both mountings: out of this split.
-        let (tb, th) = poses[j].turn.as_ref().map_or((Vector3::zeros(), Matrix3::zeros()), |(rv, kv, w)| lin(rv, kv, *w));
-        let gain = gain_of(pb[j], ph[j]) + gain_of(pb[n] - pb[j] - tb, ph[n] - ph[j] - th);
-        if gain.is_finite() && best.is_none_or(|x| gain > x.0) {
-            best = Some((gain, j));
+    // The sums of poses[..j].
+    let (mut pb, mut ph) = (Vector3::zeros(), Matrix3::zeros());
+    for (j, p) in poses.iter().enumerate().take(n - side + 1) {
+        if j >= side {
+            // The stretch into pose j spans both mountings: out of this split.
+            let (tb, th) = p.turn.as_ref().map_or((Vector3::zeros(), Matrix3::zeros()), |(rv, kv, w)| lin(rv, kv, *w));
+            let gain = gain_of(pb, ph) + gain_of(total_b - pb - tb, total_h - ph - th);
+            if gain.is_finite() && best.is_none_or(|x| gain > x.0) {
+                best = Some((gain, j));
+            }
         }
+        let (b, h) = of_pose(p);
+        pb += b;
+        ph += h;
     }
     let (best_gain, j) = best?;
     // With the turns, their weights and the poses' are rescaled once so

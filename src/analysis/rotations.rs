@@ -48,17 +48,13 @@ impl QRot {
 /// saw, `(session index of the pose it ends at, θ_ref, θ_k)`, degrees.
 /// `ends`: the session index of the pose each stretch ends at (`None` when
 /// that pose is no longer in the session).
-fn turns_between(inp: &Inputs, ends: &[Option<usize>], reference: usize, k: usize) -> Vec<(usize, Vector3<f64>, Vector3<f64>)> {
-    inp.between
-        .iter()
-        .zip(ends)
-        .filter_map(|(s, i)| {
-            let i = (*i)?;
-            let r = s.sensors.get(reference).copied().flatten()?;
-            let t = s.sensors.get(k).copied().flatten()?;
-            Some((i, v3(r.rotvec_deg), v3(t.rotvec_deg)))
-        })
-        .collect()
+fn turns_between<'a>(inp: &'a Inputs, ends: &'a [Option<usize>], reference: usize, k: usize) -> impl Iterator<Item = (usize, Vector3<f64>, Vector3<f64>)> + Clone + 'a {
+    inp.between.iter().zip(ends).filter_map(move |(s, i)| {
+        let i = (*i)?;
+        let r = s.sensors.get(reference).copied().flatten()?;
+        let t = s.sensors.get(k).copied().flatten()?;
+        Some((i, v3(r.rotvec_deg), v3(t.rotvec_deg)))
+    })
 }
 
 /// At most 180°, the largest angle error there is: an information matrix
@@ -163,6 +159,11 @@ impl Paired {
     fn len(&self) -> usize {
         self.pose.len()
     }
+
+    /// Keeps the pose indices only.
+    fn free_vectors(&mut self) {
+        (self.r, self.k) = (Vec::new(), Vec::new());
+    }
 }
 
 fn paired(inp: &Inputs, reference: usize, k: usize, get: impl Fn(&crate::pose::SensorPose) -> Option<[f64; 3]>) -> Paired {
@@ -257,8 +258,8 @@ pub(crate) fn solve_all(
     let stretch_ends: Vec<Option<usize>> = inp.between.iter().map(|s| pose_index.get(&s.to_pose).copied()).collect();
     for &k in health.present.iter().filter(|&&k| k != reference) {
         let both = |qi: usize| health.usable[reference][qi] && health.usable[k][qi];
-        let mp = if both(0) { paired(inp, reference, k, |s| s.mag) } else { Paired::default() };
-        let ap = if both(1) { paired(inp, reference, k, |s| s.acc) } else { Paired::default() };
+        let mut mp = if both(0) { paired(inp, reference, k, |s| s.mag) } else { Paired::default() };
+        let mut ap = if both(1) { paired(inp, reference, k, |s| s.acc) } else { Paired::default() };
         let poses_used = mp.len().max(ap.len());
 
         // The paper's eq. 7, raw and calibrated.
@@ -316,6 +317,11 @@ pub(crate) fn solve_all(
             }
         }
 
+        // The raw vectors are not read again: freed before the moved test,
+        // the largest transient of the report (48 kB at the 500-pose cap).
+        mp.free_vectors();
+        ap.free_vectors();
+
         // Which go into the recommended rotation.
         let mut dropped: BTreeMap<&'static str, String> = BTreeMap::new();
         for qr in &qrots {
@@ -349,7 +355,7 @@ pub(crate) fn solve_all(
             let of = |q, pairs, prep, floor| moved_group(q, pairs, prep, floor, &dropped, &qrots);
             let mut by_pose = moved::by_pose(of(Quantity::Accelerometer, &ap, &acc_prep, acc_floor), of(Quantity::Magnetometer, &mp, &mag_prep, mag_floor));
             if both(2) {
-                moved::add_turns(&mut by_pose, &turns_between(inp, &stretch_ends, reference, k));
+                moved::add_turns(&mut by_pose, turns_between(inp, &stretch_ends, reference, k));
             }
             moved::detect(&by_pose, &cfg.moved)
         };
