@@ -84,10 +84,18 @@ export function fmt(x, digits = 3) {
   return /^-0\.?0*$/.test(s) ? s.slice(1) : s;
 }
 
-/** Integer with thin thousands separators. */
+/**
+ * Integer with thin thousands separators ("12 345"), grouped here rather than
+ * by toLocaleString: its first call in a page sets up the locale's number
+ * formatting, 40-60 ms of the first frame of a fresh load (the counters).
+ */
 export function fmtInt(x) {
   if (!isNum(x)) return DASH;
-  return Math.round(x).toLocaleString('en-US').replace(/,/g, '\u2009');
+  const n = Math.round(x);
+  // From 1e21 up, String() writes "1.5e+22": its digits, then zeros (as toLocaleString).
+  const [m, e] = String(Math.abs(n)).split('e+');
+  const digits = e === undefined ? m : m.replace('.', '').padEnd(Number(e) + 1, '0');
+  return `${n < 0 || Object.is(n, -0) ? '-' : ''}${digits.replace(/\B(?=(\d{3})+$)/g, '\u2009')}`;
 }
 
 /** Bytes as B / kB / MB / GB (decimal). */

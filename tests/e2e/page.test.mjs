@@ -88,6 +88,27 @@ test('dist/ over HTTP: Survey mode\'s code is fetched when its tab is first open
   });
 });
 
+test('dist/ over HTTP: the first frames format the counters without toLocaleString (its first call sets up the locale, tens of ms)', { timeout: 60_000 }, async (t) => {
+  await openPage(t, 'http no locale formatting', async ({ context, page, errors }) => {
+    await context.addInitScript(() => {
+      const own = Number.prototype.toLocaleString;
+      globalThis.__toLocaleStringCalls = 0;
+      Number.prototype.toLocaleString = function (...args) {
+        globalThis.__toLocaleStringCalls++;
+        return own.apply(this, args);
+      };
+    });
+    await page.goto(server.url);
+    await page.waitForFunction(() => document.documentElement.dataset.ready === '1');
+    // The first frame has drawn the counters.
+    await waitForText(page.getByTestId('bytes'), '0 B');
+    await waitForText(page.getByTestId('samples-0'), '0');
+    await page.evaluate(() => new Promise((resolve) => requestAnimationFrame(() => requestAnimationFrame(resolve))));
+    assert.equal(await page.evaluate(() => globalThis.__toLocaleStringCalls), 0);
+    assertNoErrors(assert, errors);
+  });
+});
+
 test('dist/ over HTTP: the service worker caches the site under its stamped version and serves it offline', { timeout: 60_000 }, async (t) => {
   const sw = fs.readFileSync(path.join(DIST, 'sw.js'), 'utf8');
   assert.ok(!sw.includes('__VERSION__'), 'dist/sw.js still has the __VERSION__ placeholder');
