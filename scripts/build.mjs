@@ -277,8 +277,40 @@ async function buildDist() {
     const code = fs.readFileSync(f, 'utf8');
     fs.writeFileSync(f, minify(esbuild, code, ext.slice(1)));
   }
+  // The page's stylesheet is written into it too, allowed by its hash. From
+  // a file of its own it arrived after the parser had finished (its request
+  // went out with the modules' and the wasm's), and Chromium, which styles
+  // and lays out the form controls when the document is parsed (to know
+  // which can take the focus), did that first layout without the styles and
+  // all of it again once they came: 217 elements styled and 264 boxes laid
+  // out for nothing, in traces of fresh loads.
+  const styleHashes = [];
+  for (const m of [...index.matchAll(/<link\b[^>]*>/gi)]) {
+    const rels = (attr(m[0], 'rel') ?? '').toLowerCase().split(/\s+/);
+    const href = attr(m[0], 'href');
+    if (!rels.includes('stylesheet') || !isLocal(href)) continue;
+    const file = path.join(DIST, stripQuery(href));
+    if (!fs.existsSync(file)) fail(`index.html: stylesheet ${href} is missing`);
+    const css = fs.readFileSync(file, 'utf8').trim().replace(/<\/(style)/gi, '<\\/$1');
+    // Its url()s would resolve against the page instead of the stylesheet.
+    if (path.dirname(file) !== DIST && /url\(/i.test(css)) fail(`index.html: ${href} has url()s and is not beside the page; it cannot be inlined`);
+    styleHashes.push(sha256(css, 'base64'));
+    index = index.replace(m[0], () => `<style>${css}</style>`);
+    fs.rmSync(file);
+  }
   const after = walk(DIST).filter((f) => /\.(js|css)$/.test(f)).reduce((a, f) => a + fs.statSync(f).size, 0);
   log(`dist/: ${bundled.size} page modules bundled into their entry; scripts and styles minified, ${kib(before)} -> ${kib(after)}`);
+
+  // A decorative SVG image (alt="", the brand mark) is written into the page
+  // as inline SVG: an <img> of an SVG file is a document of its own, which a
+  // fresh page builds on its main thread when the file arrives, ahead of the
+  // page's module (10 ms of a cold load in a trace). The file stays in dist/
+  // for the favicon and the manifest.
+  for (const m of [...index.matchAll(/<img\b[^>]*>/gi)]) {
+    const src = attr(m[0], 'src');
+    if (!isLocal(src) || !/\.svg$/i.test(stripQuery(src)) || attr(m[0], 'alt') !== '') continue;
+    index = index.replace(m[0], () => inlineSvg(path.join(DIST, stripQuery(src)), m[0]));
+  }
 
   // Start the glue and the wasm downloading with the HTML, not after the
   // page module has been fetched and parsed: init() then finds them in
@@ -303,7 +335,7 @@ async function buildDist() {
   // that scripts/serve.mjs sends, or the two would silently differ.
   // The inline start script is allowed by its hash, added to that policy.
   const stated = metaCsp(index);
-  const policy = siteCsp(inlineHashes);
+  const policy = siteCsp(inlineHashes, styleHashes);
   if (stated === null) {
     index = insertInHead(index, `<meta http-equiv="Content-Security-Policy" content="${policy}">`);
   } else if (stated !== SITE_CSP) {
@@ -358,6 +390,27 @@ const attr = (tag, name) => {
 };
 const isLocal = (url) => url !== null && !/^(data:|blob:|#|[a-z][a-z0-9+.-]*:)/i.test(url);
 const stripQuery = (url) => url.split(/[?#]/)[0];
+
+/**
+ * The SVG file `file` as inline markup standing for the decorative <img> tag
+ * `img`: its width, height and class carried over, hidden from assistive
+ * technology as alt="" hides the image (aria-hidden, and not focusable), the
+ * root's own role and name dropped; comments and the whitespace between tags
+ * removed.
+ */
+function inlineSvg(file, img) {
+  if (!fs.existsSync(file)) fail(`${rel(file)} is missing`);
+  const svg = fs
+    .readFileSync(file, 'utf8')
+    .replace(/<\?xml[^>]*>|<!--[\s\S]*?-->/g, '')
+    .replace(/>\s+</g, '><')
+    .trim();
+  const root = svg.match(/^<svg\b[^>]*>/i) ?? fail(`${rel(file)} does not start with <svg>`);
+  let open = root[0].replace(/\s(role|aria-label|aria-labelledby|width|height|class)\s*=\s*("[^"]*"|'[^']*')/gi, '');
+  const extra = ['width', 'height', 'class'].map((a) => [a, attr(img, a)]).filter(([, v]) => v !== null);
+  open = open.replace(/^<svg\b/i, `<svg${extra.map(([a, v]) => ` ${a}="${v}"`).join('')} aria-hidden="true" focusable="false"`);
+  return open + svg.slice(root[0].length);
+}
 
 const MIME = { '.svg': 'image/svg+xml', '.png': 'image/png', '.ico': 'image/x-icon', '.webp': 'image/webp', '.jpg': 'image/jpeg' };
 const dataUrl = (file) => {
@@ -498,7 +551,11 @@ async function buildSingleFile(cfg, index) {
     if (!styleHashes.includes(hash)) styleHashes.push(hash);
   }
 
-  // Images become data: URLs.
+  // Decorative SVG images inline, as in dist/index.html; other images become data: URLs.
+  for (const m of [...html.matchAll(/<img\b[^>]*>/gi)]) {
+    const src = attr(m[0], 'src');
+    if (isLocal(src) && /\.svg$/i.test(stripQuery(src)) && attr(m[0], 'alt') === '') html = html.replace(m[0], () => inlineSvg(path.join(WWW, stripQuery(src)), m[0]));
+  }
   for (const m of [...html.matchAll(/<img\b[^>]*>/gi)]) {
     const src = attr(m[0], 'src');
     if (!isLocal(src)) continue;

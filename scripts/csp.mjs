@@ -5,8 +5,9 @@
 //
 // 'wasm-unsafe-eval' lets WebAssembly compile; it does not allow eval() or
 // new Function(), and neither policy allows 'unsafe-eval' or 'unsafe-inline':
-// the one inline script of dist/index.html (the start script, www/boot.js)
-// and those of the single file are allowed by their hashes.
+// the one inline script of dist/index.html (the start script, www/boot.js),
+// its inline stylesheet (www/style.css) and those of the single file are
+// allowed by their hashes.
 
 /** The policy of the site in dist/: everything from the page's own origin. */
 export const SITE_CSP = [
@@ -24,10 +25,12 @@ export const SITE_CSP = [
 
 /**
  * The policy of dist/index.html: SITE_CSP, plus the page's inline start
- * script allowed by its hash ('sha256-...', base64) and by nothing else.
+ * script and its inline stylesheet, each allowed by its hash ('sha256-...',
+ * base64) and by nothing else.
  */
-export function siteCsp(scriptHashes) {
-  return SITE_CSP.replace("script-src 'self' 'wasm-unsafe-eval'", `script-src 'self' 'wasm-unsafe-eval'${scriptHashes.map((h) => ` 'sha256-${h}'`).join('')}`);
+export function siteCsp(scriptHashes, styleHashes = []) {
+  const hashes = (list) => list.map((h) => ` 'sha256-${h}'`).join('');
+  return SITE_CSP.replace("script-src 'self' 'wasm-unsafe-eval'", `script-src 'self' 'wasm-unsafe-eval'${hashes(scriptHashes)}`).replace("style-src 'self'", `style-src 'self'${hashes(styleHashes)}`);
 }
 
 /**

@@ -88,6 +88,47 @@ test('dist/ over HTTP: Survey mode\'s code is fetched when its tab is first open
   });
 });
 
+test('dist/ over HTTP: the stylesheet and the brand mark are in the page, so the first layout has the styles; closed, the demo settings have no boxes', { timeout: 60_000 }, async (t) => {
+  const html = fs.readFileSync(path.join(DIST, 'index.html'), 'utf8');
+  assert.doesNotMatch(html, /<link[^>]*rel="stylesheet"/, 'dist/index.html links a stylesheet instead of holding it');
+  assert.doesNotMatch(html, /<img\b/, 'dist/index.html has an <img> (an SVG image is a document of its own)');
+  await openPage(t, 'http start inline', async ({ page, errors }) => {
+    await page.goto(server.url);
+    await page.waitForFunction(() => document.documentElement.dataset.ready === '1');
+    const r = await page.evaluate(() => {
+      const sheets = [...document.styleSheets];
+      const mark = document.querySelector('.brand svg');
+      const form = document.querySelector('#demo-form');
+      return {
+        sheets: sheets.map((s) => [s.ownerNode?.tagName, s.href, s.cssRules.length > 100]),
+        // The styles apply: the top bar is a flex row, the brand mark 32 px square.
+        topbar: getComputedStyle(document.querySelector('.brand')).display,
+        mark: mark && [mark.getBoundingClientRect().width, mark.getBoundingClientRect().height, mark.getAttribute('aria-hidden')],
+        closedDisplay: getComputedStyle(form).display,
+        closedBoxes: form.getClientRects().length,
+      };
+    });
+    assert.deepEqual(r.sheets, [['STYLE', null, true]], 'the page has one stylesheet, its own inline <style>');
+    assert.equal(r.topbar, 'flex');
+    assert.deepEqual(r.mark, [32, 32, 'true'], 'the brand mark: inline SVG, 32 px, hidden from assistive technology as alt="" hid it');
+    assert.equal(r.closedDisplay, 'none');
+    assert.equal(r.closedBoxes, 0);
+    // The page's own fetches (not the service worker's precache; the
+    // favicon and the manifest's icon are fetched as "other", long after).
+    const fetched = await page.evaluate(() => performance.getEntriesByType('resource').map((e) => `${new URL(e.name).pathname} ${e.initiatorType}`));
+    assert.ok(fetched.includes('/pkg/rodcal_bg.wasm link'), `the page's fetches: ${fetched.join(', ')}`);
+    assert.ok(!fetched.some((u) => /\.css | img$/.test(u)), `the page fetched a stylesheet or an image: ${fetched.join(', ')}`);
+    // Opened, the form is there with the engine's starting values.
+    await page.locator('#demo-settings summary').click();
+    await page.getByRole('spinbutton', { name: 'Poses', exact: true }).waitFor({ state: 'visible' });
+    assert.match(await page.getByRole('spinbutton', { name: 'Poses', exact: true }).inputValue(), /^\d+$/);
+    assert.equal(await page.evaluate(() => getComputedStyle(document.querySelector('#demo-form')).display), 'flex');
+    await page.locator('#demo-settings summary').click();
+    assert.equal(await page.evaluate(() => document.querySelector('#demo-form').getClientRects().length), 0);
+    assertNoErrors(assert, errors);
+  });
+});
+
 test('dist/ over HTTP: the first frames format the counters without toLocaleString (its first call sets up the locale, tens of ms)', { timeout: 60_000 }, async (t) => {
   await openPage(t, 'http no locale formatting', async ({ context, page, errors }) => {
     await context.addInitScript(() => {

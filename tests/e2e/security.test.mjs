@@ -342,6 +342,9 @@ const listDist = (dir = DIST) =>
 
 const metaCspOf = (html) => html.match(/<meta\s+http-equiv="Content-Security-Policy"\s+content="([^"]*)"/i)?.[1] ?? null;
 
+/** The <style> bodies of an HTML text. */
+const inlineStyles = (html) => [...html.matchAll(/<style\b[^>]*>([\s\S]*?)<\/style\s*>/gi)].map((m) => m[1]);
+
 /** The inline <script> bodies of an HTML text (a script with src= has none). */
 const inlineScripts = (html) => [...html.matchAll(/<script\b([^>]*)>([\s\S]*?)<\/script\s*>/gi)].filter((m) => !/\bsrc\s*=/.test(m[1])).map((m) => m[2]);
 
@@ -407,6 +410,15 @@ const SECURITY = {
         [...hashes].sort(),
         `${rel}: the policy allows a hash no script of the page has`,
       );
+      // Its styles: the served page holds its stylesheet (www/style.css) in
+      // one <style>, the single file too; each allowed by its hash only.
+      const styles = inlineStyles(html);
+      const styleAllowed = parseCsp(meta)['style-src'];
+      if (rel !== 'rodcal.html') assert.equal(styles.length, 1, `${rel}: inline stylesheets other than the page's own`);
+      const styleHashes = styles.map((body) => `'sha256-${crypto.createHash('sha256').update(body, 'utf8').digest('base64')}'`);
+      for (const hash of styleHashes) assert.ok(styleAllowed.includes(hash), `${rel}: an inline stylesheet not allowed by hash ${hash}`);
+      assert.deepEqual(styleAllowed.filter((v) => v.startsWith("'sha256-")).sort(), [...new Set(styleHashes)].sort(), `${rel}: the policy allows a style hash no stylesheet of the page has`);
+      assert.doesNotMatch(html.replace(/<script\b[^>]*>[\s\S]*?<\/script\s*>/gi, ''), /\sstyle\s*=/i, `${rel}: a style="" attribute (the CSP blocks it)`);
     }
   },
 
