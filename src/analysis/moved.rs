@@ -28,38 +28,8 @@ use super::config::MovedConfig;
 /// A weighted vector pair `(reference, sensor, weight)`.
 type Pair = (Vector3<f64>, Vector3<f64>, f64);
 
-/// One pose's weighted vector pairs: gravity's and the field's (at most
-/// one of each), and the gyroscopes' turn into it.
-pub(crate) struct PosePairs {
-    /// Index of the pose in the session.
-    pub pose: usize,
-    pairs: [Pair; 2],
-    len: usize,
-    /// The gyroscopes' turn over the stretch that ends at this pose
-    /// ([`add_turns`]): left out of the fits of a step at this pose, since
-    /// the stretch spans both mountings.
-    pub turn: Option<Pair>,
-}
-
-impl PosePairs {
-    fn new(pose: usize) -> PosePairs {
-        let zero = (Vector3::zeros(), Vector3::zeros(), 0.0);
-        PosePairs { pose, pairs: [zero; 2], len: 0, turn: None }
-    }
-
-    fn push(&mut self, p: Pair) {
-        self.pairs[self.len] = p;
-        self.len += 1;
-    }
-
-    fn pairs(&self) -> &[Pair] {
-        &self.pairs[..self.len]
-    }
-
-    fn all(&self) -> impl Iterator<Item = &Pair> {
-        self.pairs().iter().chain(self.turn.iter())
-    }
-}
+/// Marks a group without a pair at a pose in [`PoseAt::at`].
+const NONE: u32 = u32::MAX;
 
 /// One quantity's pose pairs: the session index of each pose (ascending),
 /// the reference's and the sensor's vectors (as many as poses), and their
@@ -71,24 +41,67 @@ pub(crate) struct Group<'a> {
     pub w: f64,
 }
 
+/// The pairs of one pose: where gravity's and the field's are in their
+/// groups, and the gyroscopes' turn into it.
+pub(crate) struct PoseAt {
+    /// Index of the pose in the session.
+    pub pose: usize,
+    /// Index of its pair in each group ([`NONE`] if that group has none).
+    at: [u32; 2],
+    /// The gyroscopes' turn over the stretch that ends at this pose
+    /// ([`add_turns`]): left out of the fits of a step at this pose, since
+    /// the stretch spans both mountings.
+    pub turn: Option<Pair>,
+}
+
+impl PoseAt {
+    fn new(pose: usize) -> PoseAt {
+        PoseAt { pose, at: [NONE; 2], turn: None }
+    }
+}
+
+/// The poses' weighted vector pairs, in pose order: indices into the
+/// groups' own vectors, not copies of them (at the 500-pose cap a copy was
+/// 96 kB of the report's peak memory).
+pub(crate) struct Poses<'a> {
+    groups: Vec<Group<'a>>,
+    pub at: Vec<PoseAt>,
+}
+
+impl Poses<'_> {
+    /// Gravity's pair and the field's at `p`, in that order.
+    fn pairs<'s>(&'s self, p: &'s PoseAt) -> impl Iterator<Item = Pair> + 's {
+        self.groups.iter().zip(p.at).filter(|(_, i)| *i != NONE).map(|(g, i)| (g.r[i as usize], g.k[i as usize], g.w))
+    }
+
+    /// Its pairs and its turn.
+    fn all<'s>(&'s self, p: &'s PoseAt) -> impl Iterator<Item = Pair> + 's {
+        self.pairs(p).chain(p.turn)
+    }
+
+    pub fn len(&self) -> usize {
+        self.at.len()
+    }
+}
+
 /// The poses' pairs from the accelerometers' and the magnetometers' (each
 /// may be absent): one entry per pose that has either, gravity's pair first.
-pub(crate) fn by_pose(acc: Option<Group>, mag: Option<Group>) -> Vec<PosePairs> {
+pub(crate) fn by_pose<'a>(acc: Option<Group<'a>>, mag: Option<Group<'a>>) -> Poses<'a> {
     let groups: Vec<Group> = [acc, mag].into_iter().flatten().collect();
-    let mut at = vec![0; groups.len()];
-    let mut out: Vec<PosePairs> = Vec::with_capacity(groups.iter().map(|g| g.pose.len()).max().unwrap_or(0));
+    let mut next = [0usize; 2];
+    let mut out: Vec<PoseAt> = Vec::with_capacity(groups.iter().map(|g| g.pose.len()).max().unwrap_or(0));
     // The next pose any group has, until all are used up.
-    while let Some(i) = groups.iter().zip(&at).filter_map(|(g, &j)| g.pose.get(j).copied()).min() {
-        let mut p = PosePairs::new(i);
-        for (g, j) in groups.iter().zip(at.iter_mut()) {
+    while let Some(i) = groups.iter().zip(&next).filter_map(|(g, &j)| g.pose.get(j).copied()).min() {
+        let mut p = PoseAt::new(i);
+        for ((g, j), at) in groups.iter().zip(next.iter_mut()).zip(p.at.iter_mut()) {
             if g.pose.get(*j) == Some(&i) {
-                p.push((g.r[*j], g.k[*j], g.w));
+                *at = *j as u32;
                 *j += 1;
             }
         }
         out.push(p);
     }
-    out
+    Poses { groups, at: out }
 }
 
 /// A step found.
@@ -123,16 +136,16 @@ const TURN_ABS_FLOOR_DEG: f64 = 0.05;
 /// [`MIN_TURNS`] turns. `turns` is walked three times instead of being
 /// collected (a stretch per pose: 28 kB of the report's peak memory at the
 /// 500-pose cap).
-pub(crate) fn add_turns(poses: &mut Vec<PosePairs>, turns: impl Iterator<Item = (usize, Vector3<f64>, Vector3<f64>)> + Clone) {
+pub(crate) fn add_turns(poses: &mut Poses, turns: impl Iterator<Item = (usize, Vector3<f64>, Vector3<f64>)> + Clone) {
     let turns = turns.filter(|t| t.2.norm() >= MIN_TURN_DEG && t.1.norm() >= MIN_TURN_DEG);
     let count = turns.clone().count();
     if count < MIN_TURNS {
         return;
     }
     let mut all = WahbaSums::default();
-    for p in poses.iter() {
-        for (r, k, w) in p.all() {
-            all.add(r, k, *w);
+    for p in &poses.at {
+        for (r, k, w) in poses.all(p) {
+            all.add(&r, &k, w);
         }
     }
     let Ok(fit) = all.solve() else { return };
@@ -143,27 +156,27 @@ pub(crate) fn add_turns(poses: &mut Vec<PosePairs>, turns: impl Iterator<Item = 
     let mut pushed = false;
     for (i, r, k) in turns {
         let w = 1.0 / (rel2 * k.norm_squared() + TURN_ABS_FLOOR_DEG * TURN_ABS_FLOOR_DEG);
-        match poses.binary_search_by_key(&i, |p| p.pose) {
-            Ok(at) => poses[at].turn = Some((r, k, w)),
+        match poses.at.binary_search_by_key(&i, |p| p.pose) {
+            Ok(at) => poses.at[at].turn = Some((r, k, w)),
             Err(_) => {
-                poses.push(PosePairs { turn: Some((r, k, w)), ..PosePairs::new(i) });
+                poses.at.push(PoseAt { turn: Some((r, k, w)), ..PoseAt::new(i) });
                 pushed = true;
             }
         }
     }
     if pushed {
-        crate::sort::sort_by(poses, &|a, b| a.pose.cmp(&b.pose));
+        crate::sort::sort_by(&mut poses.at, &|a, b| a.pose.cmp(&b.pose));
     }
 }
 
 /// Sums of `poses[from..to]`, the poses' weights times `scale[0]` and the
 /// turns' times `scale[1]`, without the turn into pose `skip` (it spans
 /// both mountings of a step there).
-fn sums(poses: &[PosePairs], from: usize, to: usize, skip: usize, scale: &[f64; 2]) -> WahbaSums {
+fn sums(poses: &Poses, from: usize, to: usize, skip: usize, scale: &[f64; 2]) -> WahbaSums {
     let mut s = WahbaSums::default();
-    for (i, p) in poses.iter().enumerate().take(to).skip(from) {
-        for (r, k, w) in p.pairs() {
-            s.add(r, k, w * scale[0]);
+    for (i, p) in poses.at.iter().enumerate().take(to).skip(from) {
+        for (r, k, w) in poses.pairs(p) {
+            s.add(&r, &k, w * scale[0]);
         }
         if let Some((r, k, w)) = p.turn.as_ref().filter(|_| i != skip) {
             s.add(r, k, w * scale[1]);
@@ -187,7 +200,7 @@ fn quadratic_over(h: &Matrix3<f64>, b: &Vector3<f64>) -> f64 {
     (a00 * x * x + a11 * y * y + a22 * z * z + 2.0 * (a01 * x * y + a02 * x * z + a12 * y * z)) / det
 }
 
-pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
+pub(crate) fn detect(poses: &Poses, cfg: &MovedConfig) -> Option<Step> {
     let n = poses.len();
     let side = cfg.min_poses_each_side.max(2);
     if n < 2 * side {
@@ -195,7 +208,7 @@ pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
     }
     let all = sums(poses, 0, n, usize::MAX, &[1.0, 1.0]).solve().ok()?;
     let r = all.rotation;
-    let vectors: usize = poses.iter().map(|p| p.all().count()).sum();
+    let vectors: usize = poses.at.iter().map(|p| poses.all(p).count()).sum();
     // Linearised about the one-rotation fit R: a small turn φ of a set of
     // pairs reduces the weighted residual by b' H⁻¹ b, with u = R k,
     // e = r − u, b = Σ w u × e and H = Σ w (‖u‖² I − u u'). Prefix sums of
@@ -211,17 +224,17 @@ pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
         let h = Matrix3::new((n2 - u.x * u.x) * w, xy, xz, xy, (n2 - u.y * u.y) * w, yz, xz, yz, (n2 - u.z * u.z) * w);
         ((u.cross(&(rv - u))) * w, h)
     };
-    let of_pose = |p: &PosePairs| {
+    let of_pose = |p: &PoseAt| {
         let (mut b, mut h) = (Vector3::zeros(), Matrix3::zeros());
-        for (rv, kv, w) in p.all() {
-            let (db, dh) = lin(rv, kv, *w);
+        for (rv, kv, w) in poses.all(p) {
+            let (db, dh) = lin(&rv, &kv, w);
             b += db;
             h += dh;
         }
         (b, h)
     };
     let (mut total_b, mut total_h) = (Vector3::zeros(), Matrix3::zeros());
-    for p in poses {
+    for p in &poses.at {
         let (b, h) = of_pose(p);
         total_b += b;
         total_h += h;
@@ -230,7 +243,7 @@ pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
     let mut best: Option<(f64, usize)> = None;
     // The sums of poses[..j].
     let (mut pb, mut ph) = (Vector3::zeros(), Matrix3::zeros());
-    for (j, p) in poses.iter().enumerate().take(n - side + 1) {
+    for (j, p) in poses.at.iter().enumerate().take(n - side + 1) {
         if j >= side {
             // The stretch into pose j spans both mountings: out of this split.
             let (tb, th) = p.turn.as_ref().map_or((Vector3::zeros(), Matrix3::zeros()), |(rv, kv, w)| lin(rv, kv, *w));
@@ -251,7 +264,7 @@ pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
     // turns, and the F statistic needs weights right relative to each
     // other (a variance-component step, e.g. Koch, "Parameter Estimation
     // and Hypothesis Testing in Linear Models", 1999, § 3.6).
-    let turns = poses.iter().any(|p| p.turn.is_some());
+    let turns = poses.at.iter().any(|p| p.turn.is_some());
     // The linearised statistic of the best split: where it is a tenth of
     // the pass mark, no reweighting lifts it there (without a step both
     // groups already fit as their weights say), and the exact fits are
@@ -266,9 +279,9 @@ pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
         let (a, b) = (sums(poses, 0, j, j, &scale).solve().ok()?, sums(poses, j, n, j, &scale).solve().ok()?);
         let mut sse = [0.0; 2];
         let mut count = [0usize; 2];
-        for (i, p) in poses.iter().enumerate() {
+        for (i, p) in poses.at.iter().enumerate() {
             let rot = if i < j { &a.rotation } else { &b.rotation };
-            for (rv, kv, w) in p.pairs() {
+            for (rv, kv, w) in poses.pairs(p) {
                 sse[0] += w * (rv - rot * kv).norm_squared();
                 count[0] += 1;
             }
@@ -285,7 +298,7 @@ pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
     }
     let (a, b) = (sums(poses, 0, j, j, &scale).solve().ok()?, sums(poses, j, n, j, &scale).solve().ok()?);
     let one = if turns { sums(poses, 0, n, j, &scale).solve().ok()? } else { all };
-    let vectors = vectors - usize::from(poses[j].turn.is_some());
+    let vectors = vectors - usize::from(poses.at[j].turn.is_some());
     let dof = (3 * vectors).saturating_sub(6).max(1) as f64;
     let split_sse = a.weighted_sse + b.weighted_sse;
     let gain = (one.weighted_sse - split_sse).max(0.0);
@@ -293,7 +306,7 @@ pub(crate) fn detect(poses: &[PosePairs], cfg: &MovedConfig) -> Option<Step> {
     let f = gain / 3.0 / var;
     let angle_deg = angle_between_deg(&a.rotation, &b.rotation);
     (f >= cfg.min_f && angle_deg >= cfg.min_angle_deg).then(|| Step {
-        between: [poses[j - 1].pose, poses[j].pose],
+        between: [poses.at[j - 1].pose, poses.at[j].pose],
         angle_deg,
         rotation_before: a.rotation,
     })
@@ -304,7 +317,25 @@ mod tests {
     use super::*;
     use crate::solve::axis_angle;
 
-    fn session(n: usize, step_at: Option<usize>, step_deg: f64, noise: f64) -> Vec<PosePairs> {
+    /// A simulated session's pairs, gravity's and the field's at every pose.
+    struct Session {
+        pose: Vec<usize>,
+        /// (reference, sensor) vectors of gravity and of the field.
+        g: (Vec<Vector3<f64>>, Vec<Vector3<f64>>),
+        b: (Vec<Vector3<f64>>, Vec<Vector3<f64>>),
+        noise: f64,
+    }
+
+    impl Session {
+        fn poses(&self) -> Poses<'_> {
+            let (g, b) = (&self.g, &self.b);
+            let acc = Group { pose: &self.pose, r: &g.0, k: &g.1, w: 1.0 / (0.1 * self.noise).powi(2) };
+            let mag = Group { pose: &self.pose, r: &b.0, k: &b.1, w: 1.0 / self.noise.powi(2) };
+            by_pose(Some(acc), Some(mag))
+        }
+    }
+
+    fn session(n: usize, step_at: Option<usize>, step_deg: f64, noise: f64) -> Session {
         let r0 = axis_angle(&Vector3::new(0.2, 0.9, -0.4).normalize(), 0.07);
         let slip = axis_angle(&Vector3::new(-0.6, 0.1, 0.8).normalize(), step_deg.to_radians());
         let mut x = 99u64;
@@ -312,20 +343,20 @@ mod tests {
             x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5
         };
-        (0..n)
-            .map(|i| {
-                let r = if step_at.is_some_and(|s| i >= s) { r0 * slip } else { r0 };
-                let q = axis_angle(&Vector3::new(rnd(), rnd(), rnd()).normalize(), 2.0 * rnd() + 1.0);
-                let g = q * Vector3::new(0.0, 0.0, 9.81);
-                let b = q * Vector3::new(1.5, 20.0, -44.5);
-                let k_of = |v: Vector3<f64>| r.transpose() * v;
-                let mut e = || Vector3::new(rnd(), rnd(), rnd()) * noise;
-                let mut p = PosePairs::new(i);
-                p.push((g + e() * 0.1, k_of(g), 1.0 / (0.1 * noise).powi(2)));
-                p.push((b + e(), k_of(b), 1.0 / noise.powi(2)));
-                p
-            })
-            .collect()
+        let mut s = Session { pose: (0..n).collect(), g: Default::default(), b: Default::default(), noise };
+        for i in 0..n {
+            let r = if step_at.is_some_and(|s| i >= s) { r0 * slip } else { r0 };
+            let q = axis_angle(&Vector3::new(rnd(), rnd(), rnd()).normalize(), 2.0 * rnd() + 1.0);
+            let g = q * Vector3::new(0.0, 0.0, 9.81);
+            let b = q * Vector3::new(1.5, 20.0, -44.5);
+            let k_of = |v: Vector3<f64>| r.transpose() * v;
+            let mut e = || Vector3::new(rnd(), rnd(), rnd()) * noise;
+            s.g.0.push(g + e() * 0.1);
+            s.g.1.push(k_of(g));
+            s.b.0.push(b + e());
+            s.b.1.push(k_of(b));
+        }
+        s
     }
 
     #[test]
@@ -348,20 +379,20 @@ mod tests {
         let acc = || Some(Group { pose: &acc_pose, r: &acc_v, k: &acc_v, w: 1.0 });
         let mag = || Some(Group { pose: &mag_pose, r: &mag_v, k: &mag_v, w: 2.0 });
         let p = by_pose(acc(), mag());
-        assert_eq!(p.iter().map(|p| p.pose).collect::<Vec<_>>(), [0, 1, 2, 5, 7]);
-        let firsts: Vec<Vec<f64>> = p.iter().map(|p| p.pairs().iter().map(|x| x.0.x).collect()).collect();
+        assert_eq!(p.at.iter().map(|p| p.pose).collect::<Vec<_>>(), [0, 1, 2, 5, 7]);
+        let firsts: Vec<Vec<f64>> = p.at.iter().map(|q| p.pairs(q).map(|x| x.0.x).collect()).collect();
         assert_eq!(firsts, [vec![1.0], vec![20.0], vec![3.0, 30.0], vec![6.0], vec![80.0]]);
-        let weights: Vec<Vec<f64>> = p.iter().map(|p| p.pairs().iter().map(|x| x.2).collect()).collect();
+        let weights: Vec<Vec<f64>> = p.at.iter().map(|q| p.pairs(q).map(|x| x.2).collect()).collect();
         assert_eq!(weights, [vec![1.0], vec![2.0], vec![1.0, 2.0], vec![1.0], vec![2.0]]);
-        assert!(p.iter().all(|p| p.turn.is_none()));
-        assert!(by_pose(None, None).is_empty());
+        assert!(p.at.iter().all(|p| p.turn.is_none()));
+        assert_eq!(by_pose(None, None).len(), 0);
         assert_eq!(by_pose(None, mag()).len(), 3);
     }
 
     #[test]
     fn a_step_is_found_where_it_is() {
         let cfg = MovedConfig::default();
-        let s = detect(&session(14, Some(6), 1.5, 0.02), &cfg).expect("step");
+        let s = detect(&session(14, Some(6), 1.5, 0.02).poses(), &cfg).expect("step");
         assert_eq!(s.between, [5, 6]);
         assert!((s.angle_deg - 1.5).abs() < 0.1, "{}", s.angle_deg);
     }
@@ -370,11 +401,11 @@ mod tests {
     fn no_step_no_claim() {
         let cfg = MovedConfig::default();
         for noise in [0.0, 0.02, 0.3] {
-            assert!(detect(&session(14, None, 0.0, noise), &cfg).is_none(), "noise {noise}");
+            assert!(detect(&session(14, None, 0.0, noise).poses(), &cfg).is_none(), "noise {noise}");
         }
         // Below the smallest step reported, or too close to an end.
-        assert!(detect(&session(14, Some(6), 0.3, 0.02), &cfg).is_none());
-        assert!(detect(&session(14, Some(13), 2.0, 0.02), &cfg).is_none());
-        assert!(detect(&session(5, Some(2), 2.0, 0.02), &cfg).is_none());
+        assert!(detect(&session(14, Some(6), 0.3, 0.02).poses(), &cfg).is_none());
+        assert!(detect(&session(14, Some(13), 2.0, 0.02).poses(), &cfg).is_none());
+        assert!(detect(&session(5, Some(2), 2.0, 0.02).poses(), &cfg).is_none());
     }
 }
