@@ -69,14 +69,23 @@ pub(crate) struct Poses<'a> {
 }
 
 impl Poses<'_> {
-    /// Gravity's pair and the field's at `p`, in that order.
-    fn pairs<'s>(&'s self, p: &'s PoseAt) -> impl Iterator<Item = Pair> + 's {
-        self.groups.iter().zip(p.at).filter(|(_, i)| *i != NONE).map(|(g, i)| (g.r[i as usize], g.k[i as usize], g.w))
+    /// Calls `f` on gravity's pair and the field's at `p`, in that order.
+    #[inline(always)]
+    fn each_pair(&self, p: &PoseAt, mut f: impl FnMut(&Vector3<f64>, &Vector3<f64>, f64)) {
+        for (g, &i) in self.groups.iter().zip(&p.at) {
+            if i != NONE {
+                f(&g.r[i as usize], &g.k[i as usize], g.w);
+            }
+        }
     }
 
-    /// Its pairs and its turn.
-    fn all<'s>(&'s self, p: &'s PoseAt) -> impl Iterator<Item = Pair> + 's {
-        self.pairs(p).chain(p.turn)
+    /// Its pairs, then its turn.
+    #[inline(always)]
+    fn each(&self, p: &PoseAt, mut f: impl FnMut(&Vector3<f64>, &Vector3<f64>, f64)) {
+        self.each_pair(p, &mut f);
+        if let Some((r, k, w)) = &p.turn {
+            f(r, k, *w);
+        }
     }
 
     pub fn len(&self) -> usize {
@@ -144,9 +153,7 @@ pub(crate) fn add_turns(poses: &mut Poses, turns: impl Iterator<Item = (usize, V
     }
     let mut all = WahbaSums::default();
     for p in &poses.at {
-        for (r, k, w) in poses.all(p) {
-            all.add(&r, &k, w);
-        }
+        poses.each(p, |r, k, w| all.add(r, k, w));
     }
     let Ok(fit) = all.solve() else { return };
     let rel2 = turns.clone().map(|(_, r, k)| (r - fit.rotation * k).norm_squared() / (3.0 * k.norm_squared())).sum::<f64>() / count as f64;
@@ -175,9 +182,7 @@ pub(crate) fn add_turns(poses: &mut Poses, turns: impl Iterator<Item = (usize, V
 fn sums(poses: &Poses, from: usize, to: usize, skip: usize, scale: &[f64; 2]) -> WahbaSums {
     let mut s = WahbaSums::default();
     for (i, p) in poses.at.iter().enumerate().take(to).skip(from) {
-        for (r, k, w) in poses.pairs(p) {
-            s.add(&r, &k, w * scale[0]);
-        }
+        poses.each_pair(p, |r, k, w| s.add(r, k, w * scale[0]));
         if let Some((r, k, w)) = p.turn.as_ref().filter(|_| i != skip) {
             s.add(r, k, w * scale[1]);
         }
@@ -200,6 +205,30 @@ fn quadratic_over(h: &Matrix3<f64>, b: &Vector3<f64>) -> f64 {
     (a00 * x * x + a11 * y * y + a22 * z * z + 2.0 * (a01 * x * y + a02 * x * z + a12 * y * z)) / det
 }
 
+/// One pair's `(b, H)` about `R` (see [`detect`]): `w u × (r − u)` and
+/// `w (‖u‖² I − u u')` with `u = R k`.
+#[inline(always)]
+fn linearised(rot: &Matrix3<f64>, rv: &Vector3<f64>, kv: &Vector3<f64>, w: f64) -> (Vector3<f64>, Matrix3<f64>) {
+    let u = rot * kv;
+    let n2 = u.norm_squared();
+    // w (‖u‖² I − u u'), symmetric: its 6 distinct entries.
+    let (xy, xz, yz) = (-(u.x * u.y) * w, -(u.x * u.z) * w, -(u.y * u.z) * w);
+    let h = Matrix3::new((n2 - u.x * u.x) * w, xy, xz, xy, (n2 - u.y * u.y) * w, yz, xz, yz, (n2 - u.z * u.z) * w);
+    ((u.cross(&(rv - u))) * w, h)
+}
+
+/// The sums of [`linearised`] over a pose's pairs and turn.
+#[inline(always)]
+fn of_pose(poses: &Poses, p: &PoseAt, rot: &Matrix3<f64>) -> (Vector3<f64>, Matrix3<f64>) {
+    let (mut b, mut h) = (Vector3::zeros(), Matrix3::zeros());
+    poses.each(p, |rv, kv, w| {
+        let (db, dh) = linearised(rot, rv, kv, w);
+        b += db;
+        h += dh;
+    });
+    (b, h)
+}
+
 pub(crate) fn detect(poses: &Poses, cfg: &MovedConfig) -> Option<Step> {
     let n = poses.len();
     let side = cfg.min_poses_each_side.max(2);
@@ -208,7 +237,10 @@ pub(crate) fn detect(poses: &Poses, cfg: &MovedConfig) -> Option<Step> {
     }
     let all = sums(poses, 0, n, usize::MAX, &[1.0, 1.0]).solve().ok()?;
     let r = all.rotation;
-    let vectors: usize = poses.at.iter().map(|p| poses.all(p).count()).sum();
+    let mut vectors = 0usize;
+    for p in &poses.at {
+        poses.each(p, |_, _, _| vectors += 1);
+    }
     // Linearised about the one-rotation fit R: a small turn φ of a set of
     // pairs reduces the weighted residual by b' H⁻¹ b, with u = R k,
     // e = r − u, b = Σ w u × e and H = Σ w (‖u‖² I − u u'). Prefix sums of
@@ -216,26 +248,10 @@ pub(crate) fn detect(poses: &Poses, cfg: &MovedConfig) -> Option<Step> {
     // totals first, then the prefix sums again pose by pose, the same sums
     // in the same order as an array of them would hold (none is kept: at
     // the 500-pose cap it would be 48 kB of the report's peak memory).
-    let lin = |rv: &Vector3<f64>, kv: &Vector3<f64>, w: f64| {
-        let u = r * kv;
-        let n2 = u.norm_squared();
-        // w (‖u‖² I − u u'), symmetric: its 6 distinct entries.
-        let (xy, xz, yz) = (-(u.x * u.y) * w, -(u.x * u.z) * w, -(u.y * u.z) * w);
-        let h = Matrix3::new((n2 - u.x * u.x) * w, xy, xz, xy, (n2 - u.y * u.y) * w, yz, xz, yz, (n2 - u.z * u.z) * w);
-        ((u.cross(&(rv - u))) * w, h)
-    };
-    let of_pose = |p: &PoseAt| {
-        let (mut b, mut h) = (Vector3::zeros(), Matrix3::zeros());
-        for (rv, kv, w) in poses.all(p) {
-            let (db, dh) = lin(&rv, &kv, w);
-            b += db;
-            h += dh;
-        }
-        (b, h)
-    };
+    let lin = |rv: &Vector3<f64>, kv: &Vector3<f64>, w: f64| linearised(&r, rv, kv, w);
     let (mut total_b, mut total_h) = (Vector3::zeros(), Matrix3::zeros());
     for p in &poses.at {
-        let (b, h) = of_pose(p);
+        let (b, h) = of_pose(poses, p, &r);
         total_b += b;
         total_h += h;
     }
@@ -252,7 +268,7 @@ pub(crate) fn detect(poses: &Poses, cfg: &MovedConfig) -> Option<Step> {
                 best = Some((gain, j));
             }
         }
-        let (b, h) = of_pose(p);
+        let (b, h) = of_pose(poses, p, &r);
         pb += b;
         ph += h;
     }
@@ -281,10 +297,10 @@ pub(crate) fn detect(poses: &Poses, cfg: &MovedConfig) -> Option<Step> {
         let mut count = [0usize; 2];
         for (i, p) in poses.at.iter().enumerate() {
             let rot = if i < j { &a.rotation } else { &b.rotation };
-            for (rv, kv, w) in poses.pairs(p) {
+            poses.each_pair(p, |rv, kv, w| {
                 sse[0] += w * (rv - rot * kv).norm_squared();
                 count[0] += 1;
-            }
+            });
             if let Some((rv, kv, w)) = p.turn.as_ref().filter(|_| i != j) {
                 sse[1] += w * (rv - rot * kv).norm_squared();
                 count[1] += 1;
@@ -380,9 +396,14 @@ mod tests {
         let mag = || Some(Group { pose: &mag_pose, r: &mag_v, k: &mag_v, w: 2.0 });
         let p = by_pose(acc(), mag());
         assert_eq!(p.at.iter().map(|p| p.pose).collect::<Vec<_>>(), [0, 1, 2, 5, 7]);
-        let firsts: Vec<Vec<f64>> = p.at.iter().map(|q| p.pairs(q).map(|x| x.0.x).collect()).collect();
+        let pairs = |q: &PoseAt| {
+            let mut v = Vec::new();
+            p.each_pair(q, |r, _, w| v.push((r.x, w)));
+            v
+        };
+        let firsts: Vec<Vec<f64>> = p.at.iter().map(|q| pairs(q).iter().map(|x| x.0).collect()).collect();
         assert_eq!(firsts, [vec![1.0], vec![20.0], vec![3.0, 30.0], vec![6.0], vec![80.0]]);
-        let weights: Vec<Vec<f64>> = p.at.iter().map(|q| p.pairs(q).map(|x| x.2).collect()).collect();
+        let weights: Vec<Vec<f64>> = p.at.iter().map(|q| pairs(q).iter().map(|x| x.1).collect()).collect();
         assert_eq!(weights, [vec![1.0], vec![2.0], vec![1.0, 2.0], vec![1.0], vec![2.0]]);
         assert!(p.at.iter().all(|p| p.turn.is_none()));
         assert_eq!(by_pose(None, None).len(), 0);
