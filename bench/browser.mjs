@@ -77,7 +77,26 @@ async function coldLoads(browser, url, n) {
     const errors = [];
     page.on('pageerror', (e) => errors.push(String(e)));
     await page.goto(url, { waitUntil: 'commit' });
-    await page.waitForFunction(() => document.documentElement.dataset.ready === '1' || document.documentElement.dataset.ready === 'error', null, { timeout: 30_000 });
+    // The page's own flag, awaited by a MutationObserver in the page:
+    // Playwright's waitForFunction first injects its own script (about
+    // 330 kB) into the page's main thread while the page is loading, and
+    // polls it every frame, which made this row 50-90 ms slower (paired
+    // cold loads of one dist/ timed both ways).
+    await page.evaluate(
+      () =>
+        new Promise((resolve, reject) => {
+          const done = () => ['1', 'error'].includes(document.documentElement?.dataset.ready);
+          if (done()) return resolve();
+          const watch = new MutationObserver(() => {
+            if (done()) {
+              watch.disconnect();
+              resolve();
+            }
+          });
+          watch.observe(document, { subtree: true, attributes: true, attributeFilter: ['data-ready'] });
+          setTimeout(() => reject(new Error('the page was not ready within 30 s')), 30_000);
+        }),
+    );
     const t = await page.evaluate(() => {
       const nav = performance.getEntriesByType('navigation')[0];
       const mark = performance.getEntriesByName('rodcal-ready')[0];
