@@ -150,6 +150,31 @@ test('dist/ over HTTP: the first frames format the counters without toLocaleStri
   });
 });
 
+test('dist/ over HTTP: on a phone (390 px) every sensor card holds its name and its status ("missing" before any data)', { timeout: 60_000 }, async (t) => {
+  await openPage(
+    t,
+    'http phone cards',
+    async ({ page, errors }) => {
+      await page.goto(server.url);
+      await page.waitForFunction(() => document.documentElement.dataset.ready === '1');
+      const cards = await page.evaluate(() =>
+        [...document.querySelectorAll('#sensor-grid .sensor-card')].map((card) => {
+          const box = card.getBoundingClientRect();
+          const parts = [...card.querySelectorAll('header > *')].map((e) => e.getBoundingClientRect());
+          return { status: card.querySelector('.status')?.textContent, left: box.left, right: box.right, parts: parts.map((r) => [r.left, r.right]) };
+        }),
+      );
+      assert.equal(cards.length, 6);
+      for (const [i, c] of cards.entries()) {
+        assert.match(c.status ?? '', /missing/i, `sensor ${i}'s status`);
+        for (const [l, r] of c.parts) assert.ok(l >= c.left - 0.5 && r <= c.right + 0.5, `sensor ${i}: a header item spans ${l}..${r}, outside its card ${c.left}..${c.right}`);
+      }
+      assertNoErrors(assert, errors);
+    },
+    { viewport: { width: 390, height: 844 } },
+  );
+});
+
 test('dist/ over HTTP: the service worker caches the site under its stamped version and serves it offline', { timeout: 60_000 }, async (t) => {
   const sw = fs.readFileSync(path.join(DIST, 'sw.js'), 'utf8');
   assert.ok(!sw.includes('__VERSION__'), 'dist/sw.js still has the __VERSION__ placeholder');
