@@ -496,11 +496,6 @@ pub fn pretty_json(compact: &str) -> String {
 }
 
 impl Report {
-    /// Compact JSON text appended to `out`.
-    pub fn write_json(&self, out: &mut Vec<u8>) -> std::result::Result<(), serde_json::Error> {
-        serde_json::to_writer(out, self)
-    }
-
     /// Pretty JSON text: what serde_json's pretty printer writes, made by
     /// re-indenting the compact text (see [`pretty_json`]).
     pub fn to_json(&self) -> String {

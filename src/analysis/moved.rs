@@ -237,10 +237,7 @@ pub(crate) fn detect(poses: &Poses, cfg: &MovedConfig) -> Option<Step> {
     }
     let all = sums(poses, 0, n, usize::MAX, &[1.0, 1.0]).solve().ok()?;
     let r = all.rotation;
-    let mut vectors = 0usize;
-    for p in &poses.at {
-        poses.each(p, |_, _, _| vectors += 1);
-    }
+    let vectors: usize = poses.at.iter().map(|p| p.at.iter().filter(|&&i| i != NONE).count() + usize::from(p.turn.is_some())).sum();
     // Linearised about the one-rotation fit R: a small turn φ of a set of
     // pairs reduces the weighted residual by b' H⁻¹ b, with u = R k,
     // e = r − u, b = Σ w u × e and H = Σ w (‖u‖² I − u u'). Prefix sums of
@@ -248,7 +245,6 @@ pub(crate) fn detect(poses: &Poses, cfg: &MovedConfig) -> Option<Step> {
     // totals first, then the prefix sums again pose by pose, the same sums
     // in the same order as an array of them would hold (none is kept: at
     // the 500-pose cap it would be 48 kB of the report's peak memory).
-    let lin = |rv: &Vector3<f64>, kv: &Vector3<f64>, w: f64| linearised(&r, rv, kv, w);
     let (mut total_b, mut total_h) = (Vector3::zeros(), Matrix3::zeros());
     for p in &poses.at {
         let (b, h) = of_pose(poses, p, &r);
@@ -262,7 +258,7 @@ pub(crate) fn detect(poses: &Poses, cfg: &MovedConfig) -> Option<Step> {
     for (j, p) in poses.at.iter().enumerate().take(n - side + 1) {
         if j >= side {
             // The stretch into pose j spans both mountings: out of this split.
-            let (tb, th) = p.turn.as_ref().map_or((Vector3::zeros(), Matrix3::zeros()), |(rv, kv, w)| lin(rv, kv, *w));
+            let (tb, th) = p.turn.as_ref().map_or((Vector3::zeros(), Matrix3::zeros()), |(rv, kv, w)| linearised(&r, rv, kv, *w));
             let gain = gain_of(pb, ph) + gain_of(total_b - pb - tb, total_h - ph - th);
             if gain.is_finite() && best.is_none_or(|x| gain > x.0) {
                 best = Some((gain, j));

@@ -16,10 +16,11 @@ use rodcal::sim::{DemoForm, SimConfig, Simulator};
 /// Rust value → JS object, built field by field by serde-wasm-bindgen
 /// with maps as plain objects and `None` as `null`: the object `JSON.parse`
 /// makes of serde_json's text for the same value (tests/web.rs checks it on
-/// every fault of the battery), made without the text. In Node's V8 on 100
-/// poses of a streamed rod, against serde_json's text and `JSON.parse`:
-/// report() 0.68 times the time, poses() 0.24, live() 0.26, stats() 0.20,
-/// coverage() 0.39; the module 4 kB of gzip larger.
+/// eight rods of the fault battery), made without the text. Against
+/// serde_json's text and `JSON.parse`, on 100 poses of a streamed rod in one
+/// Chromium page (bench/ab-page.mjs): report(0) about 0.8 times the time,
+/// poses() 0.43, live() 0.49, stats() 0.48, coverage(0) 0.57; the module
+/// about 3 kB of gzip larger.
 fn to_js<T: Serialize + ?Sized>(v: &T) -> Result<JsValue, JsError> {
     v.serialize(&serde_wasm_bindgen::Serializer::json_compatible()).map_err(|e| JsError::new(&e.to_string()))
 }
