@@ -306,11 +306,7 @@ async function buildDist() {
   // fresh page builds on its main thread when the file arrives, ahead of the
   // page's module (10 ms of a cold load in a trace). The file stays in dist/
   // for the favicon and the manifest.
-  for (const m of [...index.matchAll(/<img\b[^>]*>/gi)]) {
-    const src = attr(m[0], 'src');
-    if (!isLocal(src) || !/\.svg$/i.test(stripQuery(src)) || attr(m[0], 'alt') !== '') continue;
-    index = index.replace(m[0], () => inlineSvg(path.join(DIST, stripQuery(src)), m[0]));
-  }
+  index = inlineDecorativeSvgs(index, DIST);
 
   // Start the glue and the wasm downloading with the HTML, not after the
   // page module has been fetched and parsed: init() then finds them in
@@ -410,6 +406,15 @@ function inlineSvg(file, img) {
   const extra = ['width', 'height', 'class'].map((a) => [a, attr(img, a)]).filter(([, v]) => v !== null);
   open = open.replace(/^<svg\b/i, `<svg${extra.map(([a, v]) => ` ${a}="${v}"`).join('')} aria-hidden="true" focusable="false"`);
   return open + svg.slice(root[0].length);
+}
+
+/** `html` with each decorative (alt="") local SVG <img> written in as inline SVG (by `inlineSvg`); `dir` is where its src resolves. */
+function inlineDecorativeSvgs(html, dir) {
+  for (const m of [...html.matchAll(/<img\b[^>]*>/gi)]) {
+    const src = attr(m[0], 'src');
+    if (isLocal(src) && /\.svg$/i.test(stripQuery(src)) && attr(m[0], 'alt') === '') html = html.replace(m[0], () => inlineSvg(path.join(dir, stripQuery(src)), m[0]));
+  }
+  return html;
 }
 
 const MIME = { '.svg': 'image/svg+xml', '.png': 'image/png', '.ico': 'image/x-icon', '.webp': 'image/webp', '.jpg': 'image/jpeg' };
@@ -552,10 +557,7 @@ async function buildSingleFile(cfg, index) {
   }
 
   // Decorative SVG images inline, as in dist/index.html; other images become data: URLs.
-  for (const m of [...html.matchAll(/<img\b[^>]*>/gi)]) {
-    const src = attr(m[0], 'src');
-    if (isLocal(src) && /\.svg$/i.test(stripQuery(src)) && attr(m[0], 'alt') === '') html = html.replace(m[0], () => inlineSvg(path.join(WWW, stripQuery(src)), m[0]));
-  }
+  html = inlineDecorativeSvgs(html, WWW);
   for (const m of [...html.matchAll(/<img\b[^>]*>/gi)]) {
     const src = attr(m[0], 'src');
     if (!isLocal(src)) continue;
