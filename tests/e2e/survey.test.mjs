@@ -163,6 +163,23 @@ test('a grid survey of the simulated building through the fake port: the true fi
       assert.equal(png.name, 'survey-heatmap.png');
       assert.equal(fs.readFileSync(png.file).subarray(1, 4).toString('latin1'), 'PNG');
 
+      // The plan from the keyboard: focused, the first arrow puts a cursor
+      // at the next point (none is left: the plan's centre, 1.5 m, 1 m),
+      // each further one moves it a spacing, with the profile there; Enter
+      // makes the grid point under it the next one; Escape removes it.
+      await page.locator('#survey-plan').focus();
+      await page.keyboard.press('ArrowRight');
+      await waitForText(page.getByTestId('survey-profile'), /^At x 1\.50 m, y 1\.00 m, \|B\|: 0\.2 m .* µT$/);
+      await page.keyboard.press('ArrowRight');
+      await page.keyboard.press('ArrowUp');
+      await waitForText(page.getByTestId('survey-profile'), /^At x 2\.00 m, y 1\.50 m, /);
+      await page.keyboard.press('Enter');
+      const redo = byPoint.findIndex((p) => p[0].x === 2 && p[0].y === 1.5);
+      assert.ok(redo >= 0, 'the grid has a point at 2 m, 1.5 m');
+      await waitForText(page.getByTestId('survey-status'), `Next point ${redo + 1} of ${byPoint.length} at x 2 m, y 1.5 m: hold the rod still there for 1.5 s.`);
+      await page.keyboard.press('Escape');
+      await waitForText(page.getByTestId('survey-profile'), /^Point at the plan/);
+
       await page.setViewportSize(VIEWPORTS.laptop);
       await page.locator('#survey-plan').hover({ position: { x: 200, y: 150 } });
       await waitForText(page.getByTestId('survey-profile'), /^At x .* 1.7 m .* µT$/);

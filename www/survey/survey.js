@@ -17,7 +17,7 @@
 
 import { $, el, setText, setHidden, download, fmt } from '../dom.js';
 import { FrameScheduler } from '../frame.js';
-import { drawPlan } from './plan.js';
+import { drawPlan, drawProfile } from './plan.js';
 import { gridPositions, meanFields, linePoints, positionsFilePoints, ROW } from './positions.js';
 import { SAMPLES_NAME, samplesCsv, packPoints, unpackPoints } from './exports.js';
 import { compareText } from './compare.js';
@@ -444,8 +444,10 @@ export class Survey {
     canvas.addEventListener('click', (e) => this.#click(e));
     canvas.addEventListener('mousemove', (e) => {
       this.cursor = this.#toPlan(e);
+      this.keyCursor = false;
       this.frames.request({ now: true });
     });
+    canvas.addEventListener('keydown', (e) => this.#key(e));
   }
 
   async #try(fn) {
@@ -479,10 +481,39 @@ export class Survey {
     return this.view?.toPlan(e.clientX - c.left, e.clientY - c.top) ?? null;
   }
 
+  /**
+   * The plan from the keyboard: the arrows move a cursor by one grid spacing
+   * (from the next point, or the plan's centre), with the vertical profile
+   * there; Enter or Space chooses it as a click would; Escape removes it.
+   */
+  #key(e) {
+    const moves = { ArrowLeft: [-1, 0], ArrowRight: [1, 0], ArrowUp: [0, 1], ArrowDown: [0, -1] };
+    if (e.key in moves) {
+      const step = this.area.spacing;
+      const from = this.cursor ?? this.plan[this.next] ?? [this.area.width / 2, this.area.depth / 2];
+      const [dx, dy] = this.cursor ? moves[e.key] : [0, 0];
+      const clamp = (v, hi) => Math.min(hi, Math.max(0, +v.toFixed(3)));
+      this.cursor = [clamp(from[0] + dx * step, this.area.width), clamp(from[1] + dy * step, this.area.depth)];
+      this.keyCursor = true;
+    } else if ((e.key === 'Enter' || e.key === ' ') && this.cursor) {
+      this.#choose(this.cursor);
+    } else if (e.key === 'Escape' && this.cursor) {
+      [this.cursor, this.keyCursor] = [null, false];
+    } else {
+      return;
+    }
+    e.preventDefault();
+    this.frames.request({ force: true });
+  }
+
   /** A click on the plan: that grid point is the next one (redo when recorded); outside the grid, a new point. */
   #click(e) {
     const p = this.#toPlan(e);
-    if (!p) return;
+    if (p) this.#choose(p);
+  }
+
+  /** The grid point nearest `p` ([x, y] m) is the next one; farther than a third of the spacing from any, a new point there. */
+  #choose(p) {
     let best = -1;
     let bd = Infinity;
     this.plan.forEach(([x, y], i) => {
@@ -531,6 +562,8 @@ export class Survey {
       quantity: qi,
       label: QUANTITIES[qi],
       changes: this.changes,
+      cursor: this.keyCursor ? this.cursor : null,
+      maxHeight: Math.max(240, Math.min(560, Math.round(0.6 * globalThis.innerHeight))),
     });
   }
 
@@ -545,7 +578,10 @@ export class Survey {
   /** The six sensors' heights at the point under the cursor, from the model. */
   #profile() {
     const out = $('#survey-profile');
-    if (!this.fitted || !this.cursor) return setText(out, 'Point at the plan for the vertical profile.');
+    if (!this.fitted || !this.cursor) {
+      drawProfile($('#survey-profile-plot'), {});
+      return setText(out, 'Point at the plan (or focus it and use the arrow keys) for the vertical profile.');
+    }
     // One prediction at a time; the cursor's latest place next.
     if (this.profiling) {
       this.profileAgain = true;
@@ -555,7 +591,11 @@ export class Survey {
     const [at, heights, q] = [this.cursor, this.heights(), Number($('#survey-quantity').value)];
     this.fitter
       .profile(at, heights)
-      .then((p) => p && setText(out, profileText(p, at, heights, q)))
+      .then((p) => {
+        if (!p) return;
+        setText(out, profileText(p, at, heights, q));
+        drawProfile($('#survey-profile-plot'), { heights, values: heights.map((_, k) => p[k * 8 + q]), sds: heights.map((_, k) => p[k * 8 + 4 + q]), label: QUANTITIES[q] });
+      })
       .catch(() => {})
       .finally(() => {
         this.profiling = false;
