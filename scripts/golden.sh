@@ -17,8 +17,8 @@
 # other units, as tests/faults.rs does, for the units_suspect warnings), `rodcal solve` of each of
 # those recordings in every report format and with two reference sensors, the
 # same recordings edited the way tests/cli.rs edits them (a dead sensor, a
-# missing sensor, saturated readings), inputs that cannot be read, and
-# `rodcal paper`.
+# missing sensor, saturated readings), inputs that cannot be read,
+# `rodcal paper`, and the field map's commands on small simulated surveys.
 set -euo pipefail
 
 root=$(cd "$(dirname "$0")/.." && pwd)
@@ -101,6 +101,36 @@ record() {
   run solve_stdin solve - <"$work/wide.rec"
   run paper paper
   run paper_json paper --json
+
+  # The field map (docs/map.md): a small simulated building, its map
+  # (the document and the summary without its time line), predictions,
+  # a grid and comparisons; a line survey off the demo's size; a GIS frame.
+  local b="--seed 11 --width 5 --depth 4 --heights 0.2,0.6,1.0,1.4"
+  # shellcheck disable=SC2086
+  run map_sim simulate building $b
+  cp "$out/map_sim.out" "$work/survey.csv"
+  # shellcheck disable=SC2086
+  run map_truth simulate building $b --points 40
+  cp "$out/map_truth.out" "$work/truth.csv"
+  # shellcheck disable=SC2086
+  run map_again simulate building $b --survey-seed 2 --offset 0.25,0.25
+  cp "$out/map_again.out" "$work/again.csv"
+  # shellcheck disable=SC2086
+  run map_moved simulate building $b --survey-seed 3 --offset 0.25,0.25 --move-dipole 1,0
+  cp "$out/map_moved.out" "$work/moved.csv"
+  awk -F, 'NR == 1 || $3 == 2' "$work/survey.csv" >"$work/line.csv"
+  awk -F, -v OFS=, 'NR == 1 { print; next } { $2 += 1000; $3 += 5000; print }' "$work/survey.csv" >"$work/gis.csv"
+  local m
+  for m in survey line gis; do
+    run "map_fit_$m" map fit "$m.csv" --out "$m.json" --basis 120 --search-basis 80
+    sed -i '/^time: /d' "$out/map_fit_$m.out"
+    cp "$work/$m.json" "$out/map_fit_$m.json" 2>/dev/null || true
+  done
+  run map_predict map predict survey.json truth.csv
+  run map_predict_line map predict line.json truth.csv
+  run map_grid map grid survey.json --step 0.5 --z 1.0
+  run map_compare_again map compare survey.json again.csv
+  run map_compare_moved map compare survey.json moved.csv --json
   echo "golden: recorded $(find "$out" -name '*.rc' | wc -l) cases into $out"
 }
 
@@ -124,6 +154,12 @@ against() {
   # The same target directory: dependencies are built once; each tree's crate has its own artifacts.
   (cd "$tmp/tree" && CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$root/target}" cargo build --quiet --bin rodcal)
   cp "${CARGO_TARGET_DIR:-$root/target}/debug/rodcal" "$tmp/rodcal-before"
+  # The two trees' crates share their artifacts and fingerprints (the same
+  # metadata hash, dep-info paths relative to the package): REV's build is
+  # newer than every source of this tree, so without this cargo found this
+  # tree's build fresh and the "after" binary was REV's, every case
+  # byte-identical whatever the change.
+  (cd "$root" && CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$root/target}" cargo clean --quiet -p rodcal)
   record "$tmp/before" "$tmp/rodcal-before" >/dev/null
   record "$tmp/after" >/dev/null
   echo "golden: $(git -C "$root" rev-parse --short "$rev") against the working tree"
