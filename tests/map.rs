@@ -104,13 +104,9 @@ fn change_detection_flags_a_moved_dipole_and_not_a_fresh_survey() {
         assert!(diff.outliers.is_empty());
         listed.outliers.clear();
         assert_eq!(listed, diff);
-        // Without the map's own error the verdict is the old one: no weaker
-        // on the change, and (for the 10 × 6 m ones) a false alarm.
+        // Without the map's own error the verdict is no weaker on the change.
         let plain = ChangeConfig { relative_model_error: Some(0.0), ..ChangeConfig::default() };
         assert!(compare(&map, &after, plain).expect("compare").changed);
-        if w > 6.0 {
-            assert!(compare(&map, &fresh, plain).expect("compare").changed, "building {seed}: the old verdict's false alarm");
-        }
     }
 }
 
@@ -136,9 +132,12 @@ fn a_survey_with_more_model_error_gets_a_larger_cross_validated_kappa_and_no_fal
     let fresh = run(&b, 2, [0.5, 0.5], 0.5);
     let fixed = ChangeConfig { relative_model_error: Some(DEFAULT_RELATIVE_MODEL_ERROR), ..ChangeConfig::default() };
     let with_fixed = compare(&map, &fresh, fixed).expect("compare");
-    assert!(with_fixed.changed, "the fixed κ's false alarm: {with_fixed:?}");
     let with_cv = compare(&map, &fresh, ChangeConfig::default()).expect("compare");
     eprintln!("repeat survey: fixed κ {with_fixed:?}\ncross-validated κ {with_cv:?}");
+    // The fixed κ leaves more of the repeat survey beyond 3σ (0.76 % here;
+    // it was a false alarm before the predictive variance had the prior
+    // the box' walls take away, see docs/map.md).
+    assert!(with_fixed.beyond_3sigma_fraction > with_cv.beyond_3sigma_fraction, "{with_fixed:?} vs {with_cv:?}");
     assert!(!with_cv.changed, "the cross-validated κ's verdict on a repeat survey: {with_cv:?}");
     let k = b.strongest_floor_dipole().expect("a floor dipole");
     let moved = b.with_moved_dipole(k, [1.0, 0.0, 0.0]).expect("moved");
@@ -162,4 +161,71 @@ fn a_small_survey_and_a_map_without_kappa_compare_with_the_default() {
     assert!(!text.contains("relative_model_error") && !text.contains("cross_validation"));
     let back = MapDocument::from_json(&text).expect("read").to_map().expect("map");
     assert_eq!(kappas(&back, &ChangeConfig::default()), [DEFAULT_RELATIVE_MODEL_ERROR; 3]);
+}
+
+/// The fraction of each component of the true field at `pts` within two
+/// standard deviations of the map's prediction (points outside the
+/// domain left out), and how many were predicted.
+fn coverage(map: &rodcal::map::Map, b: &Building, pts: &[[f64; 3]]) -> ([f64; 3], usize) {
+    let mut inside = [0usize; 3];
+    let mut n = 0;
+    for x in pts {
+        let Ok(p) = map.predict(x) else { continue };
+        let t = b.field(x);
+        n += 1;
+        for c in 0..3 {
+            if (p.value_ut[c] - t[c]).abs() <= 2.0 * p.sd_ut[c] {
+                inside[c] += 1;
+            }
+        }
+    }
+    (inside.map(|k| k as f64 / n.max(1) as f64), n)
+}
+
+#[test]
+fn a_60_m_corridor_gets_a_box_of_its_own_shape_and_honest_uncertainties() {
+    // The box's margin was a tenth of the largest extent on every axis: a
+    // 60 × 2 m corridor got a box of 72 × 14 × 13.5 m, the length scale
+    // ran onto its bound (2.09 m) and 73–83 % of held-out values were
+    // within 2σ. Each axis' margin from its own extent: 72 × 4 × 3.5 m,
+    // 95–99 %.
+    let b = Building::random(1, 60.0, 2.0).expect("building");
+    let s = Survey { spacing_m: 0.5, noise_ut: 0.1, seed: 1, ..Survey::default() };
+    let train: Vec<Sample> = s.run(&b).expect("survey").into_iter().map(|t| t.sample).collect();
+    let map = fit_samples(&train, MapKind::Vector, None, &FitOptions::default()).expect("fit").map;
+    let l = map.basis.domain.half_extent_m;
+    assert!((2.0 * l[1] - 4.0).abs() < 1e-9 && (2.0 * l[2] - 3.5).abs() < 1e-9, "box {l:?}");
+    let pts = random_points(&b, (0.2, 1.7), 300, 2);
+    let (cov, n) = coverage(&map, &b, &pts);
+    eprintln!("corridor: {:?}, coverage {cov:?} of {n}", map.models[0].hyper);
+    assert_eq!(n, 300);
+    assert!(cov.iter().all(|&c| c >= 0.9), "coverage within 2σ {cov:?}");
+}
+
+#[test]
+fn off_a_line_survey_the_map_falls_back_to_its_prior_not_to_zero() {
+    // A survey along one line (y = 3 m of a 10 × 6 m building). The box is
+    // 2 m wide across the line and its eigenfunctions vanish on the walls:
+    // the basis' prior of the field components along a wall went to zero
+    // there, and 0.5–0.9 m off the line the map was as sure of bx and bz
+    // as on it (0.02 µT, 24–69 % of held-out values within 2σ). The prior
+    // the walls take away is added back: off the line bx and bz are
+    // uncertain by about the prior's magnitude.
+    let b = Building::random(1, 10.0, 6.0).expect("building");
+    let s = Survey { spacing_m: 0.5, noise_ut: 0.1, seed: 1, ..Survey::default() };
+    let train: Vec<Sample> = s.run(&b).expect("survey").into_iter().map(|t| t.sample).filter(|s| s.position_m[1] == 3.0).collect();
+    assert_eq!(train.len(), 21 * 6);
+    let map = fit_samples(&train, MapKind::Vector, None, &FitOptions::default()).expect("fit").map;
+    let mag = map.models[0].hyper.magnitude_ut;
+    let on = map.predict(&[5.0, 3.0, 0.8]).expect("on the line");
+    let off = map.predict(&[5.0, 3.9, 0.8]).expect("0.9 m off it");
+    eprintln!("magnitude {mag}: on the line {:?}, 0.9 m off {:?}", on.sd_ut, off.sd_ut);
+    for c in [0, 2] {
+        assert!(on.sd_ut[c] < 0.4 * mag, "on the line: {:?}", on.sd_ut);
+        assert!(off.sd_ut[c] > 0.7 * mag, "off the line: {:?}", off.sd_ut);
+    }
+    let pts: Vec<[f64; 3]> = random_points(&b, (0.2, 1.7), 600, 3).into_iter().filter(|x| (x[1] - 3.0).abs() > 0.5).collect();
+    let (cov, n) = coverage(&map, &b, &pts);
+    eprintln!("off the line: coverage {cov:?} of {n}");
+    assert!(n > 50 && cov[0] >= 0.9 && cov[2] >= 0.7, "coverage within 2σ {cov:?} of {n}");
 }

@@ -36,8 +36,10 @@ pub struct DomainConfig {
     /// The eigenfunctions vanish on the walls, so the margin must be larger
     /// than the length scale for the map near the edges to be unbiased.
     pub min_margin_m: f64,
-    /// Margin as a fraction of the data's largest extent (the larger of the two
-    /// margins is used).
+    /// Margin along each axis as a fraction of the data's extent along it
+    /// (the larger of the two margins is used). Of the axis' own extent, not
+    /// of the largest: a 60 m corridor 2 m wide got a box 14 m wide and
+    /// 13.5 m high with a sixth of its basis across it (docs/map.md).
     pub margin_fraction: f64,
 }
 
@@ -82,7 +84,7 @@ impl Domain {
         Domain::from_bounds(lo, hi, cfg)
     }
 
-    /// The box around the bounding box `lo..hi` (m), with the margin.
+    /// The box around the bounding box `lo..hi` (m), with each axis' margin.
     pub fn from_bounds(lo: [f64; 3], hi: [f64; 3], cfg: &DomainConfig) -> Result<Domain> {
         if !(cfg.min_margin_m > 0.0)
             || !(cfg.margin_fraction >= 0.0)
@@ -100,10 +102,10 @@ impl Domain {
                 "the bounds of the positions are not finite",
             ));
         }
-        let margin = cfg.min_margin_m.max(cfg.margin_fraction * largest);
         let mut center_m = [0.0; 3];
         let mut half_extent_m = [0.0; 3];
         for d in 0..3 {
+            let margin = cfg.min_margin_m.max(cfg.margin_fraction * (hi[d] - lo[d]));
             center_m[d] = 0.5 * (lo[d] + hi[d]);
             half_extent_m[d] = 0.5 * (hi[d] - lo[d]) + margin;
         }

@@ -37,16 +37,44 @@ pub struct Predictor<'a> {
     map: &'a Map,
     phi: Vec<f64>,
     grad: [Vec<f64>; 3],
+    /// The basis' prior variance of each value at the domain's centre, µT²,
+    /// one triple per model (see [`Predictor::predict`]).
+    centre: Vec<[f64; 3]>,
 }
 
 impl<'a> Predictor<'a> {
     pub fn new(map: &'a Map) -> Predictor<'a> {
         let m = map.basis.len();
-        Predictor {
+        let mut p = Predictor {
             map,
             phi: vec![0.0; m],
             grad: [vec![0.0; m], vec![0.0; m], vec![0.0; m]],
-        }
+            centre: Vec::new(),
+        };
+        let c = map.basis.domain.center_m;
+        let [g0, g1, g2] = &mut p.grad;
+        map.basis.eval(&c, &mut p.phi, &mut [g0, g1, g2]);
+        p.centre = map.models.iter().map(|md| [0, 1, 2].map(|k| p.basis_prior(md, k))).collect();
+        p
+    }
+
+    /// The prior variance of value `k` of `model` at the last point that
+    /// the basis represents: `Σ_j Λ_jj h_j²` over the eigenfunctions (the
+    /// constant part left out), µT².
+    fn basis_prior(&self, model: &Model, k: usize) -> f64 {
+        let m = self.phi.len();
+        let f: &[f64] = match self.map.kind {
+            MapKind::Vector => &self.grad[k],
+            MapKind::HeadingFree => &self.phi,
+        };
+        (0..m).map(|j| (model.prior_sd[j] * f[j]) * (model.prior_sd[j] * f[j])).sum()
+    }
+
+    /// The prior variance the box' walls take away at the last point:
+    /// `max(0, v(centre) − v(x))`, `v` the basis' prior variance of value
+    /// `k` of model `q`, µT².
+    fn wall_deficit(&self, q: usize, k: usize) -> f64 {
+        (self.centre[q][k] - self.basis_prior(&self.map.models[q], k)).max(0.0)
     }
 
     fn features(&mut self, x: &[f64; 3]) -> Result<()> {
@@ -119,6 +147,9 @@ impl<'a> Predictor<'a> {
                     for b in 0..3 {
                         cov[a][b] = s2 * vs[a].dot(&vs[b]);
                     }
+                }
+                for a in 0..3 {
+                    cov[a][a] += self.wall_deficit(0, a);
                     sd[a] = cov[a][a].max(0.0).sqrt();
                 }
                 let t = (value[0] * value[0] + value[1] * value[1] + value[2] * value[2]).sqrt();
@@ -137,7 +168,8 @@ impl<'a> Predictor<'a> {
                     let h = self.h(model, 0);
                     value[q] = h.dot(&model.weights);
                     let v = Self::whitened(model, &h);
-                    sd[q] = model.hyper.noise_ut * v.norm();
+                    let s2 = model.hyper.noise_ut * model.hyper.noise_ut;
+                    sd[q] = (s2 * v.norm_squared() + self.wall_deficit(q, 0)).sqrt();
                 }
                 (value[0], sd[0])
             }
