@@ -106,7 +106,16 @@ test('a grid survey of the simulated building through the fake port: the true fi
       await pushAll(page, stream);
       await waitForText(page.getByTestId('survey-count'), new RegExp(`^${byPoint.length} points recorded`), { timeout: 60_000 });
       await waitForText(page.getByTestId('survey-fit'), new RegExp(`^Map refitted .* on ${byPoint.length} points`), { timeout: 60_000 });
-      assert.equal(await page.locator('#survey-anomalies tbody tr').count() > 0, true, 'the anomaly table lists the strongest anomalies');
+      // The building's dipoles stand out of the map: the strongest is listed
+      // first, several µT off the undisturbed field, where the true field is
+      // off by as much.
+      const strongest = (await page.locator('#survey-anomalies tbody tr').first().locator('td').allTextContents()).map(Number);
+      assert.equal(strongest[0], 1, `the anomaly table lists the strongest anomalies: ${strongest}`);
+      assert.ok(Math.abs(strongest[4]) > 3, `the strongest anomaly deviates by ${strongest[4]} µT`);
+      const z0 = building.filter((b) => b.z === HEIGHTS[0]);
+      const near = z0.filter((b) => Math.hypot(b.x - strongest[1], b.y - strongest[2]) <= GRID.spacing);
+      const median = z0.map((b) => Math.hypot(...b.b)).sort((a, b) => a - b)[z0.length >> 1];
+      assert.ok(near.some((b) => Math.abs(Math.hypot(...b.b) - median) > 0.5 * Math.abs(strongest[4])), `no true deviation near the anomaly at ${strongest[1]}, ${strongest[2]} m`);
 
       // The corrected samples are the building's true field, heading-free.
       const samples = await download(page, 'Export samples');
