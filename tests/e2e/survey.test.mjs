@@ -238,6 +238,7 @@ test('a grid survey of the simulated building through the fake port: the true fi
       assert.ok(longest < 250, `a main-thread task of ${longest} ms while comparing (the longest comparison ${compareMs} ms)`);
       for (const x of [first, same, changed]) assert.match(x, /Compared in \d+ ms in a worker\.$/);
 
+      await waitForText(page.getByTestId('survey-fit'), new RegExp(`^Map refitted .* on ${byPoint.length} points`), { timeout: 60_000 });
       await page.evaluate(() => document.querySelector('#survey-h').scrollIntoView());
       await shot(page, 'survey-compare-1400x900');
 
