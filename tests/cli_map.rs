@@ -134,13 +134,17 @@ fn hostile_sample_files_get_clear_errors_or_warnings() {
     assert!(fit_err(&header_only).contains("no data rows"));
     let all_nan = write("nan.csv", "x_m,y_m,bx,by,bz\nnan,1,2,3,4\n1,2,NaN,3,4\n1,2,inf,3,4\n1,2,abc,3,4\n");
     let e = fit_err(&all_nan);
-    assert!(e.contains("3 not_finite (first at row 2)") && e.contains("1 not_a_number (first at row 5)"), "{e}");
+    assert!(e.contains("3 not_finite (first at row 2, column x_m)") && e.contains("1 not_a_number (first at row 5, column bx)"), "{e}");
     // Some bad rows among good ones: counted, reported, not fatal.
     let mixed = write("mixed.csv", "x_m,y_m,z_m,bx,by,bz\n0,0,1,20,0,-40\n1,0,1,nan,0,-40\n1,1,1,20.5,0.2,-40.1\n2,2\n0,1,1,20.1,0.1,-40\n");
     let s = ok(&["map", "fit", &mixed, "--out", &m, "--basis", "50"]);
-    assert!(s.contains("skipped 1 missing_field (first at row 5), 1 not_finite (first at row 3)"), "{s}");
+    assert!(s.contains("skipped 1 missing_field (first at row 5, column z_m), 1 not_finite (first at row 3, column bx)"), "{s}");
     let doc: serde_json::Value = serde_json::from_str(&fs::read_to_string(&m).expect("map")).expect("json");
     assert_eq!(doc["training"]["rejected_rows"]["not_finite"], 1);
+    // An empty field (a sensor that sent nothing in that row) is named by its column.
+    let gap = write("gap.csv", "x_m,y_m,z_m,sensor,bx,by,bz\n0,0,1,0,20,0,-40\n0,0,1.3,1,,0,-40\n1,1,1,0,20.5,0.2,-40.1\n");
+    let s = ok(&["map", "fit", &gap, "--out", &m, "--basis", "50"]);
+    assert!(s.contains("skipped 1 not_a_number (first at row 3, column bx)"), "{s}");
     // A single point, and many samples at one position.
     let one = write("one.csv", "x_m,y_m,bx,by,bz\n3,4,20,1,-40\n");
     ok(&["map", "fit", &one, "--out", &m, "--basis", "50"]);
@@ -226,5 +230,49 @@ fn a_1_gib_stream_of_rows_is_compared_through_a_pipe() {
     let rep: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
     let rows = (sent / 33) as u64; // every row is 33 bytes or so
     assert!(rep["samples"].as_u64().is_some_and(|n| n > rows / 2), "{rep}");
+    fs::remove_dir_all(&d).ok();
+}
+
+#[test]
+fn fields_in_another_unit_are_named_and_converted() {
+    // A survey exported in mG (or with a hard-iron offset left in) was
+    // mapped as if in µT without a word: a map of an Earth field of 490 µT.
+    let d = dir("units");
+    let s = survey(&d, "s.csv", &[]);
+    let to_mg = |src: &str, dst: &str| -> String {
+        let text = fs::read_to_string(src).expect("read");
+        let mut out = String::new();
+        for (k, l) in text.lines().enumerate() {
+            if k == 0 {
+                out += l;
+            } else {
+                let f: Vec<String> = l.split(',').enumerate().map(|(i, v)| if i >= 4 { format!("{:.4}", 10.0 * v.parse::<f64>().expect("num")) } else { v.to_string() }).collect();
+                out += &f.join(",");
+            }
+            out += "\n";
+        }
+        let p = d.join(dst);
+        fs::write(&p, out).expect("write");
+        p.to_string_lossy().into_owned()
+    };
+    let mg = to_mg(&s, "mg.csv");
+    let m = d.join("m.json").to_string_lossy().into_owned();
+    let plain = ok(&["map", "fit", &s, "--out", &m, "--basis", "100", "--search-basis", "60"]);
+    assert!(!plain.contains("warning"), "{plain}");
+    let warned = ok(&["map", "fit", &mg, "--out", &m, "--basis", "100", "--search-basis", "60"]);
+    assert!(warned.contains("warning:") && warned.contains("columns bx,by,bz") && warned.contains("--units mG"), "{warned}");
+    let ok_mg = ok(&["map", "fit", &mg, "--out", &m, "--basis", "100", "--search-basis", "60", "--units", "mG"]);
+    assert!(!ok_mg.contains("warning"), "{ok_mg}");
+    let doc: serde_json::Value = serde_json::from_str(&fs::read_to_string(&m).expect("map")).expect("json");
+    let b0 = &doc["models"][0]["weights"].as_array().expect("weights")[100..103];
+    let earth = b0.iter().map(|v| v.as_f64().expect("num").powi(2)).sum::<f64>().sqrt();
+    assert!((40.0..60.0).contains(&earth), "the Earth field in µT: {earth}");
+    // Compare: mG samples against the µT map are named as a unit, not only a change.
+    let o = run(&["map", "compare", &m, &mg]);
+    assert!(text(&o.stderr).contains("another unit (--units)"), "{}", text(&o.stderr));
+    let o = run(&["map", "compare", &m, &mg, "--units", "mG"]);
+    assert!(o.status.success() && !text(&o.stderr).contains("another unit"), "{}", text(&o.stderr));
+    assert!(text(&o.stdout).contains("verdict: unchanged"), "{}", text(&o.stdout));
+    assert_eq!(run(&["map", "fit", &mg, "--out", &m, "--units", "furlongs"]).status.code(), Some(2));
     fs::remove_dir_all(&d).ok();
 }

@@ -78,16 +78,21 @@ pub struct RowCounts {
     pub skipped: BTreeMap<RowProblem, u64>,
     /// The first row (1-based line number) skipped for each reason.
     pub first_skipped_row: BTreeMap<RowProblem, u64>,
+    /// The header's name of the column that made that first row unreadable
+    /// (a field missing, not a number, or not finite), when there was one.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub first_skipped_column: BTreeMap<RowProblem, String>,
 }
 
 impl RowCounts {
-    /// `"3 not_a_number (first at row 7), 1 not_finite (row 9)"`.
+    /// `"3 not_a_number (first at row 7, column bx), 1 line_too_long (first at row 9)"`.
     pub fn describe_skipped(&self) -> String {
         self.skipped
             .iter()
             .map(|(k, n)| {
+                let col = self.first_skipped_column.get(k).map(|c| format!(", column {c}")).unwrap_or_default();
                 format!(
-                    "{n} {} (first at row {})",
+                    "{n} {} (first at row {}{col})",
                     k.name(),
                     self.first_skipped_row.get(k).copied().unwrap_or(0)
                 )
@@ -124,6 +129,8 @@ pub struct SampleReader<R: BufRead> {
     kind: Option<MapKind>,
     line: Vec<u8>,
     line_no: u64,
+    /// The header's column names (lower case), to name a bad field.
+    names: Vec<String>,
     pub counts: RowCounts,
     /// The text after [`PROVENANCE_PREFIX`] of a comment before the header
     /// (`rodcal survey` writes where its samples came from there, as JSON).
@@ -253,6 +260,7 @@ impl<R: BufRead> SampleReader<R> {
             kind,
             line,
             line_no,
+            names,
             counts: RowCounts::default(),
             provenance,
         })
@@ -273,12 +281,14 @@ impl<R: BufRead> SampleReader<R> {
         self.line_no
     }
 
-    fn skip(&mut self, p: RowProblem) {
+    fn skip(&mut self, p: RowProblem, column: Option<usize>) {
         *self.counts.skipped.entry(p).or_insert(0) += 1;
-        self.counts
-            .first_skipped_row
-            .entry(p)
-            .or_insert(self.line_no);
+        if !self.counts.first_skipped_row.contains_key(&p) {
+            self.counts.first_skipped_row.insert(p, self.line_no);
+            if let Some(name) = column.and_then(|c| self.names.get(c)) {
+                self.counts.first_skipped_column.insert(p, name.clone());
+            }
+        }
     }
 
     /// The next good sample with its time (`t_s`, NaN when absent), skipping
@@ -292,14 +302,14 @@ impl<R: BufRead> SampleReader<R> {
             self.line_no += 1;
             if !ok {
                 self.counts.rows += 1;
-                self.skip(RowProblem::LineTooLong);
+                self.skip(RowProblem::LineTooLong, None);
                 continue;
             }
             let text = match std::str::from_utf8(&self.line) {
                 Ok(t) => t,
                 Err(_) => {
                     self.counts.rows += 1;
-                    self.skip(RowProblem::NotText);
+                    self.skip(RowProblem::NotText, None);
                     continue;
                 }
             };
@@ -323,10 +333,10 @@ impl<R: BufRead> SampleReader<R> {
                     Err(RowProblem::NotFinite)
                 }
             };
-            let got: Result<Vec<f64>, RowProblem> = wanted.iter().map(|&i| parse(i)).collect();
+            let got: Result<Vec<f64>, (RowProblem, usize)> = wanted.iter().map(|&i| parse(i).map_err(|p| (p, i))).collect();
             match got {
-                Err(p) => {
-                    self.skip(p);
+                Err((p, col)) => {
+                    self.skip(p, Some(col));
                     continue;
                 }
                 Ok(v) => {
@@ -378,6 +388,10 @@ mod tests {
         assert_eq!(r.counts.skipped[&RowProblem::NotFinite], 1);
         assert_eq!(r.counts.skipped[&RowProblem::MissingField], 1);
         assert_eq!(r.counts.first_skipped_row[&RowProblem::NotANumber], 4);
+        assert_eq!(r.counts.first_skipped_column[&RowProblem::NotANumber], "bx");
+        assert_eq!(r.counts.first_skipped_column[&RowProblem::NotFinite], "y_m");
+        assert_eq!(r.counts.first_skipped_column[&RowProblem::MissingField], "z_m");
+        assert!(r.counts.describe_skipped().contains("1 not_a_number (first at row 4, column bx)"), "{}", r.counts.describe_skipped());
     }
 
     #[test]

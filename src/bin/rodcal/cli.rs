@@ -21,10 +21,10 @@ Usage:
                   [--points N]  > samples.csv
   rodcal survey RECORDING --calibration REPORT.json --positions POSITIONS.csv --out SAMPLES.csv
                 [--heights Z,Z,...] [--bin-ms MS] [--max-gap-ms MS] [--min-still-ms MS]
-  rodcal map fit SAMPLES.csv... --out MAP.json [--basis M] [--heading-free]
+  rodcal map fit SAMPLES.csv... --out MAP.json [--basis M] [--heading-free] [--units U]
                  [--hyper MAG,LEN,NOISE | --hyper-from MAP.json] [--subsample N] [--search-basis M]
   rodcal map predict MAP.json POINTS.csv      > predictions.csv
-  rodcal map compare MAP.json SAMPLES.csv [--json]
+  rodcal map compare MAP.json SAMPLES.csv [--json] [--units U]
   rodcal map grid MAP.json --step M [--z M]   > grid.csv
   rodcal paper [--json]
   rodcal --version | --help
@@ -42,7 +42,8 @@ survey    turns a rod recording into survey samples: each calibrated sensor's fi
           position per still pose); without heading_deg the samples are heading-free.
 map       the field map of a survey (docs/map.md): fit a curl-free GP to survey
           samples (CSV with x_m,y_m[,z_m] and bx,by,bz in µT), predict from it,
-          compare new samples with it, or write a grid; 'simulate building'
+          compare new samples with it, or write a grid (--units mG|nT|G|mT|T: the
+          samples' field unit, µT by default); 'simulate building'
           writes the samples of a simulated survey of a simulated building.
 
 Exit codes: 0 ok, 1 unreadable input or no usable poses, 2 usage error, 3 output error.

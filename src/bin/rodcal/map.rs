@@ -96,6 +96,84 @@ fn as_kind(s: Sample, file_kind: MapKind, want: MapKind) -> Sample {
     }
 }
 
+/// `--units`: the factor that takes the files' field values to µT.
+fn parse_units(v: &str) -> Result<f64, Fail> {
+    match v.to_ascii_lowercase().as_str() {
+        "ut" | "µt" | "microtesla" => Ok(1.0),
+        "mg" | "milligauss" => Ok(0.1),
+        "nt" | "nanotesla" => Ok(0.001),
+        "g" | "gauss" => Ok(100.0),
+        "mt" | "millitesla" => Ok(1000.0),
+        "t" | "tesla" => Ok(1e6),
+        _ => Err(Fail::Usage(format!("--units: '{v}' is not one of uT, mG, nT, G, mT, T"))),
+    }
+}
+
+/// The sample's values times `scale` (the file's unit to µT).
+fn scaled(s: Sample, scale: f64) -> Sample {
+    if scale == 1.0 {
+        s
+    } else {
+        Sample { value_ut: s.value_ut.map(|v| v * scale), ..s }
+    }
+}
+
+/// The median of |B| over samples streamed in, from a histogram of
+/// `log10 |B|` in bins of 1 % (memory by bin, not by sample).
+#[derive(Default)]
+struct Magnitudes {
+    bins: BTreeMap<i64, u64>,
+    n: u64,
+}
+
+impl Magnitudes {
+    /// Adds a sample of `kind` (its |B|: the vector's length, or `b_total`).
+    fn add(&mut self, s: &Sample, kind: MapKind) {
+        let v = s.value_ut;
+        let b = match kind {
+            MapKind::Vector => (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt(),
+            MapKind::HeadingFree => v[0].abs(),
+        };
+        if b > 0.0 && b.is_finite() {
+            *self.bins.entry((b.log10() * 230.0).floor() as i64).or_insert(0) += 1;
+            self.n += 1;
+        }
+    }
+
+    fn median(&self) -> Option<f64> {
+        let mut seen = 0;
+        for (&k, &c) in &self.bins {
+            seen += c;
+            if 2 * seen >= self.n {
+                return Some(10f64.powf((k as f64 + 0.5) / 230.0));
+            }
+        }
+        None
+    }
+}
+
+/// The Earth's field at the ground is 22–67 µT (IGRF); indoors, away from
+/// iron, within about that. A survey whose median |B| is far outside
+/// 10–150 µT is in another unit or kept an offset.
+const EARTH_UT: (f64, f64) = (10.0, 150.0);
+
+/// A warning when the median |B| (µT as read) does not look like the
+/// Earth's field: the unit it would be in, or an offset left in.
+fn magnitude_warning(what: &str, columns: &str, median: f64) -> Option<String> {
+    if median >= EARTH_UT.0 && median <= EARTH_UT.1 {
+        return None;
+    }
+    let units = [("mG", 0.1), ("nT", 0.001), ("G", 100.0), ("mT", 1000.0), ("T", 1e6)];
+    let guess = units.iter().find(|(_, f)| (22.0..=67.0).contains(&(median * f)));
+    let unit = match guess {
+        Some((u, f)) => format!("in {u} it would be {:.1} µT, the Earth's field: if the file is in {u}, give --units {u}; otherwise ", median * f),
+        None => String::new(),
+    };
+    Some(format!(
+        "warning: {what}: the median |B| of the columns {columns} is {median:.1} (read as µT), where the Earth's field is 22–67 µT; {unit}the calibration may have left an offset (hard iron) in"
+    ))
+}
+
 fn fit(args: &[String]) -> Result<(), Fail> {
     use lexopt::prelude::*;
     let mut p = lexopt::Parser::from_args(args.iter().cloned());
@@ -104,9 +182,15 @@ fn fit(args: &[String]) -> Result<(), Fail> {
     let mut opt = FitOptions::default();
     let mut want_hf = false;
     let mut fixed: Option<Vec<Hyper>> = None;
+    let mut scale = 1.0;
+    let mut units_given = false;
     while let Some(arg) = p.next().map_err(|e| Fail::Usage(e.to_string()))? {
         match arg {
             Short('o') | Long("out") => out_file = Some(value(&mut p, "--out")?),
+            Long("units") => {
+                scale = parse_units(&value(&mut p, "--units")?)?;
+                units_given = true;
+            }
             Long("basis") => opt.basis = parse_num("--basis", &value(&mut p, "--basis")?)?,
             Long("search-basis") => opt.search.search_basis = parse_num("--search-basis", &value(&mut p, "--search-basis")?)?,
             Long("subsample") => opt.search.subsample = parse_num("--subsample", &value(&mut p, "--subsample")?)?,
@@ -146,6 +230,8 @@ fn fit(args: &[String]) -> Result<(), Fail> {
     let mut rejected: BTreeMap<String, u64> = BTreeMap::new();
     let mut rows = 0u64;
     let mut provenance = Provenance { inputs: files.clone(), ..Provenance::default() };
+    let mut magnitudes = Magnitudes::default();
+    let mut columns = "bx,by,bz";
     for f in &files {
         let mut r = reader(f, Need::Values(None))?;
         if let Some(p) = &r.provenance {
@@ -158,8 +244,12 @@ fn fit(args: &[String]) -> Result<(), Fail> {
             }
             _ => file_kind = Some(k),
         }
+        if k == MapKind::HeadingFree {
+            columns = "b_total";
+        }
         while let Some((s, _)) = next(&mut r, f)? {
             n += 1;
+            magnitudes.add(&scaled(s, scale), k);
             for d in 0..3 {
                 lo[d] = lo[d].min(s.position_m[d]);
                 hi[d] = hi[d].max(s.position_m[d]);
@@ -177,6 +267,10 @@ fn fit(args: &[String]) -> Result<(), Fail> {
     }
     let file_kind = file_kind.unwrap_or(MapKind::Vector);
     let kind = if want_hf { MapKind::HeadingFree } else { file_kind };
+    if let Some(med) = magnitudes.median() {
+        let what = if units_given { format!("{} (with --units)", files.join(", ")) } else { files.join(", ") };
+        notes.extend(magnitude_warning(&what, columns, med));
+    }
     if want_hf && file_kind == MapKind::HeadingFree {
         notes.push("the samples are heading-free already".into());
     }
@@ -195,7 +289,7 @@ fn fit(args: &[String]) -> Result<(), Fail> {
     for f in &files {
         let mut r = reader(f, Need::Values(Some(file_kind)))?;
         while let Some((s, _)) = next(&mut r, f)? {
-            pass.add(&as_kind(s, file_kind, kind)).map_err(|e| Fail::Input(format!("{f}: row {}: {e}", r.line_number())))?;
+            pass.add(&as_kind(scaled(s, scale), file_kind, kind)).map_err(|e| Fail::Input(format!("{f}: row {}: {e}", r.line_number())))?;
             n2 += 1;
         }
     }
@@ -306,18 +400,23 @@ fn out_err(e: io::Error) -> Fail {
     Fail::Output(format!("cannot write output: {e}"))
 }
 
-fn two_files(args: &[String], what: &str) -> Result<(String, String, bool), Fail> {
+/// The two files of `map predict` and `map compare`, `--json`, and the
+/// factor of `--units` (compare only).
+fn two_files(args: &[String], what: &str) -> Result<(String, String, bool, f64), Fail> {
     let mut files = Vec::new();
     let mut json = false;
-    for a in args {
+    let mut scale = 1.0;
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
         match a.as_str() {
             "--json" if what == "compare" => json = true,
+            "--units" if what == "compare" => scale = parse_units(it.next().ok_or_else(|| Fail::Usage("--units needs a unit (uT, mG, nT, G, mT, T)".into()))?)?,
             s if s.starts_with("--") => return Err(Fail::Usage(format!("map {what}: unknown option '{s}'"))),
             s => files.push(s.to_string()),
         }
     }
     match files.as_slice() {
-        [m, s] => Ok((m.clone(), s.clone(), json)),
+        [m, s] => Ok((m.clone(), s.clone(), json, scale)),
         _ => Err(Fail::Usage(format!("map {what} needs MAP.json and one CSV file ('-' for standard input)"))),
     }
 }
@@ -327,7 +426,7 @@ fn mid_height(doc: &MapDocument) -> f64 {
 }
 
 fn predict(args: &[String]) -> Result<(), Fail> {
-    let (mfile, pfile, _) = two_files(args, "predict")?;
+    let (mfile, pfile, _, _) = two_files(args, "predict")?;
     let (doc, map) = load_map(&mfile)?;
     let mut r = reader(&pfile, Need::Positions)?;
     let z_default = if r.has_z() { None } else { Some(mid_height(&doc)) };
@@ -365,7 +464,7 @@ fn predict(args: &[String]) -> Result<(), Fail> {
 }
 
 fn compare(args: &[String]) -> Result<(), Fail> {
-    let (mfile, sfile, json) = two_files(args, "compare")?;
+    let (mfile, sfile, json, scale) = two_files(args, "compare")?;
     let (_, map) = load_map(&mfile)?;
     let mut r = reader(&sfile, Need::Values(None))?;
     let file_kind = r.kind().unwrap_or(MapKind::Vector);
@@ -373,8 +472,11 @@ fn compare(args: &[String]) -> Result<(), Fail> {
         return Err(Fail::Input(format!("{sfile}: heading-free samples cannot be compared with a vector map ({mfile}); fit that map with --heading-free")));
     }
     let mut c = Comparer::new(&map, ChangeConfig::default()).map_err(|e| Fail::Usage(e.to_string()))?;
+    let mut magnitudes = Magnitudes::default();
     while let Some((s, _)) = next(&mut r, &sfile)? {
-        c.add(&as_kind(s, file_kind, map.kind)).map_err(|e| Fail::Input(format!("{sfile}: row {}: {e}", r.line_number())))?;
+        let s = as_kind(scaled(s, scale), file_kind, map.kind);
+        magnitudes.add(&s, map.kind);
+        c.add(&s).map_err(|e| Fail::Input(format!("{sfile}: row {}: {e}", r.line_number())))?;
     }
     if r.counts.good == 0 {
         return Err(Fail::Input(format!("{sfile}: no usable samples ({} rows{})", r.counts.rows, skipped_text("", &r.counts).map(|t| format!(";{t}")).unwrap_or_default())));
@@ -382,6 +484,22 @@ fn compare(args: &[String]) -> Result<(), Fail> {
     let rep = c.finish();
     if let Some(t) = skipped_text(&sfile, &r.counts) {
         eprintln!("rodcal: warning: {t}");
+    }
+    // The samples' |B| against the map's constant part (its Earth field):
+    // a factor of 3 or more is another unit or an offset, not a change.
+    let m = map.basis.len();
+    let w = &map.models[0].weights;
+    let b0 = match map.kind {
+        MapKind::Vector => (w[m] * w[m] + w[m + 1] * w[m + 1] + w[m + 2] * w[m + 2]).sqrt(),
+        MapKind::HeadingFree => w[m].abs(),
+    };
+    if let Some(med) = magnitudes.median() {
+        if b0 > 0.0 && (med / b0 > 3.0 || b0 / med > 3.0) {
+            eprintln!(
+                "rodcal: warning: {sfile}: the samples' median |B| is {med:.1} µT as read, the map's ({mfile}) {b0:.1} µT: {:.2} times it; another unit (--units) or an offset, not a change of the building's field",
+                med / b0
+            );
+        }
     }
     if json {
         return out(&(serde_json::to_string_pretty(&rep).map_err(|e| Fail::Output(e.to_string()))? + "\n"));
