@@ -229,3 +229,43 @@ fn off_a_line_survey_the_map_falls_back_to_its_prior_not_to_zero() {
     eprintln!("off the line: coverage {cov:?} of {n}");
     assert!(n > 50 && cov[0] >= 0.9 && cov[2] >= 0.7, "coverage within 2σ {cov:?} of {n}");
 }
+
+#[test]
+fn a_repeat_survey_of_a_shifted_area_is_compared_only_where_the_map_has_data() {
+    // The first survey covers x 0..10 m of a 20 × 6 m building, the repeat
+    // x 5..15 m (a quarter metre off the first grid). The samples just past
+    // the first survey's edge (x 10.25 and 10.75 m, inside the map's box)
+    // were compared with the map's prior there: a region of 13 samples at
+    // x = 10.75 m beyond 3σ, "CHANGED" for an unchanged building. Where the
+    // map's variance is over half its prior's they are now counted as where
+    // the map has no data, and not compared.
+    let b = Building::random(1, 20.0, 6.0).expect("building");
+    let run = |b: &Building, seed: u64| -> Vec<Sample> {
+        let s = Survey { spacing_m: 0.5, offset_m: [0.25, 0.25], noise_ut: 0.1, seed, ..Survey::default() };
+        s.run(b).expect("survey").into_iter().map(|t| t.sample).collect()
+    };
+    let first = Survey { spacing_m: 0.5, noise_ut: 0.1, seed: 1, ..Survey::default() };
+    let train: Vec<Sample> = first.run(&b).expect("survey").into_iter().map(|t| t.sample).filter(|s| s.position_m[0] <= 10.0).collect();
+    let map = fit_samples(&train, MapKind::Vector, None, &FitOptions::default()).expect("fit").map;
+    let repeat: Vec<Sample> = run(&b, 2).into_iter().filter(|s| (5.0..=15.0).contains(&s.position_m[0])).collect();
+    let same = compare(&map, &repeat, ChangeConfig::default()).expect("compare");
+    eprintln!("shifted repeat: {same:?}");
+    assert!(!same.changed, "{same:?}");
+    // Those 0.75 m past the edge (a length scale: 0.75 m); at 0.25 m the map still knows the field.
+    let past_edge = repeat.iter().filter(|s| s.position_m[0] > 10.5 && map.basis.domain.contains(&s.position_m)).count();
+    assert_eq!(same.uncovered, past_edge, "{same:?}");
+    assert_eq!(same.samples + same.uncovered + same.outside_domain, repeat.len());
+    // Inside the overlap a change is still seen: the strongest floor dipole there moved by 1 m.
+    let k = (0..b.dipoles.len())
+        .filter(|&k| b.dipoles[k].position_m[2] < 0.0 && (5.5..=8.5).contains(&b.dipoles[k].position_m[0]))
+        .max_by(|&i, &j| {
+            let m = |k: usize| b.dipoles[k].moment_am2.iter().map(|v| v * v).sum::<f64>();
+            m(i).total_cmp(&m(j))
+        })
+        .expect("a floor dipole in the overlap");
+    let moved = b.with_moved_dipole(k, [1.0, 0.0, 0.0]).expect("moved");
+    let after: Vec<Sample> = run(&moved, 3).into_iter().filter(|s| (5.0..=15.0).contains(&s.position_m[0])).collect();
+    let diff = compare(&map, &after, ChangeConfig::default()).expect("compare");
+    eprintln!("moved dipole {k} at {:?}: {diff:?}", b.dipoles[k].position_m);
+    assert!(diff.changed, "{diff:?}");
+}

@@ -73,6 +73,15 @@ pub struct ChangeConfig {
     /// Off by default: a report then needs memory by region, not by sample.
     #[serde(default)]
     pub list_outliers: bool,
+    /// A sample is compared only where the map knows the field: where its
+    /// variance (mean over the three values) is at most this fraction of
+    /// its prior variance (dimensionless).
+    #[serde(default = "default_max_prior_fraction")]
+    pub max_prior_fraction: f64,
+}
+
+fn default_max_prior_fraction() -> f64 {
+    0.5
 }
 
 impl Default for ChangeConfig {
@@ -84,6 +93,7 @@ impl Default for ChangeConfig {
             max_fraction: 0.05,
             relative_model_error: None,
             list_outliers: false,
+            max_prior_fraction: default_max_prior_fraction(),
         }
     }
 }
@@ -112,6 +122,11 @@ pub struct ChangeReport {
     pub samples: usize,
     /// Samples outside the map's domain, not compared.
     pub outside_domain: usize,
+    /// Samples inside the domain but where the map has no data near them
+    /// (its variance there over [`ChangeConfig::max_prior_fraction`] of its
+    /// prior's), not compared: the map claims nothing there to differ from.
+    #[serde(default)]
+    pub uncovered: usize,
     /// Fraction of the compared samples with a value beyond `sigma` standard deviations.
     pub beyond_3sigma_fraction: f64,
     /// Mean of `z²` over every value (about 1 when nothing changed).
@@ -149,6 +164,9 @@ pub struct Residual {
     /// `a = |μ − c|`, the map's anomaly there, µT (for a vector map the
     /// length of `μ − B0`, the same for the three components).
     pub anomaly_ut: [f64; 3],
+    /// The mean over the three values of the map's variance there over its
+    /// prior variance (0: known exactly, about 1: no data near).
+    pub prior_fraction: f64,
 }
 
 impl Residual {
@@ -207,10 +225,12 @@ impl<'a> Residuals<'a> {
         } else {
             [0, 1, 2].map(|k| (mu[k] - c[k]).abs())
         };
+        let prior_fraction = (0..3).map(|k| if p.prior_sd_ut[k] > 0.0 { (p.sd_ut[k] / p.prior_sd_ut[k]).powi(2) } else { 0.0 }).sum::<f64>() / 3.0;
         Ok(Some(Residual {
             residual_ut: [0, 1, 2].map(|k| s.value_ut[k] - mu[k]),
             variance_ut2: [0, 1, 2].map(|k| p.sd_ut[k] * p.sd_ut[k] + self.noise[k] * self.noise[k]),
             anomaly_ut,
+            prior_fraction,
         }))
     }
 }
@@ -224,6 +244,7 @@ pub struct Comparer<'a> {
     link: f64,
     n: usize,
     outside: usize,
+    uncovered: usize,
     beyond: usize,
     z2: f64,
     cells: BTreeMap<(i64, i64), Cell>,
@@ -233,7 +254,7 @@ pub struct Comparer<'a> {
 impl<'a> Comparer<'a> {
     pub fn new(map: &'a Map, cfg: ChangeConfig) -> Result<Comparer<'a>> {
         let kappa_ok = cfg.relative_model_error.is_none_or(|k| k >= 0.0 && k.is_finite());
-        if !(cfg.sigma > 0.0) || !(cfg.link_m >= 0.0) || !(cfg.max_fraction >= 0.0) || !kappa_ok {
+        if !(cfg.sigma > 0.0) || !(cfg.link_m >= 0.0) || !(cfg.max_fraction >= 0.0) || !kappa_ok || !(cfg.max_prior_fraction > 0.0) {
             return Err(Error::new(
                 ErrorKind::BadConfig,
                 "change thresholds must be positive",
@@ -251,6 +272,7 @@ impl<'a> Comparer<'a> {
             link,
             n: 0,
             outside: 0,
+            uncovered: 0,
             beyond: 0,
             z2: 0.0,
             cells: BTreeMap::new(),
@@ -259,12 +281,16 @@ impl<'a> Comparer<'a> {
     }
 
     /// Compares one sample; returns its three standardised residuals (None
-    /// when it lies outside the map's domain).
+    /// when it lies outside the map's domain or where the map has no data).
     pub fn add(&mut self, s: &Sample) -> Result<Option<[f64; 3]>> {
         let Some(res) = self.residuals.of(s)? else {
             self.outside += 1;
             return Ok(None);
         };
+        if res.prior_fraction > self.cfg.max_prior_fraction {
+            self.uncovered += 1;
+            return Ok(None);
+        }
         let z = res.z(&self.kappa);
         let r2: f64 = res.residual_ut.iter().map(|r| r * r).sum();
         self.z2 += z.iter().map(|v| v * v).sum::<f64>();
@@ -350,6 +376,7 @@ impl<'a> Comparer<'a> {
         ChangeReport {
             samples: self.n,
             outside_domain: self.outside,
+            uncovered: self.uncovered,
             beyond_3sigma_fraction: if self.n == 0 { 0.0 } else { fraction },
             mean_z2: if self.n == 0 {
                 0.0

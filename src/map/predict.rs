@@ -30,6 +30,10 @@ pub struct Prediction {
     pub total_ut: f64,
     /// Standard deviation of |B|, µT.
     pub sd_total_ut: f64,
+    /// The prior standard deviation of each of the three values there (what
+    /// `sd_ut` would be with no data), µT: `sd_ut` near it means the map
+    /// has no data near the point.
+    pub prior_sd_ut: [f64; 3],
 }
 
 /// Scratch space for predictions (reused between points).
@@ -131,6 +135,7 @@ impl<'a> Predictor<'a> {
         let map = self.map;
         let mut value = [0.0; 3];
         let mut sd = [0.0; 3];
+        let mut prior = [0.0; 3];
         let (total, sd_total) = match map.kind {
             MapKind::Vector => {
                 let model = &map.models[0];
@@ -151,6 +156,7 @@ impl<'a> Predictor<'a> {
                 for a in 0..3 {
                     cov[a][a] += self.wall_deficit(0, a);
                     sd[a] = cov[a][a].max(0.0).sqrt();
+                    prior[a] = self.centre[0][a].max(self.basis_prior(model, a)).sqrt();
                 }
                 let t = (value[0] * value[0] + value[1] * value[1] + value[2] * value[2]).sqrt();
                 let var_t = if t > 0.0 {
@@ -170,6 +176,7 @@ impl<'a> Predictor<'a> {
                     let v = Self::whitened(model, &h);
                     let s2 = model.hyper.noise_ut * model.hyper.noise_ut;
                     sd[q] = (s2 * v.norm_squared() + self.wall_deficit(q, 0)).sqrt();
+                    prior[q] = self.centre[q][0].max(self.basis_prior(model, 0)).sqrt();
                 }
                 (value[0], sd[0])
             }
@@ -180,6 +187,7 @@ impl<'a> Predictor<'a> {
             sd_ut: sd,
             total_ut: total,
             sd_total_ut: sd_total,
+            prior_sd_ut: prior,
         })
     }
 

@@ -508,9 +508,10 @@ fn compare(args: &[String]) -> Result<(), Fail> {
     let own = map.models.iter().all(|m| m.relative_model_error.is_some());
     let kappa_text: Vec<String> = if map.models.len() == 1 { vec![format!("{:.3}", kappa[0])] } else { kappa.iter().map(|k| format!("{k:.3}")).collect() };
     let mut t = format!(
-        "map compare: {} samples ({} outside the map's domain)\nmodel error: kappa {} ({})\nbeyond 3 sigma: {:.2} % of the samples (at most about 0.8 % if nothing changed)\nmean z^2: {:.3} (about 1 or less if nothing changed)\n",
+        "map compare: {} samples ({} outside the map's domain, {} where the map has no data near: not compared)\nmodel error: kappa {} ({})\nbeyond 3 sigma: {:.2} % of the samples (at most about 0.8 % if nothing changed)\nmean z^2: {:.3} (about 1 or less if nothing changed)\n",
         rep.samples,
         rep.outside_domain,
+        rep.uncovered,
         kappa_text.join(", "),
         if own { "cross-validated on the map's survey" } else { "the default: the map has none of its own" },
         100.0 * rep.beyond_3sigma_fraction,
