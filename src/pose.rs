@@ -299,6 +299,8 @@ pub struct PoseDetector {
     /// Whether the latest cycle's gyroscopes disagree on how fast they turn
     /// (see [`PoseDetector::push`]).
     rates_disagree: bool,
+    /// Whether the latest cycle has one live gyroscope only.
+    lone_gyro: bool,
 }
 
 /// Two gyroscopes on one rigid rod read the same rate magnitude, to their
@@ -334,6 +336,7 @@ impl PoseDetector {
             recent: VecDeque::new(),
             still_now: false,
             rates_disagree: false,
+            lone_gyro: false,
         }
     }
 
@@ -375,10 +378,14 @@ impl PoseDetector {
             // drift test below). So a rod of gyroscopes far off zero (out of
             // their datasheet, or sending raw counts, whose noise is tens of
             // counts) still finds its first pose, which tells their rate at
-            // rest and their noise.
+            // rest and their noise. A lone gyroscope (one IMU) has no other
+            // to disagree with: beyond any MEMS offset its rate is taken for
+            // an offset in the same way, the magnetometer's and the
+            // accelerometer's drift telling a slow turn.
+            let lone_far_off = self.lone_gyro && len3(&g) > self.cfg.gyro_max_rest_dps;
             let (rest, within, steady) = match self.gyro_rest[k] {
                 Some(r) => (r, self.gyro_tol[k], self.gyro_tol[k]),
-                None if self.rates_disagree && s.mag.is_some() && s.acc.is_some() => ([0.0; 3], f64::INFINITY, f64::INFINITY),
+                None if (self.rates_disagree || lone_far_off) && s.mag.is_some() && s.acc.is_some() => ([0.0; 3], f64::INFINITY, f64::INFINITY),
                 None => ([0.0; 3], self.cfg.gyro_max_rest_dps, self.gyro_tol[k]),
             };
             if dist3(&g, &mean) > steady || dist3(&g, &rest) > within {
@@ -418,6 +425,7 @@ impl PoseDetector {
         // disagree (sample_still); once every one has its rest rate (after
         // the first pose) the rates' lengths are not needed.
         let gyros = || c.samples.iter().enumerate().filter_map(|(k, s)| s.as_ref()?.gyro.filter(|_| self.gyro_alive[k]).map(|g| (k, g)));
+        self.lone_gyro = gyros().count() == 1;
         self.rates_disagree = gyros().any(|(k, _)| self.gyro_rest[k].is_none()) && {
             let (lo, hi) = gyros().map(|(_, g)| len3(&g)).fold((f64::INFINITY, 0.0f64), |(lo, hi), m| (lo.min(m), hi.max(m)));
             lo.is_finite() && hi - lo > RIGID_RATE_SPREAD * hi

@@ -58,8 +58,9 @@ pub(crate) fn test_all(inp: &Inputs, health: &SensorHealth, intr: &Intrinsics, c
         let exp_f = mean_var(&var_f).sqrt() / mf.fit.radius.max(1e-300);
         let exp_a = mean_var(&var_a).sqrt() / cfg.gravity;
         let cal_a = accelerometer_spread(&accs);
-        let exp_spread_pct = exp_f * 100.0;
-        let exp_dip_deg = (exp_f * exp_f + exp_a * exp_a + cal_a * cal_a).sqrt().to_degrees();
+        let cal_m = magnetometer_model_error(intr, s);
+        let exp_spread_pct = (exp_f * exp_f + cal_m * cal_m).sqrt() * 100.0;
+        let exp_dip_deg = (exp_f * exp_f + exp_a * exp_a + cal_a * cal_a + cal_m * cal_m).sqrt().to_degrees();
         // The dip after the alignment (which the alignment stage fitted on
         // these same poses); with too few poses for it, the plain spread of
         // the angle. The accelerometer points up at rest: inclination =
@@ -74,7 +75,12 @@ pub(crate) fn test_all(inp: &Inputs, health: &SensorHealth, intr: &Intrinsics, c
         // With few poses the dip's residual rests on too few degrees of
         // freedom (n − 4 with the alignment) to tell the field from the
         // calibrations' own errors: only the magnitude is judged then.
-        let dip_judged = mags.len() >= cfg.homogeneity_min_dip_poses;
+        // Nor when the accelerometer's model is simpler than the full
+        // ellipsoid: the cross-axis terms it leaves out (MEMS datasheets
+        // allow ±2 %, MPU-9250) turn gravity by up to a degree without
+        // changing its length, which no pose shows.
+        let acc_full = intr.reports.iter().find(|i| i.sensor == s).and_then(|i| i.accelerometer.as_ref()).is_some_and(|a| a.model == "ellipsoid");
+        let dip_judged = mags.len() >= cfg.homogeneity_min_dip_poses && acc_full;
         let ok = spread_pct <= (cfg.homogeneity_sigma * exp_spread_pct).max(cfg.homogeneity_field_floor_pct)
             && (!dip_judged || dip_sd <= (cfg.homogeneity_sigma * exp_dip_deg).max(cfg.homogeneity_dip_floor_deg));
         homog.push(HomogeneitySensor {
@@ -102,6 +108,21 @@ pub(crate) fn test_all(inp: &Inputs, health: &SensorHealth, intr: &Intrinsics, c
         ));
     }
     HomogeneityResult { tested: !homog.is_empty(), sensors: homog, inhomogeneous }
+}
+
+/// What a magnetometer model simpler than the full ellipsoid leaves in its
+/// calibrated field, relative to it: the spread of the calibrated lengths
+/// of the points it was fitted on (voxel means, whose own noise is below
+/// the samples': the spread is the model's misfit, or bounds it). The soft
+/// iron such a model leaves out (a few % of gain: a sphere fitted to a
+/// weak field's noisy turns) stretches and turns every calibrated vector by
+/// that much, so the poses' field magnitudes and dips vary by it in a
+/// homogeneous field. 0 for the full ellipsoid.
+fn magnetometer_model_error(intr: &Intrinsics, s: usize) -> f64 {
+    match intr.reports.iter().find(|i| i.sensor == s).and_then(|i| i.magnetometer.as_ref()) {
+        Some(m) if m.model != "ellipsoid" => m.field_spread_pct / 100.0,
+        _ => 0.0,
+    }
 }
 
 /// Standard deviation / mean of the calibrated accelerometer lengths.
