@@ -269,3 +269,98 @@ fn a_repeat_survey_of_a_shifted_area_is_compared_only_where_the_map_has_data() {
     eprintln!("moved dipole {k} at {:?}: {diff:?}", b.dipoles[k].position_m);
     assert!(diff.changed, "{diff:?}");
 }
+
+#[test]
+fn in_a_quiet_room_every_sample_is_compared_and_a_new_magnet_is_seen() {
+    // A room whose anomalies are a hundredth of the simulated building's
+    // (a few nT) under 0.05 µT of noise: the map's prior is smaller than
+    // the noise, so its variance is near its prior's everywhere. Counting
+    // such samples as "no data near" left nothing to compare; a value the
+    // map knows better than a measurement counts as known.
+    let mut b = Building::random(2, 5.0, 4.0).expect("building");
+    for d in &mut b.dipoles {
+        d.moment_am2 = d.moment_am2.map(|m| 0.01 * m);
+    }
+    for beam in &mut b.beams {
+        beam.moment_per_m = beam.moment_per_m.map(|m| 0.01 * m);
+    }
+    let run = |b: &Building, seed: u64| -> Vec<Sample> {
+        let s = Survey { spacing_m: 0.5, offset_m: [0.25, 0.25], noise_ut: 0.05, seed, ..Survey::default() };
+        s.run(b).expect("survey").into_iter().map(|t| t.sample).collect()
+    };
+    let first = Survey { spacing_m: 0.5, noise_ut: 0.05, seed: 1, ..Survey::default() };
+    let train: Vec<Sample> = first.run(&b).expect("survey").into_iter().map(|t| t.sample).collect();
+    let map = fit_samples(&train, MapKind::Vector, None, &FitOptions::default()).expect("fit").map;
+    eprintln!("quiet room: {:?}", map.models[0].hyper);
+    let same = compare(&map, &run(&b, 2), ChangeConfig::default()).expect("compare");
+    eprintln!("repeat: {same:?}");
+    assert!(same.uncovered == 0 && same.samples > 0 && !same.changed, "{same:?}");
+    let mut magnet = b.clone();
+    magnet.dipoles.push(rodcal::map::building::Dipole { position_m: [2.6, 2.1, -0.3], moment_am2: [0.0, 0.3, -0.4] });
+    let diff = compare(&map, &run(&magnet, 3), ChangeConfig::default()).expect("compare");
+    eprintln!("a magnet under the floor: {diff:?}");
+    assert!(diff.changed && diff.uncovered == 0, "{diff:?}");
+}
+
+#[test]
+fn a_position_surveyed_twice_is_one_rod_position_of_the_cross_validation() {
+    // Two passes over the same grid (a repeated pass, other noise): each
+    // rod position's second visit was dealt into another fold than its
+    // first, so every held-out sample had a twin at its place in the fold
+    // map and κ came out smaller (0.07 against 0.12 for one pass).
+    let b = Building::random(1, 10.0, 6.0).expect("building");
+    let pass = |seed: u64| -> Vec<Sample> {
+        let s = Survey { spacing_m: 0.5, noise_ut: 0.1, seed, ..Survey::default() };
+        s.run(&b).expect("survey").into_iter().map(|t| t.sample).collect()
+    };
+    let one = fit_samples(&pass(1), MapKind::Vector, None, &FitOptions::default()).expect("fit");
+    let mut both = pass(1);
+    both.extend(pass(2));
+    let two = fit_samples(&both, MapKind::Vector, None, &FitOptions::default()).expect("fit");
+    let (cv1, cv2) = (one.cross_validation.clone().expect("cv"), two.cross_validation.clone().expect("cv"));
+    let k = |f: &rodcal::map::hyper::Fitted| f.map.models[0].relative_model_error.expect("κ");
+    eprintln!("one pass κ {} {cv1:?}\ntwo passes κ {} {cv2:?}", k(&one), k(&two));
+    assert_eq!(cv1.lines, 273);
+    assert_eq!(cv2.lines, 273);
+    assert!(k(&two) >= 0.8 * k(&one), "κ {} against {}", k(&two), k(&one));
+}
+
+#[test]
+fn a_line_survey_and_a_steel_column_are_named_in_the_fit_warnings() {
+    let b = Building::random(1, 10.0, 6.0).expect("building");
+    let s = Survey { spacing_m: 0.5, noise_ut: 0.1, seed: 1, ..Survey::default() };
+    let all: Vec<Sample> = s.run(&b).expect("survey").into_iter().map(|t| t.sample).collect();
+    let plain = fit_samples(&all, MapKind::Vector, None, &FitOptions::default()).expect("fit");
+    assert!(plain.warnings.is_empty(), "{:?}", plain.warnings);
+    let line: Vec<Sample> = all.iter().copied().filter(|s| s.position_m[1] == 3.0).collect();
+    let w = fit_samples(&line, MapKind::Vector, None, &FitOptions::default()).expect("fit").warnings;
+    assert!(w.len() == 1 && w[0].contains("0.00 m in y"), "{w:?}");
+    // A steel column at (5.2, 3.1) m, floor to ceiling (a line of dipoles,
+    // up to 170 µT at the nearest rod positions), the rod never within 0.35 m of it.
+    let column = |x: &[f64; 3]| -> [f64; 3] {
+        let mut f = [0.0; 3];
+        for k in 0..100 {
+            let p = [5.2, 3.1, -1.0 + 0.05 * k as f64];
+            let m = [6.25, 3.75, 75.0];
+            let r = [x[0] - p[0], x[1] - p[1], x[2] - p[2]];
+            let d2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
+            let mr = (m[0] * r[0] + m[1] * r[1] + m[2] * r[2]) / d2;
+            let c = 0.1 / (d2 * d2.sqrt());
+            for i in 0..3 {
+                f[i] += c * (3.0 * mr * r[i] - m[i]);
+            }
+        }
+        f
+    };
+    let steel: Vec<Sample> = all
+        .iter()
+        .filter(|s| (s.position_m[0] - 5.2).hypot(s.position_m[1] - 3.1) >= 0.35)
+        .map(|s| {
+            let c = column(&s.position_m);
+            Sample { value_ut: [0, 1, 2].map(|i| s.value_ut[i] + c[i]), ..*s }
+        })
+        .collect();
+    let w = fit_samples(&steel, MapKind::Vector, None, &FitOptions::default()).expect("fit").warnings;
+    eprintln!("{w:?}");
+    assert!(w.len() == 1 && w[0].contains("(5.50, 3.50,") && w[0].contains("fit far worse"), "{w:?}");
+}

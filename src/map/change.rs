@@ -75,7 +75,7 @@ pub struct ChangeConfig {
     pub list_outliers: bool,
     /// A sample is compared only where the map knows the field: where its
     /// variance (mean over the three values) is at most this fraction of
-    /// its prior variance (dimensionless).
+    /// its prior variance, or under the noise's (dimensionless).
     #[serde(default = "default_max_prior_fraction")]
     pub max_prior_fraction: f64,
 }
@@ -165,7 +165,8 @@ pub struct Residual {
     /// length of `μ − B0`, the same for the three components).
     pub anomaly_ut: [f64; 3],
     /// The mean over the three values of the map's variance there over its
-    /// prior variance (0: known exactly, about 1: no data near).
+    /// prior variance (0: known exactly, about 1: no data near); a value
+    /// whose standard deviation is under the noise's counts 0.
     pub prior_fraction: f64,
 }
 
@@ -225,7 +226,13 @@ impl<'a> Residuals<'a> {
         } else {
             [0, 1, 2].map(|k| (mu[k] - c[k]).abs())
         };
-        let prior_fraction = (0..3).map(|k| if p.prior_sd_ut[k] > 0.0 { (p.sd_ut[k] / p.prior_sd_ut[k]).powi(2) } else { 0.0 }).sum::<f64>() / 3.0;
+        // A value the map knows better than a measurement (its sd under
+        // the noise's) counts as known, whatever its prior: in a quiet room
+        // the prior is itself smaller than the noise.
+        let prior_fraction = (0..3)
+            .map(|k| if p.prior_sd_ut[k] > 0.0 && p.sd_ut[k] > self.noise[k] { (p.sd_ut[k] / p.prior_sd_ut[k]).powi(2) } else { 0.0 })
+            .sum::<f64>()
+            / 3.0;
         Ok(Some(Residual {
             residual_ut: [0, 1, 2].map(|k| s.value_ut[k] - mu[k]),
             variance_ut2: [0, 1, 2].map(|k| p.sd_ut[k] * p.sd_ut[k] + self.noise[k] * self.noise[k]),

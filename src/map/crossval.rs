@@ -16,7 +16,9 @@
 //!
 //! - The samples of the hyperparameter search (an even subsample) are dealt
 //!   into `K` folds by rod position (a vertical line of samples, consecutive
-//!   samples with one `x, y`, goes whole into fold `line mod K`), so a
+//!   samples with one `x, y`, goes whole into fold `line mod K`, numbered in
+//!   order of first appearance; a position surveyed again later, a repeated
+//!   pass, goes into the fold of its first visit), so a
 //!   held-out fold is a survey between the other folds' points, as a repeat
 //!   survey is.
 //! - For each fold, the model with the searched hyperparameters is
@@ -147,18 +149,26 @@ pub fn cross_validate(
     if k < 2 {
         return Ok(None);
     }
-    // Rod positions: consecutive samples at one x, y.
+    // Rod positions: consecutive samples at one x, y; a position surveyed
+    // again later (a repeated pass) is the same rod position, in the same
+    // fold, so that no held-out sample has a twin in its fold map.
     let mut line_of = Vec::with_capacity(samples.len());
     let mut lines = 0usize;
+    let mut seen: std::collections::BTreeMap<(u64, u64), usize> = std::collections::BTreeMap::new();
+    let mut current = 0usize;
     for (i, s) in samples.iter().enumerate() {
+        let key = (s.position_m[0].to_bits(), s.position_m[1].to_bits());
         let same = i > 0 && {
             let p = samples[i - 1].position_m;
-            p[0].to_bits() == s.position_m[0].to_bits() && p[1].to_bits() == s.position_m[1].to_bits()
+            p[0].to_bits() == key.0 && p[1].to_bits() == key.1
         };
         if !same {
-            lines += 1;
+            current = *seen.entry(key).or_insert_with(|| {
+                lines += 1;
+                lines - 1
+            });
         }
-        line_of.push(lines - 1);
+        line_of.push(current);
     }
     if lines < cfg.min_lines.max(2 * k) {
         return Ok(None);

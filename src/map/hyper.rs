@@ -281,6 +281,69 @@ pub struct Fitted {
     pub data_min_m: [f64; 3],
     /// Largest coordinates of the samples, m.
     pub data_max_m: [f64; 3],
+    /// What the map cannot tell from these samples, in words
+    /// ([`survey_warnings`]); not part of the map document.
+    pub warnings: Vec<String>,
+}
+
+/// Warnings about what a map of these samples cannot tell:
+/// - samples along one line: a horizontal extent shorter than the length
+///   scale and than a fifth of the other, across which the map has no data;
+/// - a few places that fit far worse than the rest: the noise the search
+///   found over 3 times the typical residual of the subsample (1.4826 ×
+///   the median absolute residual, a robust standard deviation), where a
+///   strong local source (a steel column) has more detail than one
+///   stationary model holds; the largest residual's place is named.
+pub fn survey_warnings(map: &Map, sub: &[Sample], lo: &[f64; 3], hi: &[f64; 3]) -> Vec<String> {
+    let mut out = Vec::new();
+    let l = map.models[0].hyper.length_scale_m;
+    for (d, axis) in [(0, "x"), (1, "y")] {
+        let e = hi[d] - lo[d];
+        let other = hi[1 - d] - lo[1 - d];
+        if e < l && e < 0.2 * other {
+            out.push(format!(
+                "the samples span {e:.2} m in {axis} ({:.2}..{:.2} m), less than the length scale {l:.2} m: across {axis} the map has no data; its uncertainty there is its prior's, with a length scale learned along the survey, and may be too small",
+                lo[d], hi[d]
+            ));
+        }
+    }
+    let mut pred = super::predict::Predictor::new(map);
+    let mut resid: Vec<Vec<f64>> = vec![Vec::new(); map.models.len()];
+    let mut worst = vec![(0.0f64, [0.0; 3], 0.0f64); map.models.len()];
+    for s in sub {
+        let Ok(mu) = pred.mean(&s.position_m) else { continue };
+        for c in 0..3 {
+            let r = (s.value_ut[c] - mu[c]).abs();
+            let k = if map.models.len() == 1 { 0 } else { c };
+            resid[k].push(r);
+            let z = r / map.models[k].hyper.noise_ut;
+            if z > worst[k].0 {
+                worst[k] = (z, s.position_m, r);
+            }
+        }
+    }
+    for (k, r) in resid.iter_mut().enumerate() {
+        if r.len() < 20 {
+            continue;
+        }
+        crate::sort::sort_by(r, &|a, b| a.total_cmp(b));
+        let typical = 1.4826 * r[r.len() / 2];
+        let noise = map.models[k].hyper.noise_ut;
+        if noise > 3.0 * typical && typical > 0.0 {
+            let names: Vec<&str> = map.models[k].quantities.iter().map(|q| q.column()).collect();
+            let x = worst[k].1;
+            out.push(format!(
+                "{}: the noise {noise:.3} µT is {:.1} times the typical residual ({typical:.3} µT): a few places fit far worse than the rest, the worst at ({:.2}, {:.2}, {:.2}) m (residual {:.3} µT): a strong local source (steel?) with more detail than one stationary model holds; the map's uncertainty is too small there and too large elsewhere: survey it more densely, or map that place apart",
+                names.join(","),
+                noise / typical,
+                x[0],
+                x[1],
+                x[2],
+                worst[k].2
+            ));
+        }
+    }
+    out
 }
 
 /// One pass of a fit over samples streamed in: the sums for the map's basis
@@ -359,7 +422,8 @@ impl FitPass {
                 cross_validation = Some(cv);
             }
         }
-        Ok(Fitted { map, search, cross_validation, training_rmse_ut, samples: self.seen, data_min_m: self.lo, data_max_m: self.hi })
+        let warnings = survey_warnings(&map, &self.sub, &self.lo, &self.hi);
+        Ok(Fitted { map, search, cross_validation, training_rmse_ut, samples: self.seen, data_min_m: self.lo, data_max_m: self.hi, warnings })
     }
 }
 

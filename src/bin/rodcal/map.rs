@@ -297,6 +297,7 @@ fn fit(args: &[String]) -> Result<(), Fail> {
         return Err(Fail::Input(format!("{}: the files changed while being read ({n} samples, then {n2})", files.join(", "))));
     }
     let fitted = pass.finish(fixed.as_deref()).map_err(|e| Fail::Input(format!("{}: {e}", files.join(", "))))?;
+    notes.extend(fitted.warnings.iter().map(|w| format!("warning: {w}")));
     let secs = t0.elapsed().as_secs_f64();
     let doc = MapDocument::new(&fitted, rejected, provenance);
     std::fs::write(&out_file, doc.to_json()).map_err(|e| Fail::Output(format!("{out_file}: cannot write: {}", io_reason(&e))))?;
