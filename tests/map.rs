@@ -209,8 +209,8 @@ fn off_a_line_survey_the_map_falls_back_to_its_prior_not_to_zero() {
     // the basis' prior of the field components along a wall went to zero
     // there, and 0.5–0.9 m off the line the map was as sure of bx and bz
     // as on it (0.02 µT, 24–69 % of held-out values within 2σ). The prior
-    // the walls take away is added back: off the line bx and bz are
-    // uncertain by about the prior's magnitude.
+    // the basis does not hold is added back: off the line bx and bz are
+    // uncertain by the prior's magnitude.
     let b = Building::random(1, 10.0, 6.0).expect("building");
     let s = Survey { spacing_m: 0.5, noise_ut: 0.1, seed: 1, ..Survey::default() };
     let train: Vec<Sample> = s.run(&b).expect("survey").into_iter().map(|t| t.sample).filter(|s| s.position_m[1] == 3.0).collect();
@@ -220,9 +220,11 @@ fn off_a_line_survey_the_map_falls_back_to_its_prior_not_to_zero() {
     let on = map.predict(&[5.0, 3.0, 0.8]).expect("on the line");
     let off = map.predict(&[5.0, 3.9, 0.8]).expect("0.9 m off it");
     eprintln!("magnitude {mag}: on the line {:?}, 0.9 m off {:?}", on.sd_ut, off.sd_ut);
+    // Off the line the prior's magnitude; on it less (the box, 2 m wide
+    // for a length scale of 1.1 m, holds little of the prior even there).
     for c in [0, 2] {
-        assert!(on.sd_ut[c] < 0.4 * mag, "on the line: {:?}", on.sd_ut);
-        assert!(off.sd_ut[c] > 0.7 * mag, "off the line: {:?}", off.sd_ut);
+        assert!(on.sd_ut[c] < 0.8 * off.sd_ut[c], "on the line: {:?}", on.sd_ut);
+        assert!(off.sd_ut[c] > 0.9 * mag, "off the line: {:?}", off.sd_ut);
     }
     let pts: Vec<[f64; 3]> = random_points(&b, (0.2, 1.7), 600, 3).into_iter().filter(|x| (x[1] - 3.0).abs() > 0.5).collect();
     let (cov, n) = coverage(&map, &b, &pts);
@@ -363,4 +365,22 @@ fn a_line_survey_and_a_steel_column_are_named_in_the_fit_warnings() {
     let w = fit_samples(&steel, MapKind::Vector, None, &FitOptions::default()).expect("fit").warnings;
     eprintln!("{w:?}");
     assert!(w.len() == 1 && w[0].contains("(5.50, 3.50,") && w[0].contains("fit far worse"), "{w:?}");
+}
+
+#[test]
+fn a_40_by_25_m_floor_is_honest_where_the_basis_is_too_coarse() {
+    // 1024 functions on a box of 48 × 30 × 3.5 m resolve a length scale of
+    // 1.43 m at best, and two of them across the height: the basis held
+    // less than half the prior variance of bz, and the predictive variance
+    // had only the basis' (0.04 µT against an error of 0.29 µT: 49 % of
+    // held-out bz values within 2σ). It now adds the prior variance the
+    // basis does not hold.
+    let b = Building::random(1, 40.0, 25.0).expect("building");
+    let s = Survey { spacing_m: 0.5, noise_ut: 0.1, seed: 1, ..Survey::default() };
+    let train: Vec<Sample> = s.run(&b).expect("survey").into_iter().map(|t| t.sample).collect();
+    let map = fit_samples(&train, MapKind::Vector, None, &FitOptions::default()).expect("fit").map;
+    let (cov, n) = coverage(&map, &b, &random_points(&b, (0.2, 1.7), 400, 4));
+    eprintln!("40 x 25 m: {:?}, coverage {cov:?} of {n}", map.models[0].hyper);
+    assert_eq!(n, 400);
+    assert!(cov.iter().all(|&c| c >= 0.9), "coverage within 2σ {cov:?}");
 }

@@ -41,25 +41,20 @@ pub struct Predictor<'a> {
     map: &'a Map,
     phi: Vec<f64>,
     grad: [Vec<f64>; 3],
-    /// The basis' prior variance of each value at the domain's centre, µT²,
-    /// one triple per model (see [`Predictor::predict`]).
-    centre: Vec<[f64; 3]>,
+    /// The exact (stationary) prior variance of each value, µT², one a
+    /// model: `σ_B²` (see [`Predictor::predict`]).
+    prior: Vec<f64>,
 }
 
 impl<'a> Predictor<'a> {
     pub fn new(map: &'a Map) -> Predictor<'a> {
         let m = map.basis.len();
-        let mut p = Predictor {
+        Predictor {
             map,
             phi: vec![0.0; m],
             grad: [vec![0.0; m], vec![0.0; m], vec![0.0; m]],
-            centre: Vec::new(),
-        };
-        let c = map.basis.domain.center_m;
-        let [g0, g1, g2] = &mut p.grad;
-        map.basis.eval(&c, &mut p.phi, &mut [g0, g1, g2]);
-        p.centre = map.models.iter().map(|md| [0, 1, 2].map(|k| p.basis_prior(md, k))).collect();
-        p
+            prior: map.models.iter().map(|md| md.hyper.magnitude_ut * md.hyper.magnitude_ut).collect(),
+        }
     }
 
     /// The prior variance of value `k` of `model` at the last point that
@@ -74,11 +69,15 @@ impl<'a> Predictor<'a> {
         (0..m).map(|j| (model.prior_sd[j] * f[j]) * (model.prior_sd[j] * f[j])).sum()
     }
 
-    /// The prior variance the box' walls take away at the last point:
-    /// `max(0, v(centre) − v(x))`, `v` the basis' prior variance of value
-    /// `k` of model `q`, µT².
-    fn wall_deficit(&self, q: usize, k: usize) -> f64 {
-        (self.centre[q][k] - self.basis_prior(&self.map.models[q], k)).max(0.0)
+    /// The prior variance the basis does not hold at the last point, µT²:
+    /// `max(0, σ_B² − v(x))`, `σ_B²` the exact prior variance of value `k`
+    /// of model `q` and `v` the basis' (the predictive variance of DTC,
+    /// not SoR: J. Quiñonero-Candela, C. E. Rasmussen, "A unifying view of
+    /// sparse approximate Gaussian process regression", JMLR 6, 2005: its
+    /// DTC). `v` falls towards the box' walls (where the eigenfunctions
+    /// vanish) and wherever the basis is too coarse for the length scale.
+    fn unheld(&self, q: usize, k: usize) -> f64 {
+        (self.prior[q] - self.basis_prior(&self.map.models[q], k)).max(0.0)
     }
 
     fn features(&mut self, x: &[f64; 3]) -> Result<()> {
@@ -154,9 +153,9 @@ impl<'a> Predictor<'a> {
                     }
                 }
                 for a in 0..3 {
-                    cov[a][a] += self.wall_deficit(0, a);
+                    cov[a][a] += self.unheld(0, a);
                     sd[a] = cov[a][a].max(0.0).sqrt();
-                    prior[a] = self.centre[0][a].max(self.basis_prior(model, a)).sqrt();
+                    prior[a] = self.prior[0].max(self.basis_prior(model, a)).sqrt();
                 }
                 let t = (value[0] * value[0] + value[1] * value[1] + value[2] * value[2]).sqrt();
                 let var_t = if t > 0.0 {
@@ -175,8 +174,8 @@ impl<'a> Predictor<'a> {
                     value[q] = h.dot(&model.weights);
                     let v = Self::whitened(model, &h);
                     let s2 = model.hyper.noise_ut * model.hyper.noise_ut;
-                    sd[q] = (s2 * v.norm_squared() + self.wall_deficit(q, 0)).sqrt();
-                    prior[q] = self.centre[q][0].max(self.basis_prior(model, 0)).sqrt();
+                    sd[q] = (s2 * v.norm_squared() + self.unheld(q, 0)).sqrt();
+                    prior[q] = self.prior[q].max(self.basis_prior(model, 0)).sqrt();
                 }
                 (value[0], sd[0])
             }
@@ -284,10 +283,15 @@ mod tests {
         let map = fit_samples(&data, MapKind::Vector, None, &opts()).expect("planar fit").map;
         let near = map.predict(&[2.0, 1.5, 1.0]).expect("near");
         let far = map.predict(&[2.0, 1.5, 1.9]).expect("off the plane");
-        assert!(
-            far.sd_total_ut > 2.0 * near.sd_total_ut,
-            "{far:?} vs {near:?}"
-        );
+        // The horizontal components, which the box' top wall pins: off the
+        // plane at least twice as uncertain. (bz, the normal component
+        // there, the 300 functions of this box hold little of its prior
+        // even on the plane, the box 2 m high: about as
+        // uncertain on it as off it.)
+        for c in 0..2 {
+            assert!(far.sd_ut[c] > 2.0 * near.sd_ut[c], "{far:?} vs {near:?}");
+        }
+        assert!(far.sd_ut[2] > 0.5 * far.prior_sd_ut[0], "{far:?}");
         let truth = heading_free(b.field(&[2.0, 1.5, 1.0]))[0];
         assert!(
             (near.total_ut - truth).abs() < 0.5,
