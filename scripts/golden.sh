@@ -46,6 +46,12 @@ edit() {
 record() {
   out=$1
   bin=${2:-$(build)}
+  # A build that failed (or a wrong path) would record every case as a
+  # failure to run, and a comparison would list them all as changed.
+  if [ ! -x "$bin" ]; then
+    echo "golden: no rodcal binary at '$bin' (did the build fail?)" >&2
+    exit 1
+  fi
   mkdir -p "$out"
   out=$(cd "$out" && pwd)
   work=$(mktemp -d)
