@@ -327,6 +327,24 @@ fn a_position_surveyed_twice_is_one_rod_position_of_the_cross_validation() {
     assert!(k(&two) >= 0.8 * k(&one), "κ {} against {}", k(&two), k(&one));
 }
 
+/// "A few places fit far worse" is a claim about the room: a noiseless
+/// survey fits to a nanotesla, and its residuals' ratio to that says nothing
+/// of steel (the survey page's noiseless e2e line got it, at 0.002 µT).
+#[test]
+fn a_near_perfect_fit_names_no_local_source() {
+    let b = Building::random(1, 10.0, 6.0).expect("building");
+    let s = Survey { spacing_m: 0.5, noise_ut: 0.0, seed: 1, ..Survey::default() };
+    let all: Vec<Sample> = s.run(&b).expect("survey").into_iter().map(|t| t.sample).collect();
+    for kind in [MapKind::Vector, MapKind::HeadingFree] {
+        let samples: Vec<Sample> = if kind == MapKind::HeadingFree { all.iter().map(|x| Sample { value_ut: heading_free(x.value_ut), ..*x }).collect() } else { all.clone() };
+        let line: Vec<Sample> = samples.iter().copied().filter(|s| s.position_m[1] == 3.0).collect();
+        for (name, set) in [("grid", &samples), ("line", &line)] {
+            let w = fit_samples(set, kind, None, &FitOptions::default()).expect("fit").warnings;
+            assert!(!w.iter().any(|w| w.contains("fit far worse")), "{kind:?} {name}: {w:?}");
+        }
+    }
+}
+
 #[test]
 fn a_line_survey_and_a_steel_column_are_named_in_the_fit_warnings() {
     let b = Building::random(1, 10.0, 6.0).expect("building");

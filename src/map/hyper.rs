@@ -286,6 +286,14 @@ pub struct Fitted {
     pub warnings: Vec<String>,
 }
 
+/// The least noise the search must find for "a few places fit far worse"
+/// to be a claim about the room, µT: below it the misfit is within a MEMS
+/// magnetometer's own noise (0.04 µT RMS for an MMC5983MA, 0.32 µT for an
+/// LIS3MDL in its quietest mode, their datasheets), however large its ratio
+/// to a near-perfect fit's residuals (a noiseless simulated survey fits to a
+/// nanotesla, and its thousandths of a µT are not steel).
+const LOCAL_SOURCE_MIN_NOISE_UT: f64 = 0.1;
+
 /// Warnings about what a map of these samples cannot tell:
 /// - samples along one line: a horizontal extent shorter than the length
 ///   scale and than a fifth of the other, across which the map has no data;
@@ -293,7 +301,8 @@ pub struct Fitted {
 ///   found over 3 times the typical residual of the subsample (1.4826 ×
 ///   the median absolute residual, a robust standard deviation), where a
 ///   strong local source (a steel column) has more detail than one
-///   stationary model holds; the largest residual's place is named.
+///   stationary model holds; the largest residual's place is named (only
+///   when that noise is over [`LOCAL_SOURCE_MIN_NOISE_UT`]).
 pub fn survey_warnings(map: &Map, sub: &[Sample], lo: &[f64; 3], hi: &[f64; 3]) -> Vec<String> {
     let mut out = Vec::new();
     let l = map.models[0].hyper.length_scale_m;
@@ -329,7 +338,7 @@ pub fn survey_warnings(map: &Map, sub: &[Sample], lo: &[f64; 3], hi: &[f64; 3]) 
         crate::sort::sort_by(r, &|a, b| a.total_cmp(b));
         let typical = 1.4826 * r[r.len() / 2];
         let noise = map.models[k].hyper.noise_ut;
-        if noise > 3.0 * typical && typical > 0.0 {
+        if noise > 3.0 * typical && typical > 0.0 && noise > LOCAL_SOURCE_MIN_NOISE_UT {
             let names: Vec<&str> = map.models[k].quantities.iter().map(|q| q.column()).collect();
             let x = worst[k].1;
             out.push(format!(

@@ -106,6 +106,21 @@ test('a grid survey of the simulated building through the fake port: the true fi
       await pushAll(page, stream);
       await waitForText(page.getByTestId('survey-count'), new RegExp(`^${byPoint.length} points recorded`), { timeout: 60_000 });
       await waitForText(page.getByTestId('survey-fit'), new RegExp(`^Map refitted .* on ${byPoint.length} points`), { timeout: 60_000 });
+      // A grid over the room: the live map (a small basis) does not hold the
+      // dipoles' detail, and where it says so the true value of the quantity
+      // it names is off its median by over 1 µT (twenty times the sensors'
+      // noise); no other warning.
+      const of = { b_total: (b) => Math.hypot(...b), b_vertical: (b) => b[2], b_horizontal: (b) => Math.hypot(b[0], b[1]) };
+      const low = building.filter((b) => b.z === HEIGHTS[0]);
+      for (const w of await page.locator('#survey-fit-warnings li').allTextContents()) {
+        const at = w.match(/^The live map: (b_\w+): .* a few places fit far worse than the rest, the worst at \(([\d.]+), ([\d.]+), ([\d.]+)\) m/);
+        assert.ok(at, w);
+        const q = of[at[1]];
+        const [x, y, z] = at.slice(2).map(Number);
+        const truth = building.find((b) => Math.abs(b.x - x) < 1e-9 && Math.abs(b.y - y) < 1e-9 && Math.abs(b.z - z) < 1e-9);
+        const median = low.map((b) => q(b.b)).sort((a, b) => a - b)[low.length >> 1];
+        assert.ok(z === HEIGHTS[0] && truth && Math.abs(q(truth.b) - median) > 1, `${w}: the true value there ${truth && q(truth.b)} µT, the median ${median} µT`);
+      }
       // The building's dipoles stand out of the map: the strongest is listed
       // first, several µT off the undisturbed field, where the true field is
       // off by as much.
@@ -289,6 +304,11 @@ test('a walked line and a positions file give points and a map', { timeout: 180_
     const pos = await waitForText(page.getByTestId('survey-line-state'), /^Positions file: \d+ points, 1 bad rows skipped; its heading column is not used: the map stays heading-free\.$/);
     assert.ok(Number(pos.match(/(\d+) points/)[1]) >= 100);
     await waitForText(page.getByTestId('survey-fit'), /^Map refitted .* heading-free/, { timeout: 60_000 });
+    // The points lie on one line: the map says it knows nothing across it
+    // (rodcal map fit's warning, from the wasm FieldMap), and nothing else.
+    const warned = await page.locator('#survey-fit-warnings li').allTextContents();
+    assert.equal(warned.length, 1, JSON.stringify(warned));
+    assert.match(warned[0], /^The live map: the samples span 0\.00 m in y .* across y the map has no data/);
     assertNoErrors(assert, errors);
   });
 });

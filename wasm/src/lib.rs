@@ -306,6 +306,8 @@ fn samples_from(rows: &[f64]) -> Result<Vec<Sample>, JsError> {
 pub struct WasmFieldMap {
     doc: MapDocument,
     map: Map,
+    /// What the map cannot tell from the samples it was fitted to.
+    warnings: Vec<String>,
 }
 
 fn fit_js(samples: &[f64], options: JsValue, fixed: Option<Vec<Hyper>>) -> Result<WasmFieldMap, JsError> {
@@ -324,7 +326,7 @@ fn fit_js(samples: &[f64], options: JsValue, fixed: Option<Vec<Hyper>>) -> Resul
     .map_err(err)?;
     let prov = Provenance { inputs: o.inputs, calibration: o.calibration, positions: o.positions, ..Default::default() };
     let doc = MapDocument::new(&fitted, o.rejected_rows, prov);
-    Ok(WasmFieldMap { doc, map: fitted.map })
+    Ok(WasmFieldMap { doc, map: fitted.map, warnings: fitted.warnings })
 }
 
 /// Public methods, exported to JavaScript.
@@ -358,7 +360,14 @@ impl WasmFieldMap {
         let doc: MapDocument =
             serde_wasm_bindgen::from_value(v).map_err(|e| JsError::new(&format!("not a rodcal.map/1 document: {e}")))?;
         let map = doc.to_map().map_err(err)?;
-        Ok(WasmFieldMap { doc, map })
+        Ok(WasmFieldMap { doc, map, warnings: Vec::new() })
+    }
+
+    /// What the map cannot tell from the samples it was fitted to, in words:
+    /// the warnings `rodcal map fit` prints (a line survey, places that fit
+    /// far worse than the rest). None for a map read from its document.
+    pub fn warnings(&self) -> Vec<String> {
+        self.warnings.clone()
     }
 
     /// The `rodcal.map/1` document, the text `rodcal map fit` writes.

@@ -10,7 +10,7 @@
 import { fmt } from '../dom.js';
 
 /**
- * `report`: FieldMap.compare's `{samples, outside_domain,
+ * `report`: FieldMap.compare's `{samples, outside_domain, uncovered,
  * beyond_3sigma_fraction, mean_z2, changed, regions, outliers}` with
  * `compareMs` (fitjob.js), for the earlier map `earlierName`, compared
  * `where` ('in a worker' or 'on the main thread'). Returns `{ changes, text
@@ -26,7 +26,7 @@ export function compareText(report, earlierName, where) {
     : '';
   const text =
     `Against ${earlierName}: ${r.changed ? 'the field has CHANGED' : 'no change'}; ${(100 * r.beyond_3sigma_fraction).toFixed(1)} % of ${r.samples} samples beyond 3σ (mean z² ${fmt(r.mean_z2, 3)})` +
-    `${r.outside_domain ? `, ${r.outside_domain} outside the earlier map` : ''}; ${r.regions.length} region${r.regions.length === 1 ? '' : 's'} of change${regions}. ` +
+    `${r.outside_domain ? `, ${r.outside_domain} outside the earlier map` : ''}${r.uncovered ? `, ${r.uncovered} where the earlier map had no data near (not compared)` : ''}; ${r.regions.length} region${r.regions.length === 1 ? '' : 's'} of change${regions}. ` +
     `Compared in ${fmt(r.compareMs, 0)} ms ${where}.`;
   return { changes: { beyond, regions: r.regions }, text };
 }

@@ -99,7 +99,7 @@ export class FitJob {
     this.map?.free();
     this.map = map;
     const fitMs = performance.now() - t0;
-    return { fitted: true, fitMs, noise: this.noise(), grid: this.grid(view) };
+    return { fitted: true, fitMs, noise: this.noise(), grid: this.grid(view), warnings: map.warnings() };
   }
 
   /**

@@ -133,3 +133,30 @@ export class Fitter {
     return run;
   }
 }
+
+/**
+ * `task` (a function returning a promise) run one at a time: a call while
+ * one runs asks for one more run after it (of the state then), not one per
+ * call. Its rejections are the task's to handle.
+ */
+export function serial(task) {
+  let [running, again] = [false, false];
+  const run = () => {
+    if (running) {
+      again = true;
+      return;
+    }
+    running = true;
+    Promise.resolve()
+      .then(task)
+      .catch(() => {})
+      .finally(() => {
+        running = false;
+        if (again) {
+          again = false;
+          run();
+        }
+      });
+  };
+  return run;
+}

@@ -105,3 +105,30 @@ export function positionsFilePoints(kept, text) {
   if (!points.length) throw new Error("no corrected data falls within the positions file's times");
   return { points, bad, heading: pos.some((p) => p.length > 3) };
 }
+
+/** The arrow keys' moves on the plan (x right, y up), in grid spacings. */
+const MOVES = { ArrowLeft: [-1, 0], ArrowRight: [1, 0], ArrowUp: [0, 1], ArrowDown: [0, -1] };
+
+/**
+ * The plan's keyboard cursor after `key` ([x, y] m, within the area), or
+ * undefined when `key` is not an arrow: the first press puts it at `start`,
+ * each further one moves it one grid spacing.
+ */
+export function movedCursor(key, cursor, start, { width, depth, spacing }) {
+  if (!(key in MOVES)) return undefined;
+  const from = cursor ?? start;
+  const [dx, dy] = cursor ? MOVES[key] : [0, 0];
+  const clamp = (v, hi) => Math.min(hi, Math.max(0, +v.toFixed(3)));
+  return [clamp(from[0] + dx * spacing, width), clamp(from[1] + dy * spacing, depth)];
+}
+
+/** The index of the plan position nearest `p` ([x, y] m), or -1 when none is within a third of `spacing`. */
+export function nearestPosition(plan, p, spacing) {
+  let best = -1;
+  let bd = Infinity;
+  plan.forEach(([x, y], i) => {
+    const d = Math.hypot(x - p[0], y - p[1]);
+    if (d < bd) [best, bd] = [i, d];
+  });
+  return bd > spacing / 3 ? -1 : best;
+}

@@ -9,7 +9,7 @@
 // The other files of survey/: positions.js (the grid, a walked line, a
 // positions file), exports.js (samples CSV, grid CSV), compare.js (against
 // an earlier map), mapview.js (predictions, anomalies, profile), plan.js
-// (the plan's canvas).
+// (the plan's canvas), saved.js (the survey kept in IndexedDB).
 //
 // May import: ../dom.js, ../frame.js and the files of survey/; nothing else
 // of the page (the page hands in the wasm module, its store and the session's
@@ -18,11 +18,12 @@
 import { $, el, setText, setHidden, download, fmt } from '../dom.js';
 import { FrameScheduler } from '../frame.js';
 import { drawPlan, drawProfile } from './plan.js';
-import { gridPositions, meanFields, linePoints, positionsFilePoints, ROW } from './positions.js';
-import { SAMPLES_NAME, samplesCsv, packPoints, unpackPoints } from './exports.js';
+import { gridPositions, meanFields, linePoints, positionsFilePoints, movedCursor, nearestPosition, ROW } from './positions.js';
+import { SAMPLES_NAME, samplesCsv, packPoints } from './exports.js';
+import { saveSurvey, loadSurvey } from './saved.js';
 import { compareText } from './compare.js';
 import { QUANTITIES, findAnomalies, anomalyRows, profileText } from './mapview.js';
-import { Fitter } from './fitter.js';
+import { Fitter, serial } from './fitter.js';
 import { gridSd } from './fitjob.js';
 
 /** A point is recorded once the rod has been still this long, ms. */
@@ -31,16 +32,6 @@ const HOLD_MS = 1500;
 const SURVEY_WARNINGS = ['field_inhomogeneous', 'sensor_moved'];
 /** Corrected cycles kept for the line and the positions file (about 30 min at 100 Hz). */
 const MAX_ROWS = 200_000;
-
-/** One request on the page's IndexedDB store "kv" (key "survey": the survey session). */
-function kv(store, mode, fn) {
-  if (!store?.db) return Promise.resolve(null);
-  return new Promise((resolve, reject) => {
-    const req = fn(store.db.transaction('kv', mode).objectStore('kv'));
-    req.onsuccess = () => resolve(req.result);
-    req.onerror = () => reject(req.error);
-  });
-}
 
 export class Survey {
   /**
@@ -63,6 +54,8 @@ export class Survey {
     this.run = null; // sums of the current still run
     this.armed = true;
     this.fitter = new Fitter(rodcal);
+    // One refit, comparison, profile prediction at a time; the latest state next.
+    [this.refitter, this.comparer, this.profiler] = [serial(() => this.#refitNow()), serial(() => this.#compareNow()), serial(() => this.#profileNow())];
     this.fitted = null; // { points, fitMs, at: Date, noise } of the map now shown
     this.grid = null; // the map's predictions over the area (fitjob.js's grid())
     this.dirty = false;
@@ -274,15 +267,13 @@ export class Survey {
    * run. One at a time: points that arrive meanwhile are in the next one.
    */
   compare() {
-    if (!this.earlierName) return;
-    if (this.comparing) {
-      this.compareAgain = true;
-      return;
-    }
-    this.comparing = true;
+    if (this.earlierName) this.comparer();
+  }
+
+  #compareNow() {
     const out = $('#survey-compare');
     const name = this.earlierName;
-    this.fitter
+    return this.fitter
       .compare(packPoints(this.points), this.heights())
       .then((r) => {
         if (!r) {
@@ -295,14 +286,7 @@ export class Survey {
         }
         this.frames.request({ force: true });
       })
-      .catch((e) => setText(out, `The comparison with ${name} failed: ${e?.message ?? e}`))
-      .finally(() => {
-        this.comparing = false;
-        if (this.compareAgain) {
-          this.compareAgain = false;
-          this.compare();
-        }
-      });
+      .catch((e) => setText(out, `The comparison with ${name} failed: ${e?.message ?? e}`));
   }
 
   /**
@@ -326,27 +310,22 @@ export class Survey {
    * next one.
    */
   refit() {
-    if (this.fitting) {
-      this.refitAgain = true;
-      return;
-    }
-    this.fitting = true;
+    this.refitter();
+  }
+
+  #refitNow() {
     const points = this.points.length;
-    this.fitter
+    const fail = (e) => setText($('#survey-fit'), `The map could not be fitted: ${e}`);
+    return this.fitter
       .fit(packPoints(this.points), this.heights(), this.#gridView())
       .then((r) => {
-        if (r.error) return setText($('#survey-fit'), `The map could not be fitted: ${r.error}`);
+        if (r.error) return fail(r.error);
         this.fitted = r.fitted ? { points, fitMs: r.fitMs, at: new Date(), noise: r.noise } : null;
+        // What the live map (fitjob.js's small basis) cannot tell from these points (rodcal map fit's warnings).
+        $('#survey-fit-warnings').replaceChildren(...(r.fitted ? r.warnings : []).map((w) => el('li', {}, `The live map: ${w}.`)));
         this.#showGrid(r.fitted ? r.grid : null);
       })
-      .catch((e) => setText($('#survey-fit'), `The map could not be fitted: ${e?.message ?? e}`))
-      .finally(() => {
-        this.fitting = false;
-        if (this.refitAgain) {
-          this.refitAgain = false;
-          this.refit();
-        }
-      });
+      .catch((e) => fail(e?.message ?? e));
   }
 
   /** What the heat map covers: the plan's area at the chosen height (m). */
@@ -487,21 +466,11 @@ export class Survey {
    * there; Enter or Space chooses it as a click would; Escape removes it.
    */
   #key(e) {
-    const moves = { ArrowLeft: [-1, 0], ArrowRight: [1, 0], ArrowUp: [0, 1], ArrowDown: [0, -1] };
-    if (e.key in moves) {
-      const step = this.area.spacing;
-      const from = this.cursor ?? this.plan[this.next] ?? [this.area.width / 2, this.area.depth / 2];
-      const [dx, dy] = this.cursor ? moves[e.key] : [0, 0];
-      const clamp = (v, hi) => Math.min(hi, Math.max(0, +v.toFixed(3)));
-      this.cursor = [clamp(from[0] + dx * step, this.area.width), clamp(from[1] + dy * step, this.area.depth)];
-      this.keyCursor = true;
-    } else if ((e.key === 'Enter' || e.key === ' ') && this.cursor) {
-      this.#choose(this.cursor);
-    } else if (e.key === 'Escape' && this.cursor) {
-      [this.cursor, this.keyCursor] = [null, false];
-    } else {
-      return;
-    }
+    const moved = movedCursor(e.key, this.cursor, this.plan[this.next] ?? [this.area.width / 2, this.area.depth / 2], this.area);
+    if (moved) [this.cursor, this.keyCursor] = [moved, true];
+    else if ((e.key === 'Enter' || e.key === ' ') && this.cursor) this.#choose(this.cursor);
+    else if (e.key === 'Escape' && this.cursor) [this.cursor, this.keyCursor] = [null, false];
+    else return;
     e.preventDefault();
     this.frames.request({ force: true });
   }
@@ -514,13 +483,8 @@ export class Survey {
 
   /** The grid point nearest `p` ([x, y] m) is the next one; farther than a third of the spacing from any, a new point there. */
   #choose(p) {
-    let best = -1;
-    let bd = Infinity;
-    this.plan.forEach(([x, y], i) => {
-      const d = Math.hypot(x - p[0], y - p[1]);
-      if (d < bd) [best, bd] = [i, d];
-    });
-    if (bd > this.area.spacing / 3) {
+    let best = nearestPosition(this.plan, p, this.area.spacing);
+    if (best < 0) {
       this.plan.push([+p[0].toFixed(2), +p[1].toFixed(2)]);
       best = this.plan.length - 1;
     }
@@ -582,43 +546,28 @@ export class Survey {
       drawProfile($('#survey-profile-plot'), {});
       return setText(out, 'Point at the plan (or focus it and use the arrow keys) for the vertical profile.');
     }
-    // One prediction at a time; the cursor's latest place next.
-    if (this.profiling) {
-      this.profileAgain = true;
-      return;
-    }
-    this.profiling = true;
+    this.profiler();
+  }
+
+  #profileNow() {
     const [at, heights, q] = [this.cursor, this.heights(), Number($('#survey-quantity').value)];
-    this.fitter
-      .profile(at, heights)
-      .then((p) => {
-        if (!p) return;
-        setText(out, profileText(p, at, heights, q));
-        drawProfile($('#survey-profile-plot'), { heights, values: heights.map((_, k) => p[k * 8 + q]), sds: heights.map((_, k) => p[k * 8 + 4 + q]), label: QUANTITIES[q] });
-      })
-      .catch(() => {})
-      .finally(() => {
-        this.profiling = false;
-        if (this.profileAgain) {
-          this.profileAgain = false;
-          this.#profile();
-        }
-      });
+    if (!at) return;
+    return this.fitter.profile(at, heights).then((p) => {
+      if (!p) return;
+      setText($('#survey-profile'), profileText(p, at, heights, q));
+      drawProfile($('#survey-profile-plot'), { heights, values: heights.map((_, k) => p[k * 8 + q]), sds: heights.map((_, k) => p[k * 8 + 4 + q]), label: QUANTITIES[q] });
+    });
   }
 
   // ------------------------------------------------------------ persistence
 
   #save() {
     clearTimeout(this.saveTimer);
-    this.saveTimer = setTimeout(() => {
-      // The points packed (one Float64Array): a structured clone of thousands of point objects would block the page.
-      const state = { calibration: this.calibration && { text: this.calibration.text, source: this.calibration.source }, points: packPoints(this.points, { sort: false }), skipped: [...this.skipped], area: this.area, heights: $('#survey-heights').value };
-      kv(this.store, 'readwrite', (o) => o.put(state, 'survey')).catch(() => {});
-    }, 200);
+    this.saveTimer = setTimeout(() => saveSurvey(this.store, { calibration: this.calibration, points: this.points, skipped: this.skipped, area: this.area, heights: $('#survey-heights').value }), 200);
   }
 
   async #restore() {
-    const s = await kv(this.store, 'readonly', (o) => o.get('survey')).catch(() => null);
+    const s = await loadSurvey(this.store);
     if (!s) return this.#showCalibration();
     if (s.area) {
       $('#survey-width').value = s.area.width;
@@ -629,9 +578,7 @@ export class Survey {
     if (s.heights) $('#survey-heights').value = s.heights;
     this.#layout();
     if (s.calibration) this.#try(() => this.setCalibration(s.calibration.text, s.calibration.source, { save: false }));
-    // Packed (packPoints), or the objects an earlier version saved.
-    this.points = s.points instanceof Float64Array ? unpackPoints(s.points) : (s.points ?? []);
-    this.skipped = new Set(s.skipped ?? []);
+    [this.points, this.skipped] = [s.points, s.skipped];
     this.next = this.#nextIndex(0);
     this.#showCalibration();
     this.refit();
