@@ -22,6 +22,9 @@
 
 #![cfg(not(target_arch = "wasm32"))]
 
+mod common;
+
+use common::warned::At;
 use std::collections::{BTreeMap, BTreeSet};
 
 use nalgebra::{Matrix3, Vector3};
@@ -57,14 +60,6 @@ impl Rng {
     fn below(&mut self, n: usize) -> usize {
         (self.next() % n as u64) as usize
     }
-}
-
-/// Where a code is deserved.
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum At {
-    Sensor(usize),
-    Any,
-    Rod,
 }
 
 #[derive(Debug, Clone)]
@@ -393,12 +388,7 @@ fn judge(c: &Case, o: &Outcome) -> Vec<String> {
     let mut errs = o.errors.clone();
     for (code, at) in &c.expect {
         let got = o.raised.get(*code);
-        let ok = match (at, got) {
-            (_, None) => false,
-            (At::Sensor(s), Some(set)) => set.contains(&Some(*s)),
-            (At::Any, Some(_)) => true,
-            (At::Rod, Some(set)) => set.contains(&None),
-        };
+        let ok = at.raised_in(got);
         if !ok {
             errs.push(format!("MISS {code} ({at:?})"));
         }

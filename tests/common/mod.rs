@@ -6,6 +6,7 @@
 
 pub mod parse;
 pub mod split;
+pub mod warned;
 
 use rodcal::engine::{Engine, EngineConfig};
 use rodcal::protocol::{Format, ParseStats, Parser, ParserConfig, Record};
