@@ -207,7 +207,16 @@ fn a_1_gib_stream_of_rows_is_compared_through_a_pipe() {
     let d = dir("pipe");
     let m = d.join("m.json").to_string_lossy().into_owned();
     let seed = d.join("seed.csv");
-    fs::write(&seed, "x_m,y_m,z_m,bx,by,bz\n0,0,1,20,0,-40\n3,2,1,20.2,0.1,-40.1\n1,2,0.5,20.1,0.2,-40.0\n").expect("write");
+    // The map covers the rows' area (a 0.5 m grid over 0..3 x 0..2 m), so
+    // they are compared, not counted as where the map has no data.
+    let mut rows = String::from("x_m,y_m,z_m,bx,by,bz\n");
+    for i in 0..=6 {
+        for j in 0..=4 {
+            let (x, y) = (0.5 * i as f64, 0.5 * j as f64);
+            rows += &format!("{x},{y},1,{:.3},{:.3},{:.3}\n", 20.05 + 0.02 * x, 0.1 - 0.01 * y, -40.05 + 0.01 * (x - y));
+        }
+    }
+    fs::write(&seed, rows).expect("write");
     ok(&["map", "fit", &seed.to_string_lossy(), "--out", &m, "--basis", "20"]);
     let mut child = Command::new(BIN).args(["map", "compare", &m, "-", "--json"]).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("spawn");
     let mut stdin = child.stdin.take().expect("stdin");
