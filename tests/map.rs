@@ -24,6 +24,11 @@ fn survey(b: &Building, seed: u64, offset: [f64; 2]) -> Vec<Sample> {
         .collect()
 }
 
+/// The samples of survey `s` through building `b`.
+fn samples_of(s: &Survey, b: &Building) -> Vec<Sample> {
+    s.run(b).expect("survey").into_iter().map(|t| t.sample).collect()
+}
+
 fn rmse(a: &[f64], b: &[f64]) -> f64 {
     (a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>() / a.len() as f64).sqrt()
 }
@@ -70,7 +75,7 @@ fn change_detection_flags_a_moved_dipole_and_not_a_fresh_survey() {
         let b = Building::random(seed, w, d).expect("building");
         let run = |b: &Building, seed: u64, offset: [f64; 2]| -> Vec<Sample> {
             let s = Survey { spacing_m: 0.5, offset_m: offset, heights_m: heights.clone(), noise_ut: 0.1, seed, ..Survey::default() };
-            s.run(b).expect("survey").into_iter().map(|t| t.sample).collect()
+            samples_of(&s, b)
         };
         let train = run(&b, 1, [0.0, 0.0]);
         let fitted = fit_samples(&train, MapKind::Vector, None, &FitOptions::default()).expect("fit");
@@ -119,7 +124,7 @@ fn a_survey_with_more_model_error_gets_a_larger_cross_validated_kappa_and_no_fal
     let b = Building::random(8, 10.0, 6.0).expect("building");
     let run = |b: &Building, seed: u64, offset: [f64; 2], spacing_m: f64| -> Vec<Sample> {
         let s = Survey { spacing_m, offset_m: offset, noise_ut: 0.1, seed, ..Survey::default() };
-        s.run(b).expect("survey").into_iter().map(|t| t.sample).collect()
+        samples_of(&s, b)
     };
     let train = run(&b, 1, [0.0, 0.0], 1.0);
     let fitted = fit_samples(&train, MapKind::Vector, None, &FitOptions::default()).expect("fit");
@@ -191,7 +196,7 @@ fn a_60_m_corridor_gets_a_box_of_its_own_shape_and_honest_uncertainties() {
     // 95–99 %.
     let b = Building::random(1, 60.0, 2.0).expect("building");
     let s = Survey { spacing_m: 0.5, noise_ut: 0.1, seed: 1, ..Survey::default() };
-    let train: Vec<Sample> = s.run(&b).expect("survey").into_iter().map(|t| t.sample).collect();
+    let train: Vec<Sample> = samples_of(&s, &b);
     let map = fit_samples(&train, MapKind::Vector, None, &FitOptions::default()).expect("fit").map;
     let l = map.basis.domain.half_extent_m;
     assert!((2.0 * l[1] - 4.0).abs() < 1e-9 && (2.0 * l[2] - 3.5).abs() < 1e-9, "box {l:?}");
@@ -244,7 +249,7 @@ fn a_repeat_survey_of_a_shifted_area_is_compared_only_where_the_map_has_data() {
     let b = Building::random(1, 20.0, 6.0).expect("building");
     let run = |b: &Building, seed: u64| -> Vec<Sample> {
         let s = Survey { spacing_m: 0.5, offset_m: [0.25, 0.25], noise_ut: 0.1, seed, ..Survey::default() };
-        s.run(b).expect("survey").into_iter().map(|t| t.sample).collect()
+        samples_of(&s, b)
     };
     let first = Survey { spacing_m: 0.5, noise_ut: 0.1, seed: 1, ..Survey::default() };
     let train: Vec<Sample> = first.run(&b).expect("survey").into_iter().map(|t| t.sample).filter(|s| s.position_m[0] <= 10.0).collect();
@@ -288,10 +293,10 @@ fn in_a_quiet_room_every_sample_is_compared_and_a_new_magnet_is_seen() {
     }
     let run = |b: &Building, seed: u64| -> Vec<Sample> {
         let s = Survey { spacing_m: 0.5, offset_m: [0.25, 0.25], noise_ut: 0.05, seed, ..Survey::default() };
-        s.run(b).expect("survey").into_iter().map(|t| t.sample).collect()
+        samples_of(&s, b)
     };
     let first = Survey { spacing_m: 0.5, noise_ut: 0.05, seed: 1, ..Survey::default() };
-    let train: Vec<Sample> = first.run(&b).expect("survey").into_iter().map(|t| t.sample).collect();
+    let train: Vec<Sample> = samples_of(&first, &b);
     let map = fit_samples(&train, MapKind::Vector, None, &FitOptions::default()).expect("fit").map;
     eprintln!("quiet room: {:?}", map.models[0].hyper);
     let same = compare(&map, &run(&b, 2), ChangeConfig::default()).expect("compare");
@@ -313,7 +318,7 @@ fn a_position_surveyed_twice_is_one_rod_position_of_the_cross_validation() {
     let b = Building::random(1, 10.0, 6.0).expect("building");
     let pass = |seed: u64| -> Vec<Sample> {
         let s = Survey { spacing_m: 0.5, noise_ut: 0.1, seed, ..Survey::default() };
-        s.run(&b).expect("survey").into_iter().map(|t| t.sample).collect()
+        samples_of(&s, &b)
     };
     let one = fit_samples(&pass(1), MapKind::Vector, None, &FitOptions::default()).expect("fit");
     let mut both = pass(1);
@@ -334,7 +339,7 @@ fn a_position_surveyed_twice_is_one_rod_position_of_the_cross_validation() {
 fn a_near_perfect_fit_names_no_local_source() {
     let b = Building::random(1, 10.0, 6.0).expect("building");
     let s = Survey { spacing_m: 0.5, noise_ut: 0.0, seed: 1, ..Survey::default() };
-    let all: Vec<Sample> = s.run(&b).expect("survey").into_iter().map(|t| t.sample).collect();
+    let all: Vec<Sample> = samples_of(&s, &b);
     for kind in [MapKind::Vector, MapKind::HeadingFree] {
         let samples: Vec<Sample> = if kind == MapKind::HeadingFree { all.iter().map(|x| Sample { value_ut: heading_free(x.value_ut), ..*x }).collect() } else { all.clone() };
         let line: Vec<Sample> = samples.iter().copied().filter(|s| s.position_m[1] == 3.0).collect();
@@ -349,7 +354,7 @@ fn a_near_perfect_fit_names_no_local_source() {
 fn a_line_survey_and_a_steel_column_are_named_in_the_fit_warnings() {
     let b = Building::random(1, 10.0, 6.0).expect("building");
     let s = Survey { spacing_m: 0.5, noise_ut: 0.1, seed: 1, ..Survey::default() };
-    let all: Vec<Sample> = s.run(&b).expect("survey").into_iter().map(|t| t.sample).collect();
+    let all: Vec<Sample> = samples_of(&s, &b);
     let plain = fit_samples(&all, MapKind::Vector, None, &FitOptions::default()).expect("fit");
     assert!(plain.warnings.is_empty(), "{:?}", plain.warnings);
     let line: Vec<Sample> = all.iter().copied().filter(|s| s.position_m[1] == 3.0).collect();
@@ -395,7 +400,7 @@ fn a_40_by_25_m_floor_is_honest_where_the_basis_is_too_coarse() {
     // basis does not hold.
     let b = Building::random(1, 40.0, 25.0).expect("building");
     let s = Survey { spacing_m: 0.5, noise_ut: 0.1, seed: 1, ..Survey::default() };
-    let train: Vec<Sample> = s.run(&b).expect("survey").into_iter().map(|t| t.sample).collect();
+    let train: Vec<Sample> = samples_of(&s, &b);
     let map = fit_samples(&train, MapKind::Vector, None, &FitOptions::default()).expect("fit").map;
     let (cov, n) = coverage(&map, &b, &random_points(&b, (0.2, 1.7), 400, 4));
     eprintln!("40 x 25 m: {:?}, coverage {cov:?} of {n}", map.models[0].hyper);

@@ -564,23 +564,25 @@ fn check_doc(name: &str, table: &str) {
     }
 }
 
-#[test]
-fn the_sweep_matches_its_table() {
-    let (tally, bad) = sweep(0, SMALL_RODS, false);
+/// `rods` rods swept, the ones judged wrong printed, the tally against the
+/// table `name` of the doc.
+fn sweep_against_table(name: &str, rods: u64) {
+    let (tally, bad) = sweep(0, rods, false);
     for b in &bad {
         println!("{b}");
     }
-    check_doc("sweep-small", &tally.table());
+    check_doc(name, &tally.table());
+}
+
+#[test]
+fn the_sweep_matches_its_table() {
+    sweep_against_table("sweep-small", SMALL_RODS);
 }
 
 #[test]
 #[ignore]
 fn the_long_sweep() {
-    let (tally, bad) = sweep(0, LONG_RODS, false);
-    for b in &bad {
-        println!("{b}");
-    }
-    check_doc("sweep-long", &tally.table());
+    sweep_against_table("sweep-long", LONG_RODS);
 }
 
 /// Rods that showed a false alarm or a miss before its fix, judged on
