@@ -44,6 +44,33 @@ pub struct InputSummary {
     pub rejected_lines: u64,
     pub rejected_by_reason: BTreeMap<RejectReason, u64>,
     pub timestamps_synthesized: bool,
+    /// When they were: the line rate they were stamped at (`null` while it
+    /// is not known yet, and in reports from before it was reported).
+    #[serde(default)]
+    pub line_rate: Option<LineRate>,
+}
+
+/// How the line rate of a stream without times was found (src/engine/timing.rs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RateSource {
+    /// From the gyroscope and the magnetometer.
+    Magnetometer,
+    /// Given by the user (`rodcal solve --rate`).
+    Given,
+    /// Neither estimate held (too little turning, or an implausible rate):
+    /// the parser's default period was kept.
+    Assumed,
+}
+
+/// The line rate the samples of a stream without times were stamped at.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LineRate {
+    pub hz: f64,
+    /// Uncertainty of `hz` when estimated: its standard error and a MEMS
+    /// gyroscope's scale error (1 %) together.
+    pub uncertainty_hz: Option<f64>,
+    pub source: RateSource,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

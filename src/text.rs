@@ -49,6 +49,20 @@ fn eq7(s: &mut String, name: &str, c: &Option<Eq7Check>, tol: &Tolerance) {
     }
 }
 
+/// How the lines of an input without times were stamped.
+fn line_rate(r: Option<&crate::report::LineRate>) -> String {
+    use crate::report::RateSource;
+    let Some(r) = r else { return "stamped at a rate not known yet".into() };
+    match (r.source, r.uncertainty_hz) {
+        (RateSource::Magnetometer, Some(u)) => format!("stamped at {:.1} ± {:.1} Hz (estimated from the gyroscope and magnetometer)", r.hz, u),
+        (RateSource::Given, _) => format!("stamped at {} Hz (given with --rate)", r.hz),
+        _ => format!(
+            "stamped at {} Hz, assumed: the stream did not turn enough for its rate to be estimated; if the lines came at another rate, give it with --rate",
+            r.hz
+        ),
+    }
+}
+
 pub fn render(r: &Report) -> String {
     let mut s = String::new();
     let fmt = r.input.format.map(|f| format!("{f:?}").to_lowercase()).unwrap_or_else(|| "unknown".into());
@@ -72,6 +86,9 @@ pub fn render(r: &Report) -> String {
             format!(" ({})", v.join(", "))
         }
     );
+    if r.input.timestamps_synthesized {
+        let _ = writeln!(s, "timestamps: none in the input, {}\n", line_rate(r.input.line_rate.as_ref()));
+    }
     let _ = writeln!(s, "Field: {} — {}\n", r.homogeneity.verdict, r.homogeneity.message);
     for sr in &r.sensors {
         let _ = writeln!(s, "Sensor {} ({} poses with the reference)", sr.sensor, sr.poses_used);

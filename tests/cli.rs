@@ -76,11 +76,18 @@ const CASES: &[Case] = &[
         expect: "sensor_saturated",
     },
     Case { name: "json_schema", input: "a simulated stream, `--json`", exit: 0, expect: "report" },
+    Case {
+        name: "motioncal_30_hz",
+        input: "one IMU's MotionCal `Raw:` lines (no times) at 30 Hz, and with `--rate 30`",
+        exit: 0,
+        expect: "report",
+    },
     Case { name: "stdin", input: "`rodcal simulate` piped into `rodcal solve -`", exit: 0, expect: "report" },
     Case { name: "unknown_flag", input: "`rodcal solve --bogus FILE`", exit: 2, expect: "invalid option '--bogus'" },
     Case { name: "unknown_command", input: "`rodcal --bogus`", exit: 2, expect: "unknown command '--bogus'" },
     Case { name: "bad_reference", input: "`rodcal solve --reference 9 FILE`", exit: 2, expect: "--reference must be a sensor id" },
     Case { name: "bad_format", input: "`rodcal solve --format xml FILE`", exit: 2, expect: "--format must be" },
+    Case { name: "bad_rate", input: "`rodcal solve --rate 0 FILE`", exit: 2, expect: "--rate must be the line rate in Hz" },
     Case { name: "simulate_unknown_flag", input: "`rodcal simulate --bogus`", exit: 2, expect: "invalid option '--bogus'" },
 ];
 
@@ -547,6 +554,33 @@ mod command_line {
     #[test]
     fn bad_format() {
         with_file("bad_format", &["solve", "--format", "xml"]);
+    }
+
+    #[test]
+    fn bad_rate() {
+        with_file("bad_rate", &["solve", "--rate", "0"]);
+    }
+
+    #[test]
+    fn motioncal_30_hz() {
+        let c = case("motioncal_30_hz");
+        let s = Scratch::new("motioncal-30");
+        let sim = rodcal(&["simulate", "--sensors", "1", "--format", "motioncal_raw", "--set", "rate_hz=30"]);
+        assert_eq!(sim.code, 0, "{}", sim.stderr);
+        let f = s.file("raw.txt", sim.stdout.as_bytes());
+        // Read at the 100 Hz once assumed, each 2-4 s hold lasted 0.6-1.2 s
+        // and no pose was found.
+        let r = check(c, &rodcal(&["solve", "--json", path(&f)])).expect("a report");
+        assert_eq!(r["poses"], 12, "every held pose");
+        let rate = &r["input"]["line_rate"];
+        assert_eq!(rate["source"], "magnetometer");
+        let (hz, u) = (rate["hz"].as_f64().expect("hz"), rate["uncertainty_hz"].as_f64().expect("uncertainty"));
+        assert!((hz - 30.0).abs() <= 3.0 * u && u < 1.0, "estimated {hz} ± {u} Hz");
+        let r = check(c, &rodcal(&["solve", "--json", "--rate", "30", path(&f)])).expect("a report");
+        assert_eq!(r["poses"], 12);
+        assert_eq!(r["input"]["line_rate"], serde_json::json!({"hz": 30.0, "uncertainty_hz": null, "source": "given"}));
+        let text = rodcal(&["solve", path(&f)]).stdout;
+        assert!(text.contains(&format!("timestamps: none in the input, stamped at {hz:.1} ± {u:.1} Hz (estimated from the gyroscope")), "{text}");
     }
 
     #[test]

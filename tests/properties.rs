@@ -422,7 +422,7 @@ mod engine_chunking {
                         poses: 4,
                         hold_s: 1.5,
                         move_s: 1.0,
-                        // MotionCal lines carry no time: the parser counts 10 ms a line.
+                        // MotionCal lines carry no time: the engine estimates their rate.
                         rate_hz: if format == SimFormat::MotioncalRaw { 100.0 } else { 50.0 },
                         format,
                         ..SimConfig::default()

@@ -83,7 +83,10 @@ export class LiveView {
       if (q('bytes').title !== title) q('bytes').title = title;
       setText(q('lines'), fmtInt(stats.lines));
       setText(q('rejected'), fmtInt(stats.rejected_lines));
-      setText(q('format'), stats.format ? humanize(stats.format) : DASH);
+      // MotionCal lines carry no time: the engine holds them until the rod's
+      // turns tell their rate (docs/protocol.md), and the poses wait too.
+      const untimed = stats.line_rate_pending ? ', no times: turn the rod once to time its lines' : '';
+      setText(q('format'), stats.format ? humanize(stats.format) + untimed : DASH);
       this.#reasons(q('rejected-reasons'), stats.rejected_by_reason);
       this.#rates(stats, now, q('bytes-per-s'), q('lines-per-s'));
       const per = stats.samples_per_sensor ?? [];

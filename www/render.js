@@ -382,6 +382,14 @@ function referenceCard(report, entry) {
 
 // ------------------------------------------------------------- summary
 
+/** How the lines of an input without times were stamped (report.input.line_rate). */
+function lineRate(r) {
+  if (!r) return 'none in the input; stamped once the rod has turned';
+  if (r.source === 'magnetometer') return `none in the input; stamped at ${fmt(r.hz, 1)} ± ${fmt(r.uncertainty_hz, 1)} Hz, estimated from the gyroscope and magnetometer`;
+  if (r.source === 'given') return `none in the input; stamped at ${fmt(r.hz, 1)} Hz as given`;
+  return `none in the input; stamped at ${fmt(r.hz, 1)} Hz, assumed: the rod did not turn enough for the rate to be estimated`;
+}
+
 function summary(report) {
   const inp = report.input ?? {};
   const h = report.homogeneity;
@@ -399,7 +407,7 @@ function summary(report) {
           ['poses', el('span', { class: 'num', 'data-testid': 'report-poses', text: fmtInt(report.poses) })],
           ['reference', `sensor ${report.reference}`],
           ['input', `${inp.format ? humanize(inp.format) : DASH}, ${fmtInt(inp.lines)} lines, ${fmtInt(inp.rejected_lines)} rejected`],
-          inp.timestamps_synthesized ? ['timestamps', 'synthesized (the input had none)'] : null,
+          inp.timestamps_synthesized ? ['timestamps', lineRate(inp.line_rate)] : null,
           ['warnings', fmtInt((report.warnings ?? []).length)],
         ],
         'facts inline',

@@ -33,6 +33,7 @@ impl Engine {
         let mut recs = Vec::new();
         self.parser.finish(&mut recs);
         self.consume(&recs);
+        self.settle_rate(true);
         if let Some(c) = self.cycles.flush() {
             self.on_cycle(c);
         }
@@ -107,18 +108,63 @@ impl Engine {
     }
 
     pub(super) fn consume(&mut self, recs: &[Record]) {
+        // The period the parser stamped these records' lines without times at.
+        let parsed_at = self.parser.synth_period_ms();
         for r in recs {
             match r {
                 Record::Sample(s) => {
                     if let Some(slot) = self.last.get_mut(s.sensor as usize) {
                         *slot = Some(*s);
                     }
-                    if let Some(c) = self.cycles.push(*s) {
-                        self.on_cycle(c);
+                    if !(self.cfg.estimate_line_rate && self.parser.format() == Some(Format::MotionCal)) {
+                        self.on_sample(*s);
+                    } else if self.line_rate.is_none() {
+                        // Held back until the stream's rate is known (timing.rs),
+                        // which is looked at after every block of lines: where
+                        // the bytes were cut does not change it.
+                        let u = self.untimed.get_or_insert_with(Untimed::new);
+                        if u.add(s) || u.held.len() >= timing::HOLD_CAP || u.no_gyroscope() {
+                            self.settle_rate(false);
+                        }
+                    } else {
+                        // The lines of this chunk after the rate was settled.
+                        let new = self.parser.synth_period_ms();
+                        self.on_sample(Sample { t_ms: (s.t_ms / parsed_at).round() * new, ..*s });
                     }
                 }
                 Record::PoseRow(row) => self.on_pose_row(row),
             }
+        }
+    }
+
+    fn on_sample(&mut self, s: Sample) {
+        if let Some(c) = self.cycles.push(s) {
+            self.on_cycle(c);
+        }
+    }
+
+    /// Takes the line rate of a stream without times once its samples
+    /// held back fix it, or, at the end of the stream (`end`) or past
+    /// [`timing::HOLD_CAP`] samples, whatever they fix or else the assumed
+    /// period; then stamps the held samples with it and lets them through.
+    /// The parser stamps the lines of the next chunks at the new period.
+    fn settle_rate(&mut self, end: bool) {
+        let Some(u) = &self.untimed else { return };
+        let last_call = end || u.held.len() >= timing::HOLD_CAP || u.no_gyroscope();
+        let rate = match u.rate(if last_call { timing::ACCEPT_REL_SE } else { timing::SETTLE_REL_SE }) {
+            Some(r) => r,
+            None if last_call => LineRate { hz: 1000.0 / self.parser.synth_period_ms(), uncertainty_hz: None, source: RateSource::Assumed },
+            None => return,
+        };
+        let Some(u) = self.untimed.take() else { return };
+        // Every line held was stamped at the period the stream began with.
+        let (old, new) = (self.cfg.parser.synth_period_ms, 1000.0 / rate.hz);
+        self.parser.set_synth_period_ms(new);
+        self.line_rate = Some(rate);
+        for s in u.held {
+            // The parser stamped line i at i × old; it stamps the next at (i + 1) × new.
+            let line = (s.t_ms / old).round();
+            self.on_sample(Sample { t_ms: line * new, ..s });
         }
     }
 

@@ -65,6 +65,16 @@ impl Engine {
             rejected_lines: p.rejected_lines,
             rejected_by_reason: p.rejected_by_reason,
             timestamps_synthesized: p.timestamps_synthesized,
+            line_rate: match self.line_rate {
+                _ if !p.timestamps_synthesized => None,
+                Some(r) => Some(r),
+                None if !self.cfg.estimate_line_rate => {
+                    // Back from the period to the rate given, to six decimals.
+                    let hz = (1e9 / self.cfg.parser.synth_period_ms).round() / 1e6;
+                    Some(LineRate { hz, uncertainty_hz: None, source: RateSource::Given })
+                }
+                None => None,
+            },
         }
     }
 }

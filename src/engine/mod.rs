@@ -34,10 +34,13 @@ mod input;
 mod live;
 mod report;
 mod session;
+mod timing;
 
 pub use coverage::*;
 pub use live::*;
 pub use session::*;
+pub use crate::report::{LineRate, RateSource};
+use timing::Untimed;
 #[allow(unused_imports)]
 use input::*;
 #[allow(unused_imports)]
@@ -55,6 +58,9 @@ pub struct EngineConfig {
     pub solve: SolveConfig,
     /// Samples whose timestamps differ by at most this belong to one cycle, ms.
     pub cycle_tolerance_ms: f64,
+    /// For a stream whose lines carry no time: estimate its line rate from
+    /// the stream (`timing`), or take `parser.synth_period_ms` as given.
+    pub estimate_line_rate: bool,
 }
 
 impl EngineConfig {
@@ -65,6 +71,7 @@ impl EngineConfig {
             motion: MotionConfig::default(),
             solve: SolveConfig::default(),
             cycle_tolerance_ms: 2.0,
+            estimate_line_rate: true,
         }
     }
 }
@@ -99,6 +106,9 @@ pub struct EngineStats {
     /// rejected: wrong baud rate, wrong firmware), else `null`.
     pub input_warning: Option<String>,
     pub timestamps_synthesized: bool,
+    /// True while the samples of a stream without times are held back
+    /// until the rod's turns tell its line rate (src/engine/timing.rs).
+    pub line_rate_pending: bool,
     /// Cycles seen.
     pub cycles: u64,
 }
@@ -152,6 +162,12 @@ pub struct Engine {
     /// made from: the pose list's revision and count, and the still samples
     /// seen (the fit changes only when one of them does).
     acc_fit_cache: RefCell<Vec<Option<((u64, usize, u64), Result<(EllipsoidFit, Quality)>)>>>,
+    /// The samples of a stream without times, held back while its line rate
+    /// is estimated (`timing`); `None` before such a stream and once its
+    /// rate is known.
+    untimed: Option<Untimed>,
+    /// The rate the lines without times were stamped at, once known.
+    line_rate: Option<LineRate>,
     /// Stats carried over from a restored session (the parser restarts).
     base_stats: ParseStats,
     base_format: Option<Format>,
@@ -212,6 +228,8 @@ impl Engine {
             acc_fit_cache: RefCell::new(vec![None; MAX_SENSORS]),
             input_window: VecDeque::new(),
             input_seen: (0, 0, 0),
+            untimed: None,
+            line_rate: None,
             base_stats: ParseStats::default(),
             base_format: None,
         }
@@ -255,6 +273,7 @@ impl Engine {
             pose_open: matches!(self.open_pose, Some(id) if id != 0),
             input_warning: input_warning(self.recent_input()).map(String::from),
             timestamps_synthesized: p.timestamps_synthesized,
+            line_rate_pending: self.untimed.is_some(),
             cycles: self.n_cycles,
         }
     }

@@ -35,6 +35,10 @@ pub struct Session {
     stats: ParseStats,
     format: Option<Format>,
     cycles: u64,
+    /// The line rate of a stream without times, once known (timing.rs).
+    /// Absent in sessions saved before it existed.
+    #[serde(default)]
+    line_rate: Option<LineRate>,
 }
 
 pub(super) const SESSION_SCHEMA: &str = "rodcal.session/1";
@@ -66,10 +70,16 @@ impl Session {
     /// configuration.
     #[inline]
     pub fn into_bytes(self) -> Vec<u8> {
-        let Session { schema, config: _, poses, next_id, mag_thin, acc_thin, gyro, mag_turn, gyro_segments, between, health, stats, format, cycles } = self;
+        let Session { schema, config: _, poses, next_id, mag_thin, acc_thin, gyro, mag_turn, gyro_segments, between, health, stats, format, cycles, line_rate } = self;
         let b = SessionBytes { schema, poses, next_id, mag_thin, acc_thin, gyro, mag_turn, gyro_segments, between, health, stats, format, cycles };
         // Fails only on a sequence of unknown length, which the types have not.
-        postcard::to_allocvec(&b).unwrap_or_default()
+        let mut bytes = postcard::to_allocvec(&b).unwrap_or_default();
+        // A stream's line rate follows the session, when there is one: the
+        // bytes of every other session are what they were before it existed.
+        if let Some(r) = line_rate {
+            bytes.extend(postcard::to_allocvec(&r).unwrap_or_default());
+        }
+        bytes
     }
 
     /// A session from its bytes ([`Session::into_bytes`]) and the
@@ -78,13 +88,16 @@ impl Session {
     #[inline]
     pub fn from_bytes(bytes: &[u8], config: EngineConfig) -> Result<Session> {
         let bad = |what: &str| Error::new(ErrorKind::BadSession, what.to_string());
-        let b = match postcard::take_from_bytes::<SessionBytes>(bytes) {
-            Ok((b, [])) => b,
-            Ok(_) => return Err(bad("bytes left over after the session")),
+        let (b, line_rate) = match postcard::take_from_bytes::<SessionBytes>(bytes) {
+            Ok((b, [])) => (b, None),
+            Ok((b, rest)) => match postcard::take_from_bytes::<LineRate>(rest) {
+                Ok((r, [])) => (b, Some(r)),
+                _ => return Err(bad("bytes left over after the session")),
+            },
             Err(e) => return Err(bad(&e.to_string())),
         };
         let SessionBytes { schema, poses, next_id, mag_thin, acc_thin, gyro, mag_turn, gyro_segments, between, health, stats, format, cycles } = b;
-        Ok(Session { schema, config, poses, next_id, mag_thin, acc_thin, gyro, mag_turn, gyro_segments, between, health, stats, format, cycles })
+        Ok(Session { schema, config, poses, next_id, mag_thin, acc_thin, gyro, mag_turn, gyro_segments, between, health, stats, format, cycles, line_rate })
     }
 }
 
@@ -135,6 +148,7 @@ impl Engine {
             stats: self.parse_stats(),
             format: self.parser.format().or(self.base_format),
             cycles: self.n_cycles,
+            line_rate: self.line_rate,
         }
     }
 
@@ -169,6 +183,11 @@ impl Engine {
         e.base_stats = s.stats;
         e.base_format = s.format;
         e.n_cycles = s.cycles;
+        if let Some(r) = s.line_rate.filter(|r| r.hz.is_finite() && r.hz > 0.0) {
+            // The stream goes on at the rate it was found to have.
+            e.parser.set_synth_period_ms(1000.0 / r.hz);
+            e.line_rate = Some(r);
+        }
         e.table = table_index(&e.poses);
         if let Some(p) = e.poses.last() {
             e.detector.learn_rest(p);

@@ -266,3 +266,69 @@ fn the_turns_between_poses_are_the_rods() {
         }
     }
 }
+
+/// One IMU printing MotionCal `Raw:` lines (no time) at `rate_hz`.
+fn motioncal(rate_hz: f64, seed: u64) -> crate::sim::SimConfig {
+    crate::sim::SimConfig {
+        seed,
+        sensors: 1,
+        format: crate::sim::SimFormat::MotioncalRaw,
+        rate_hz,
+        ..crate::sim::SimConfig::default()
+    }
+}
+
+#[test]
+fn a_stream_without_times_is_stamped_at_its_own_rate() {
+    // Read at the assumed 100 Hz, a sketch printing at 30 Hz or less held
+    // every pose for under a second and gave no pose at all.
+    for (rate_hz, seed) in [(20.0, 1), (30.0, 2), (50.0, 3), (100.0, 4), (200.0, 5)] {
+        let cfg = motioncal(rate_hz, seed);
+        let held = crate::sim::Simulator::new(cfg.clone()).expect("valid settings").truth().poses_held;
+        let (_, e) = simulated(cfg);
+        let r = e.report(0).expect("a report");
+        let rate = r.input.line_rate.expect("a line rate");
+        assert_eq!(rate.source, RateSource::Magnetometer, "{rate_hz} Hz");
+        let u = rate.uncertainty_hz.expect("an uncertainty");
+        assert!((rate.hz - rate_hz).abs() <= 3.0 * u, "{rate_hz} Hz estimated {} ± {u}", rate.hz);
+        assert!(u <= 0.03 * rate_hz, "{rate_hz} Hz: ± {u}");
+        assert_eq!(e.poses().len(), held, "{rate_hz} Hz");
+    }
+}
+
+#[test]
+fn a_rate_given_is_kept_and_one_not_found_is_said_to_be_assumed() {
+    let bytes = crate::sim::Simulator::new(motioncal(50.0, 3)).expect("valid settings").generate_all();
+    let mut cfg = EngineConfig::new();
+    cfg.parser.synth_period_ms = 20.0;
+    cfg.estimate_line_rate = false;
+    let mut e = Engine::new(cfg);
+    e.feed(&bytes);
+    e.finish();
+    let rate = e.report(0).expect("a report").input.line_rate.expect("a line rate");
+    assert_eq!((rate.hz, rate.source), (50.0, RateSource::Given));
+    // A sensor that never turns: nothing fixes the rate.
+    let mut e = Engine::default();
+    for _ in 0..500 {
+        e.feed(b"Raw:0,0,8192,1,-2,0,200,0,-400\n");
+    }
+    e.finish();
+    let rate = e.report(0).map(|r| r.input.line_rate);
+    assert!(matches!(rate, Ok(Some(LineRate { hz, uncertainty_hz: None, source: RateSource::Assumed })) if hz == 100.0), "{rate:?}");
+    // The held samples went through: a still stream of 5 s is one pose.
+    assert_eq!(e.poses().len(), 1);
+}
+
+#[test]
+fn a_stream_without_a_gyroscope_is_let_through_at_once() {
+    // Nothing could tell its rate: its samples are not held for a minute.
+    let mut e = Engine::default();
+    for _ in 0..timing::NO_GYRO_LINES - 1 {
+        e.feed(b"Raw:0,0,8192,0,0,0,200,0,-400\n");
+    }
+    assert!(e.stats().line_rate_pending);
+    e.feed(b"Raw:0,0,8192,0,0,0,200,0,-400\n");
+    assert!(!e.stats().line_rate_pending);
+    assert_eq!(e.line_rate.map(|r| r.source), Some(RateSource::Assumed));
+    assert_eq!(e.n_cycles, timing::NO_GYRO_LINES as u64 - 1, "every held line went through but the one the cycle builder holds");
+}

@@ -375,6 +375,18 @@ impl Parser {
         &self.st.stats
     }
 
+    /// The period of the synthesized timestamps, ms.
+    pub fn synth_period_ms(&self) -> f64 {
+        self.st.synth_period_ms
+    }
+
+    /// Stamps the lines to come without times `index × period_ms` (the
+    /// index counts from the stream's first such line, so the lines already
+    /// stamped keep theirs: see `engine::timing`).
+    pub fn set_synth_period_ms(&mut self, period_ms: f64) {
+        self.st.synth_period_ms = period_ms;
+    }
+
     /// The format in force, once detected (see docs/protocol.md).
     pub fn format(&self) -> Option<Format> {
         self.st.format

@@ -305,6 +305,31 @@ test('dist/rodcal.html from file:// does the same calibration', { timeout: 90_00
   });
 });
 
+test('one IMU printing MotionCal lines at 30 Hz: the page times them from the turns and finds every pose', { timeout: 120_000 }, async (t) => {
+  // MotionCal lines carry no time. Read at the 100 Hz once assumed, each
+  // 2-4 s hold of a 30 Hz sketch lasted under a second: no pose at all.
+  const one = simulate(['--sensors', '1', '--format', 'motioncal_raw', '--set', 'rate_hz=30', '--seed', '4']);
+  dirs.push(one.dir);
+  await openPage(t, 'calibration motioncal 30 hz', async ({ page, errors }) => {
+    await ready(page, server.url);
+    await loadStream(page, one.bytes, one.durationMs);
+    await connect(page);
+    await pushStream(page, { from: 0, to: 0.02, speed: 10, seed: 3 });
+    await waitForText(page.getByTestId('format'), /no times: turn the rod once to time its lines$/);
+    await pushStream(page, { from: 0.02, to: 1, speed: 60, seed: 4 });
+    await page.getByRole('button', { name: 'Disconnect', exact: true }).click();
+    await waitForText(page.getByTestId('connection'), 'not connected');
+    const report = JSON.parse((await download(page, 'Export report')).text);
+    assert.equal(report.poses, one.truth.poses_held, 'every held pose');
+    const rate = report.input.line_rate;
+    assert.equal(rate.source, 'magnetometer');
+    assert.ok(Math.abs(rate.hz - 30) <= 3 * rate.uncertainty_hz, `estimated ${rate.hz} ± ${rate.uncertainty_hz} Hz`);
+    assert.doesNotMatch(await page.getByTestId('format').textContent(), /turn the rod/);
+    await page.getByText('estimated from the gyroscope and magnetometer').waitFor();
+    assertNoErrors(assert, errors);
+  });
+});
+
 test('one IMU: MotionCal Raw lines through the fake port fill the sphere, MotionCal\u2019s four figures, Export MotionCal matches the truth', { timeout: 120_000 }, async (t) => {
   const one = simulate(['--sensors', '1', '--set', 'heights_m=[0.985]', '--motion', 'sweep', '--format', 'motioncal_raw', '--set', 'no_gyro=true']);
   dirs.push(one.dir);

@@ -12,7 +12,7 @@ const USAGE: &str = "\
 rodcal — calibrate a rod of MEMS magnetometer/IMU sensors
 
 Usage:
-  rodcal solve FILE [--reference K] [--json | --format text|json|csv|c|motioncal]
+  rodcal solve FILE [--reference K] [--rate HZ] [--json | --format text|json|csv|c|motioncal]
   rodcal simulate [--seed N] [--poses N] [--motion random|yaw_only|sweep] [--iron]
                   [--turned K] [--sensors N] [--format long|wide|motioncal_raw]
                   [--set FIELD=JSON]... [--truth FILE]  > stream.csv
@@ -33,6 +33,8 @@ solve     reads a recording (rod protocol v1 long or wide form, a pose table, or
           MotionCal Raw:/Uni: lines; '-' reads standard input) and prints each
           sensor's eq. 7 matrices with their det and R'R - I checks, the proper
           rotation with its uncertainty, the intrinsic calibration and the warnings.
+          MotionCal lines carry no time: their line rate is estimated from the
+          gyroscope and magnetometer, or given with --rate.
 simulate  writes a simulated rod stream; --truth writes the true rotations and
           errors as JSON. --set sets any simulator field (docs/simulator.md).
 paper     checks the paper's published eq. 10 matrices.
@@ -119,8 +121,19 @@ fn solve(args: &[String]) -> Result<(), Fail> {
     let mut file: Option<String> = None;
     let mut reference = 0usize;
     let mut format = "text".to_string();
+    let mut cfg = EngineConfig::new();
     while let Some(arg) = p.next().map_err(|e| Fail::Usage(e.to_string()))? {
         match arg {
+            Long("rate") => {
+                let v = value(&mut p, "--rate")?;
+                let hz = v
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|hz| (0.1..=100_000.0).contains(hz))
+                    .ok_or_else(|| Fail::Usage(format!("--rate must be the line rate in Hz (0.1 to 100000), got '{v}'")))?;
+                cfg.parser.synth_period_ms = 1000.0 / hz;
+                cfg.estimate_line_rate = false;
+            }
             Short('r') | Long("reference") => {
                 let v = value(&mut p, "--reference")?;
                 reference = v
@@ -142,7 +155,7 @@ fn solve(args: &[String]) -> Result<(), Fail> {
         return Err(Fail::Usage(format!("--format must be text, json, csv, c or motioncal, got '{format}'")));
     }
     let file = file.ok_or_else(|| Fail::Usage("solve needs a FILE (or - for standard input)".into()))?;
-    let mut engine = Engine::new(EngineConfig::new());
+    let mut engine = Engine::new(cfg);
     read_into(&file, &mut engine)?;
     let st = engine.stats();
     if st.bytes == 0 {
