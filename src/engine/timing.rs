@@ -173,15 +173,18 @@ impl RateSums {
         if self.turning < MIN_TURNING_PAIRS || self.rows < 3 * MIN_BLOCKS {
             return None;
         }
-        let n = nalgebra::SMatrix::<f64, P, P>::from_fn(|r, c| if r <= c { self.ata[r][c] } else { self.ata[c][r] });
-        let b = nalgebra::SVector::<f64, P>::from_column_slice(&self.aty);
-        let ch = n.cholesky()?;
+        // Dynamic sizes: the map's factorisation, already in the wasm (a
+        // 10 × 10 static one and its inverse weighed 3.5 kB of gzip more).
+        let n = nalgebra::DMatrix::<f64>::from_fn(P, P, |r, c| if r <= c { self.ata[r][c] } else { self.ata[c][r] });
+        let b = nalgebra::DVector::<f64>::from_column_slice(&self.aty);
+        let ch = nalgebra::Cholesky::new(n)?;
         let theta = ch.solve(&b);
         let rss = (self.yty - theta.dot(&b)).max(0.0);
         let s2 = rss / (self.rows - P as u64) as f64;
-        let inv = ch.inverse();
+        // (N⁻¹)₀₀ without the whole inverse.
+        let inv00 = ch.solve(&nalgebra::DVector::<f64>::from_fn(P, |r, _| if r == 0 { 1.0 } else { 0.0 }))[0];
         let dt = theta[0];
-        let se = (s2 * inv[(0, 0)]).sqrt();
+        let se = (s2 * inv00).sqrt();
         (dt.is_finite() && se.is_finite() && dt > 0.0).then_some((dt, se))
     }
 }
