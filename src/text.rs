@@ -57,7 +57,7 @@ fn line_rate(r: Option<&crate::report::LineRate>) -> String {
         (RateSource::Magnetometer, Some(u)) => format!("stamped at {:.1} ± {:.1} Hz (estimated from the gyroscope and magnetometer)", r.hz, u),
         (RateSource::Given, _) => format!("stamped at {} Hz (given with --rate)", r.hz),
         _ => format!(
-            "stamped at {} Hz, assumed: the stream did not turn enough for its rate to be estimated; if the lines came at another rate, give it with --rate",
+            "stamped at {} Hz, assumed: the gyroscope did not tell the rate (no gyroscope, or too little turning); if the lines came at another rate, give it with --rate",
             r.hz
         ),
     }

@@ -387,7 +387,7 @@ function lineRate(r) {
   if (!r) return 'none in the input; stamped once the rod has turned';
   if (r.source === 'magnetometer') return `none in the input; stamped at ${fmt(r.hz, 1)} ± ${fmt(r.uncertainty_hz, 1)} Hz, estimated from the gyroscope and magnetometer`;
   if (r.source === 'given') return `none in the input; stamped at ${fmt(r.hz, 1)} Hz as given`;
-  return `none in the input; stamped at ${fmt(r.hz, 1)} Hz, assumed: the rod did not turn enough for the rate to be estimated`;
+  return `none in the input; stamped at ${fmt(r.hz, 1)} Hz, assumed: the gyroscope did not tell the rate (no gyroscope, or too little turning)`;
 }
 
 function summary(report) {
