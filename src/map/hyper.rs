@@ -331,6 +331,10 @@ pub fn survey_warnings(map: &Map, sub: &[Sample], lo: &[f64; 3], hi: &[f64; 3]) 
             }
         }
     }
+    // One sentence for every model that shows it (a heading-free map's three
+    // quantities mostly show the same place): each named with its worst
+    // place and its figures, the cause and the remedy said once.
+    let mut worse = Vec::new();
     for (k, r) in resid.iter_mut().enumerate() {
         if r.len() < 20 {
             continue;
@@ -341,16 +345,22 @@ pub fn survey_warnings(map: &Map, sub: &[Sample], lo: &[f64; 3], hi: &[f64; 3]) 
         if noise > 3.0 * typical && typical > 0.0 && noise > LOCAL_SOURCE_MIN_NOISE_UT {
             let names: Vec<&str> = map.models[k].quantities.iter().map(|q| q.column()).collect();
             let x = worst[k].1;
-            out.push(format!(
-                "{}: the noise {noise:.3} µT is {:.1} times the typical residual ({typical:.3} µT): a few places fit far worse than the rest, the worst at ({:.2}, {:.2}, {:.2}) m (residual {:.3} µT): a strong local source (steel?) with more detail than one stationary model holds; the map's uncertainty is too small there and too large elsewhere: survey it more densely, or map that place apart",
+            worse.push(format!(
+                "{} worst at ({:.2}, {:.2}, {:.2}) m (residual {:.3} µT; the noise {noise:.3} µT is {:.1} times the typical residual, {typical:.3} µT)",
                 names.join(","),
-                noise / typical,
                 x[0],
                 x[1],
                 x[2],
-                worst[k].2
+                worst[k].2,
+                noise / typical,
             ));
         }
+    }
+    if !worse.is_empty() {
+        out.push(format!(
+            "a few places fit far worse than the rest: {}; a strong local source (steel?) with more detail than one stationary model holds: the map's uncertainty is too small there and too large elsewhere; survey it more densely, or map that place apart",
+            worse.join(", ")
+        ));
     }
     out
 }

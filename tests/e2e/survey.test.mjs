@@ -112,14 +112,20 @@ test('a grid survey of the simulated building through the fake port: the true fi
       // noise); no other warning.
       const of = { b_total: (b) => Math.hypot(...b), b_vertical: (b) => b[2], b_horizontal: (b) => Math.hypot(b[0], b[1]) };
       const low = building.filter((b) => b.z === HEIGHTS[0]);
-      for (const w of await page.locator('#survey-fit-warnings li').allTextContents()) {
-        const at = w.match(/^The live map: (b_\w+): .* a few places fit far worse than the rest, the worst at \(([\d.]+), ([\d.]+), ([\d.]+)\) m/);
-        assert.ok(at, w);
-        const q = of[at[1]];
-        const [x, y, z] = at.slice(2).map(Number);
-        const truth = building.find((b) => Math.abs(b.x - x) < 1e-9 && Math.abs(b.y - y) < 1e-9 && Math.abs(b.z - z) < 1e-9);
-        const median = low.map((b) => q(b.b)).sort((a, b) => a - b)[low.length >> 1];
-        assert.ok(z === HEIGHTS[0] && truth && Math.abs(q(truth.b) - median) > 1, `${w}: the true value there ${truth && q(truth.b)} µT, the median ${median} µT`);
+      // One line for the places that fit far worse, each quantity's worst named.
+      const warned = await page.locator('#survey-fit-warnings li').allTextContents();
+      assert.ok(warned.length <= 1, `one line for the places that fit far worse: ${warned.join(' | ')}`);
+      for (const w of warned) {
+        assert.match(w, /^The live map: a few places fit far worse than the rest: b_\w+ worst at /);
+        const places = [...w.matchAll(/(b_\w+) worst at \(([\d.]+), ([\d.]+), ([\d.]+)\) m/g)];
+        assert.ok(places.length >= 1, w);
+        for (const at of places) {
+          const q = of[at[1]];
+          const [x, y, z] = at.slice(2).map(Number);
+          const truth = building.find((b) => Math.abs(b.x - x) < 1e-9 && Math.abs(b.y - y) < 1e-9 && Math.abs(b.z - z) < 1e-9);
+          const median = low.map((b) => q(b.b)).sort((a, b) => a - b)[low.length >> 1];
+          assert.ok(z === HEIGHTS[0] && truth && Math.abs(q(truth.b) - median) > 1, `${at[0]}: the true value there ${truth && q(truth.b)} µT, the median ${median} µT`);
+        }
       }
       // The building's dipoles stand out of the map: the strongest is listed
       // first, several µT off the undisturbed field, where the true field is
@@ -257,11 +263,12 @@ test('a grid survey of the simulated building through the fake port: the true fi
       await page.evaluate(() => document.querySelector('#survey-h').scrollIntoView());
       await shot(page, 'survey-compare-1400x900');
 
-      // A reload loses no point.
+      // A reload loses no point, and the map is fitted again from them.
       await page.reload();
       await page.locator('html[data-ready="1"]').waitFor({ state: 'attached', timeout: 20_000 });
       await showSurvey(page);
       await waitForText(page.getByTestId('survey-count'), new RegExp(`^${byPoint.length} points recorded`));
+      await waitForText(page.getByTestId('survey-fit'), new RegExp(`^Map refitted .* on ${byPoint.length} points`), { timeout: 60_000 });
       assertNoErrors(assert, errors);
     },
     { viewport: VIEWPORTS.laptop },
