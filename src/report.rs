@@ -266,7 +266,8 @@ pub struct HomogeneitySensor {
     pub field_ut: f64,
     /// Its spread over the poses (std / mean), %.
     pub field_spread_pct: f64,
-    /// The spread noise alone would give, %.
+    /// The spread a homogeneous field would give through the poses' noise
+    /// and the calibration's uncertainty at their directions, %.
     pub expected_field_spread_pct: f64,
     /// Mean inclination of the field (below the horizontal, positive
     /// downwards, as on a geomagnetic chart), degrees.

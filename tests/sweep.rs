@@ -598,6 +598,16 @@ fn the_rods_that_showed_a_fault_of_the_diagnosis() {
         // Eight poses, the accelerometers' cross-axis terms unmodelled: the
         // dip's spread was judged against noise alone.
         (12, "false field_inhomogeneous"),
+        // Noisy sensors (0.8–0.9 µT) whose turns leave 40 of 100 regions
+        // empty: the full ellipsoid's own uncertainty at the poses'
+        // directions turned and stretched their fields by more than the
+        // noise of a pose's mean, which was all the test allowed.
+        (73, "false field_inhomogeneous"),
+        (370, "false field_inhomogeneous"),
+        // Magnetometers in gauss, fitted on the 13 pose means: their
+        // fit's residual (4 degrees of freedom) understated its
+        // uncertainty.
+        (492, "false field_inhomogeneous"),
         // One IMU whose gyroscope is far off zero, or sends raw counts: no pose.
         (15, "poses found"),
         (130, "poses found"),

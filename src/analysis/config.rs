@@ -25,7 +25,10 @@ pub struct SolveConfig {
     pub gravity: f64,
     pub ellipsoid: EllipsoidConfig,
     /// A sensor's field is inhomogeneous when its calibrated field spread or
-    /// its dip spread exceeds this many times the spread noise would give…
+    /// its dip spread is further from what a homogeneous field gives (the
+    /// poses' noise and the calibrations' uncertainty) than a χ² of its
+    /// degrees of freedom goes as rarely as a normal goes beyond this many σ
+    /// (5: 2.9e-7, once in three million sensors)…
     pub homogeneity_sigma: f64,
     /// …and this floor, % (MEMS magnetometers drift by about this much).
     pub homogeneity_field_floor_pct: f64,

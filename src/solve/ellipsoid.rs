@@ -102,6 +102,16 @@ pub struct EllipsoidFit {
     pub shape_sigma: f64,
     /// `true` for the points used, `false` for the outliers.
     pub inliers: Vec<bool>,
+    /// Where the fit worked: points were `(x − centre) / scale`.
+    pub centre: Vector3<f64>,
+    pub scale: f64,
+    /// `(J'J)⁻¹` of the parameters in those coordinates (offset, then the
+    /// model's matrix slots; unused slots 0), per unit of a point's relative
+    /// residual variance: the parameters' covariance is this times it.
+    pub param_cov_unit: SMatrix<f64, 9, 9>,
+    /// The residual variance per point relative to the radius,
+    /// `Σ r² / (points − parameters)`, not floored.
+    pub residual_var_rel: f64,
 }
 
 impl EllipsoidFit {
@@ -118,6 +128,35 @@ impl EllipsoidFit {
     /// `‖W (x − o)‖` for a point: 1 on the fitted surface.
     pub fn normalised_length(&self, x: &Vector3<f64>) -> f64 {
         (self.w * (x - self.offset)).norm()
+    }
+
+    /// The calibrated vector `W (x − o)` of a point (length 1 on the
+    /// surface) and its Jacobian by the fit's parameters (as
+    /// [`EllipsoidFit::param_cov_unit`] orders them): with `σ²` a point's
+    /// relative residual variance, the calibration's error at `x` has the
+    /// covariance `J · param_cov_unit · J' · σ²`.
+    pub fn calibrated_jacobian(&self, x: &Vector3<f64>) -> (Vector3<f64>, SMatrix<f64, 3, 9>) {
+        let s = self.scale.max(1e-300);
+        let wn = self.w * s;
+        let d = (x - self.offset) / s;
+        let c = wn * d;
+        let mut j = SMatrix::<f64, 3, 9>::zeros();
+        j.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-wn));
+        match self.model {
+            Model::Sphere => j.set_column(3, &d),
+            Model::Diagonal | Model::Ellipsoid => {
+                for a in 0..3 {
+                    j[(a, 3 + a)] = d[a];
+                }
+                if self.model == Model::Ellipsoid {
+                    for (k, (a, b)) in [(0usize, 1usize), (0, 2), (1, 2)].into_iter().enumerate() {
+                        j[(a, 6 + k)] = d[b];
+                        j[(b, 6 + k)] = d[a];
+                    }
+                }
+            }
+        }
+        (c, j)
     }
 }
 
@@ -172,6 +211,8 @@ pub fn fit(
                 f.radius *= spread;
                 f.residual_rms *= spread;
                 f.offset_sigma *= spread;
+                f.centre = mean;
+                f.scale = spread;
                 return Ok(f);
             }
             Err(e) => last_err = e,
@@ -391,7 +432,28 @@ fn fit_model(pts: &[Vector3<f64>], w: &[f64], model: Model, cfg: &EllipsoidConfi
             ),
         ));
     }
-    Ok(EllipsoidFit { offset: o, w: wm, radius, model, residual_rms, offset_sigma, shape_sigma, inliers: mask })
+    let mut param_cov_unit = cov / sigma2 * mean_w;
+    for a in 0..9 {
+        for b in 0..9 {
+            if a >= np || b >= np {
+                param_cov_unit[(a, b)] = 0.0;
+            }
+        }
+    }
+    Ok(EllipsoidFit {
+        offset: o,
+        w: wm,
+        radius,
+        model,
+        residual_rms,
+        offset_sigma,
+        shape_sigma,
+        inliers: mask,
+        centre: Vector3::zeros(),
+        scale: 1.0,
+        param_cov_unit,
+        residual_var_rel: sigma2_resid,
+    })
 }
 
 fn model_name(m: Model) -> &'static str {
@@ -595,6 +657,77 @@ mod tests {
 
     fn distort(dirs: &[Vector3<f64>], g: &Matrix3<f64>, o: &Vector3<f64>, len: f64) -> Vec<Vector3<f64>> {
         dirs.iter().map(|d| g * d * len + o).collect()
+    }
+
+    /// The fit's covariance, propagated to one point through
+    /// `calibrated_jacobian`, predicts how much that point's calibrated
+    /// length varies from one noisy set of points to the next.
+    #[test]
+    fn the_propagated_covariance_predicts_the_calibrated_lengths_scatter() {
+        let g = Matrix3::new(1.05, 0.02, -0.01, 0.02, 0.97, 0.015, -0.01, 0.015, 1.01);
+        let o = Vector3::new(12.0, -7.0, 3.0);
+        // Directions on one side only, so the far side is extrapolated.
+        let dirs: Vec<Vector3<f64>> = sphere_dirs(160).into_iter().filter(|d| d.z > -0.3).collect();
+        let far = g * Vector3::new(0.1, -0.2, -1.0).normalize() * 40.0 + o;
+        let (sigma, runs) = (0.4, 300);
+        let mut seed = 7u64;
+        let mut normal = move || {
+            let mut u = || {
+                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((seed >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+            };
+            (-2.0 * u().ln()).sqrt() * (2.0 * std::f64::consts::PI * u()).cos()
+        };
+        let (mut lens, mut predicted) = (Vec::new(), Vec::new());
+        for _ in 0..runs {
+            let pts: Vec<Vector3<f64>> =
+                distort(&dirs, &g, &o, 40.0).into_iter().map(|p| p + Vector3::new(normal(), normal(), normal()) * sigma).collect();
+            let f = fit(&pts, None, Model::Ellipsoid, &EllipsoidConfig::default()).expect("a full ellipsoid fits");
+            assert_eq!(f.model, Model::Ellipsoid);
+            let (c, j) = f.calibrated_jacobian(&far);
+            assert!((c.norm() - f.normalised_length(&far)).abs() < 1e-12);
+            let gl = c.normalize().transpose() * j;
+            predicted.push((gl * f.param_cov_unit * gl.transpose())[(0, 0)] * f.residual_var_rel);
+            lens.push(c.norm());
+        }
+        let mean = lens.iter().sum::<f64>() / runs as f64;
+        let var = lens.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / (runs - 1) as f64;
+        let pred = predicted.iter().sum::<f64>() / runs as f64;
+        // 300 runs estimate a variance to about ±8 % (1σ).
+        assert!((var / pred - 1.0).abs() < 0.3, "scatter {:.3e} against predicted {:.3e}", var, pred);
+        // And the propagation is no formality: the far point errs far more
+        // than the noise of one point over the number of points.
+        assert!(pred > 4.0 * (sigma / 40.0).powi(2) / dirs.len() as f64, "{pred:.3e}");
+    }
+
+    /// The Jacobian is the derivative of the calibrated vector.
+    #[test]
+    fn the_calibrated_jacobian_is_the_derivative() {
+        let g = Matrix3::new(1.05, 0.02, -0.01, 0.02, 0.97, 0.015, -0.01, 0.015, 1.01);
+        let o = Vector3::new(12.0, -7.0, 3.0);
+        let pts = distort(&sphere_dirs(80), &g, &o, 40.0);
+        let f = fit(&pts, None, Model::Ellipsoid, &EllipsoidConfig::default()).expect("a full ellipsoid fits");
+        let x = Vector3::new(30.0, 20.0, -10.0);
+        let (c, j) = f.calibrated_jacobian(&x);
+        // Parameters in the fit's coordinates: o' = (o − centre)/scale, W' = W·scale.
+        let at = |p: &Params| {
+            let (on, wn) = params_to(Model::Ellipsoid, p);
+            wn * ((x - f.centre) / f.scale - on)
+        };
+        let mut p0 = Params::zeros();
+        let on = (f.offset - f.centre) / f.scale;
+        let wn = f.w * f.scale;
+        p0.fixed_rows_mut::<3>(0).copy_from(&on);
+        for (k, (a, b)) in [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)].into_iter().enumerate() {
+            p0[3 + k] = wn[(a, b)];
+        }
+        assert!((at(&p0) - c).norm() < 1e-12);
+        for k in 0..9 {
+            let mut p = p0;
+            p[k] += 1e-7;
+            let num = (at(&p) - c) / 1e-7;
+            assert!((num - j.column(k)).norm() < 1e-5, "parameter {k}: {num} against {}", j.column(k));
+        }
     }
 
     #[test]
