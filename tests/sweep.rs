@@ -608,6 +608,12 @@ fn the_rods_that_showed_a_fault_of_the_diagnosis() {
         // fit's residual (4 degrees of freedom) understated its
         // uncertainty.
         (492, "false field_inhomogeneous"),
+        // Six poses: the alignment's residual has 2 degrees of freedom, and
+        // its uncertainty scaled by their scatter claimed ±0.04° for an
+        // alignment 0.54° off (Student's t widens it).
+        (131, "alignment"),
+        (806, "alignment"),
+        (149, "alignment"),
         // One IMU whose gyroscope is far off zero, or sends raw counts: no pose.
         (15, "poses found"),
         (130, "poses found"),

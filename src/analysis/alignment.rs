@@ -270,7 +270,12 @@ pub fn fit_with_turns(mags: &[Vector3<f64>], accs: &[Vector3<f64>], turns: Optio
     };
     let sin = (1.0 - c * c).max(1e-6).sqrt();
     let dof = (n - 4).max(1) as f64;
-    let s2 = (sse / dof).max((cfg.residual_floor_rad * sin).powi(2));
+    // The residual's variance from few degrees of freedom, widened by
+    // Student's t (`small_sample_sigma`): the unmodelled soft iron and
+    // cross-axis terms of a partial model turn the alignment by more than
+    // two or four residuals show.
+    let widen = t_widening(dof, cfg.small_sample_sigma);
+    let s2 = (sse / dof).max((cfg.residual_floor_rad * sin).powi(2)) * widen * widen;
     let cov = jtj.try_inverse().map(|inv| inv * s2);
     let poses_only = AlignmentFit {
         matrix: a,
@@ -403,6 +408,34 @@ fn turns_only(t: &TurnTerm, pairs: &[(Vector3<f64>, Vector3<f64>)], cfg: &Alignm
         gyro_windows: t.windows,
         gyro_rate_ratio: Some(ratio),
     })
+}
+
+/// How much wider than a normal's a Student-t variable of `dof` degrees of
+/// freedom must be taken to pass its `z` σ point as rarely: `t_q / z` with
+/// `P(T > t_q) = P(Z > z)`. Both tails are integrated numerically: with
+/// `x = √ν tan θ` the t density is `∝ cos^(ν−1) θ` on (−π/2, π/2).
+pub(crate) fn t_widening(dof: f64, z: f64) -> f64 {
+    let simpson = |f: &dyn Fn(f64) -> f64, a: f64, b: f64| {
+        let n = 2000;
+        let h = (b - a) / n as f64;
+        (0..=n).map(|i| f(a + i as f64 * h) * if i == 0 || i == n { 1.0 } else if i % 2 == 1 { 4.0 } else { 2.0 }).sum::<f64>() * h / 3.0
+    };
+    let half_pi = std::f64::consts::FRAC_PI_2;
+    let normal_tail = simpson(&|x: f64| (-x * x / 2.0).exp(), z, z + 40.0) / (2.0 * std::f64::consts::PI).sqrt();
+    let dens = |t: f64| t.cos().max(0.0).powf(dof - 1.0);
+    let total = simpson(&dens, -half_pi, half_pi);
+    let tail = |q: f64| simpson(&dens, (q / dof.sqrt()).atan(), half_pi) / total;
+    // Bisection on the quantile, between z and far beyond it.
+    let (mut lo, mut hi) = (z, z * 1e4);
+    for _ in 0..100 {
+        let mid = 0.5 * (lo + hi);
+        if tail(mid) > normal_tail {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi) / z
 }
 
 /// RMS angle of a turn with covariance `p` (radians²), degrees; 180 when unknown.
@@ -585,6 +618,21 @@ fn gyro_units(fits: &[(usize, AlignmentFit)], warnings: &mut Vec<Warning>) {
 
 #[cfg(test)]
 mod tests {
+    use super::t_widening;
+
+    /// Student's t against its closed form at two degrees of freedom,
+    /// `t = (2p − 1) / √(2p(1 − p))`, and near 1 with many.
+    #[test]
+    fn the_small_sample_widening_is_students_t() {
+        let p: f64 = 1.0 - 1.349_898e-3; // P(Z < 3)
+        let exact = (2.0 * p - 1.0) / (2.0 * p * (1.0 - p)).sqrt() / 3.0;
+        assert!((t_widening(2.0, 3.0) / exact - 1.0).abs() < 1e-3, "{} against {exact}", t_widening(2.0, 3.0));
+        // ν = 4: F(t) = 1/2 + 3x/4 − x³/4 with x = t / √(t² + 4).
+        let t4 = t_widening(4.0, 3.0) * 3.0;
+        let x = t4 / (t4 * t4 + 4.0).sqrt();
+        assert!((0.5 + 0.75 * x - 0.25 * x.powi(3) - p).abs() < 1e-6, "{t4}");
+        assert!((t_widening(1000.0, 3.0) - 1.0).abs() < 0.01);
+    }
     use super::*;
     use crate::solve::axis_angle;
 

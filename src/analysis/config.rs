@@ -189,6 +189,13 @@ pub struct AlignmentConfig {
     pub residual_floor_rad: f64,
     /// Gauss–Newton iterations from each starting permutation.
     pub iterations: usize,
+    /// The poses' residual has only n − 4 degrees of freedom (2 at six
+    /// poses), and an uncertainty scaled by its scatter is then as unsure
+    /// as that scatter (Student's t): it is widened so that this many of it
+    /// cover the error as often as this many σ of a normal do (3: 99.73 %,
+    /// how `sensor_disagreement` and the sweep judge). At six poses that is
+    /// a factor of 6.4, at eight 2.2, at thirteen 1.4.
+    pub small_sample_sigma: f64,
     /// Fewest windows of the gyroscope's turn constraint that take part
     /// (each 200 ms of turning faster than the motion rate threshold).
     pub min_turn_windows: u64,
@@ -213,6 +220,7 @@ impl Default for AlignmentConfig {
             convention_within_deg: 5.0,
             residual_floor_rad: 1e-4,
             iterations: 12,
+            small_sample_sigma: 3.0,
             min_turn_windows: 20,
             max_rate_ratio_error: 0.1,
             turn_floor_deg: 0.5,
