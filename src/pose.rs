@@ -4,7 +4,8 @@
 //! A cycle (one sample of every sensor, see [`Cycle`]) is *still* when, for
 //! every sensor in it, the gyroscope rate is below
 //! [`PoseConfig::gyro_still_dps`] (where the sensor has a gyroscope) and the
-//! accelerometer stays within [`PoseConfig::acc_still`] of its recent mean.
+//! accelerometer stays within [`PoseConfig::acc_still`] of its recent mean
+//! (or within what its noise allows, see [`PoseConfig::still_false_alarm`]).
 //! A run of still cycles lasting at least [`PoseConfig::min_still_ms`]
 //! becomes one pose, averaged over the run less [`PoseConfig::trim_ms`] at
 //! both ends (where the rod is settling). Motion never yields a pose; a long
@@ -35,7 +36,9 @@ pub struct PoseConfig {
     /// zero-rate offsets reach ±5 °/s (MPU-9250 datasheet, ZRO initial
     /// tolerance), hence 10.
     pub gyro_max_rest_dps: f64,
-    /// Largest deviation of the accelerometer from its running mean, in m/s².
+    /// Largest deviation of the accelerometer from its running mean, in m/s²,
+    /// or what the accelerometer's noise allows if more (see
+    /// [`PoseConfig::still_false_alarm`]).
     pub acc_still: f64,
     /// Time constant of that running mean, in ms.
     pub acc_mean_ms: f64,
@@ -52,8 +55,34 @@ pub struct PoseConfig {
     /// sample alone does not show)…
     pub acc_drift: f64,
     /// …or its running mean magnetometer this far, µT (the only sign of
-    /// slow turning about gravity for a sensor without gyroscope).
+    /// slow turning about gravity for a sensor without gyroscope). Either
+    /// drift must also stand out of what the noise allows (see
+    /// [`PoseConfig::still_false_alarm`]).
     pub mag_drift_ut: f64,
+    /// Chance that noise alone ends a held still run, per sensor and per
+    /// test (the accelerometer's sample against its running mean, and the
+    /// drift of the accelerometer's and the magnetometer's running mean
+    /// from where the run began). Each test is made on every cycle of the
+    /// run: after `n` cycles a deviation of Gaussian noise is allowed up to
+    /// the χ(3) quantile at `still_false_alarm / n` (a union bound over the
+    /// run's cycles, whatever their correlation) times its per-axis
+    /// standard deviation, which for a noisy part is beyond the fixed
+    /// thresholds above. MEMS accelerometers have 90–300 µg/√Hz (BMI160
+    /// 180, ICM-20948 230, MPU-9250 300 in their datasheets), 0.01–0.06 m/s²
+    /// RMS per axis at bandwidths of 10–220 Hz: against the fixed 0.25 m/s²
+    /// alone a 0.05 m/s² part at 200 Hz crosses about once in 4000 samples,
+    /// and a hold of 3 s of six such sensors has 3600 of them. 10⁻⁶ per
+    /// sensor and test leaves about one split in 10⁵ holds of six sensors.
+    pub still_false_alarm: f64,
+    /// Memory of each sensor's noise estimate, ms: the per-axis variance of
+    /// its accelerometer's and magnetometer's samples about their run's mean,
+    /// pooled over the still runs' averaged samples (those `trim_ms` inside
+    /// a run, so that a cycle of motion that happens to pass the tests is
+    /// not taken for noise), a run's weight falling by e⁻¹ over this much
+    /// of later runs. A span of a few holds gives the estimate hundreds of
+    /// degrees of freedom at 25 Hz (a variance from the 200 ms of one
+    /// running mean has 15, and is often half the true one).
+    pub noise_ms: f64,
 }
 
 impl Default for PoseConfig {
@@ -69,6 +98,8 @@ impl Default for PoseConfig {
             capture_ms: 1000.0,
             acc_drift: 0.1,
             mag_drift_ut: 0.5,
+            still_false_alarm: 1e-6,
+            noise_ms: 10000.0,
         }
     }
 }
@@ -261,6 +292,56 @@ fn len3(v: &[f64; 3]) -> f64 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
 
+/// The length `k` that a 3-vector of independent standard normal components
+/// exceeds with chance `p` (the χ distribution's quantile with 3 degrees of
+/// freedom): P(χ₃ > k) = erfc(k/√2) + √(2/π)·k·e^(−k²/2), solved by
+/// bisection (it falls from 1 at 0 to 10⁻³⁰⁰ near 37).
+fn chi3_quantile(p: f64) -> f64 {
+    if !(p > 0.0) {
+        return f64::INFINITY;
+    }
+    let tail = |k: f64| libm::erfc(k / std::f64::consts::SQRT_2) + (2.0 / std::f64::consts::PI).sqrt() * k * libm::exp(-k * k / 2.0);
+    let (mut lo, mut hi) = (0.0, 40.0);
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if tail(mid) > p {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    hi
+}
+
+/// A sensor's noise in one quantity, pooled over still runs: their sums of
+/// squared deviations from each run's own mean (all axes) and degrees of
+/// freedom, each run weighed down as later ones come (see
+/// [`PoseConfig::noise_ms`]).
+#[derive(Debug, Clone, Copy, Default)]
+struct Noise {
+    m2: f64,
+    dof: f64,
+}
+
+impl Noise {
+    fn of(m: &Moments3) -> Noise {
+        Noise { m2: m.m2.iter().sum(), dof: 3.0 * m.n.saturating_sub(1) as f64 }
+    }
+    /// Takes a finished run's samples in, the earlier runs weighing `keep`.
+    fn fold(&mut self, run: &Moments3, keep: f64) {
+        let r = Noise::of(run);
+        if r.m2.is_finite() {
+            *self = Noise { m2: keep * self.m2 + r.m2, dof: keep * self.dof + r.dof };
+        }
+    }
+    /// The per-axis variance, the current run's samples `run` included.
+    fn var(&self, run: &Moments3) -> Option<f64> {
+        let r = Noise::of(run);
+        let v = (self.m2 + r.m2) / (self.dof + r.dof);
+        (v.is_finite() && v >= 0.0).then_some(v)
+    }
+}
+
 /// Finds still segments in a stream of cycles.
 #[derive(Debug, Clone)]
 pub struct PoseDetector {
@@ -269,9 +350,14 @@ pub struct PoseDetector {
     acc_mean: [Option<[f64; 3]>; MAX_SENSORS],
     /// Running mean of each magnetometer.
     mag_mean: [Option<[f64; 3]>; MAX_SENSORS],
-    /// Running per-axis variance of each magnetometer's samples about its
-    /// running mean while still (its noise), input units².
-    mag_var: [Option<f64>; MAX_SENSORS],
+    /// Each accelerometer's and magnetometer's noise in the still runs
+    /// before the current one (input units).
+    acc_noise: [Noise; MAX_SENSORS],
+    mag_noise: [Noise; MAX_SENSORS],
+    /// Weight of the latest sample in the running means (see `push`).
+    alpha: f64,
+    /// Cycles of the current still run tested so far (0 when moving).
+    run_cycles: u64,
     /// The running means when the current run passed its settling time.
     run_ref: Option<[(Option<[f64; 3]>, Option<[f64; 3]>); MAX_SENSORS]>,
     last_t: Option<f64>,
@@ -322,7 +408,10 @@ impl PoseDetector {
             cfg,
             acc_mean: [None; MAX_SENSORS],
             mag_mean: [None; MAX_SENSORS],
-            mag_var: [None; MAX_SENSORS],
+            acc_noise: [Noise::default(); MAX_SENSORS],
+            mag_noise: [Noise::default(); MAX_SENSORS],
+            run_cycles: 0,
+            alpha: 1.0,
             run_ref: None,
             last_t: None,
             gyro_alive: [false; MAX_SENSORS],
@@ -393,18 +482,33 @@ impl PoseDetector {
             }
         }
         if let (Some(a), Some(m)) = (&s.acc, &self.acc_mean[k]) {
-            let d = ((a[0] - m[0]).powi(2) + (a[1] - m[1]).powi(2) + (a[2] - m[2]).powi(2)).sqrt();
-            if d > self.cfg.acc_still * unit_factor(len3(m), crate::STANDARD_GRAVITY, &ACC_UNITS) {
+            // A sample of noise σ² per axis deviates from an exponential
+            // mean of weight α (before it takes the sample in) by
+            // σ²·(1 + α/(2 − α)) = σ²·2/(2 − α).
+            let d = dist3(a, m);
+            if d > self.cfg.acc_still * unit_factor(len3(m), crate::STANDARD_GRAVITY, &ACC_UNITS)
+                && d > self.noise_allows(self.acc_noise[k].var(&self.committed[k].acc).map(|v| v * 2.0 / (2.0 - self.alpha)))
+            {
                 return false;
             }
         }
         true
     }
 
+    /// How far noise of per-axis variance `var` may take a 3-vector in the
+    /// current still run (see [`PoseConfig::still_false_alarm`]); 0 before
+    /// the noise is known.
+    fn noise_allows(&self, var: Option<f64>) -> f64 {
+        var.map_or(0.0, |v| chi3_quantile(self.cfg.still_false_alarm / (self.run_cycles + 1) as f64) * v.max(0.0).sqrt())
+    }
+
     /// Feeds one cycle; returns the sensors' averages, start and end times
     /// of a still run that just ended long enough to be a pose.
     pub fn push(&mut self, c: &Cycle) -> Option<(Vec<SensorPose>, f64, f64)> {
         let gap = self.last_t.map(|t| c.t_ms - t);
+        let dt = gap.filter(|g| *g >= 0.0 && *g <= self.cfg.max_gap_ms).unwrap_or(0.0);
+        let alpha = if self.cfg.acc_mean_ms > 0.0 { (dt / self.cfg.acc_mean_ms).min(1.0) } else { 1.0 };
+        self.alpha = alpha;
         let mut ended = None;
         // A jump backwards or a long gap ends the run (a new recording, lost data).
         if matches!(gap, Some(g) if !(0.0..=self.cfg.max_gap_ms).contains(&g)) {
@@ -413,7 +517,6 @@ impl PoseDetector {
             self.mag_mean = [None; MAX_SENSORS];
             self.gyro_mean = [None; MAX_SENSORS];
         }
-        let dt = gap.filter(|g| *g >= 0.0 && *g <= self.cfg.max_gap_ms).unwrap_or(0.0);
         for (k, s) in c.samples.iter().enumerate() {
             if let Some(g) = s.as_ref().and_then(|s| s.gyro) {
                 if g != [0.0; 3] {
@@ -437,7 +540,6 @@ impl PoseDetector {
                 .enumerate()
                 .all(|(k, s)| s.as_ref().is_none_or(|s| self.sample_still(s, k)));
         // Update the running means after judging, so a jump is seen.
-        let alpha = if self.cfg.acc_mean_ms > 0.0 { (dt / self.cfg.acc_mean_ms).min(1.0) } else { 1.0 };
         let ema = |mean: Option<[f64; 3]>, v: [f64; 3]| -> [f64; 3] {
             // While moving the mean follows quickly, so it has caught up when the rod stops.
             let a = if still { alpha } else { alpha.max(0.3) };
@@ -456,31 +558,24 @@ impl PoseDetector {
             // A reading no magnetometer can give (a glitch) must not drag the
             // running mean away for seconds.
             if let Some(m) = s.as_ref().and_then(|s| s.mag).filter(|m| m.iter().all(|x| x.abs() < 1e5)) {
-                if let (true, Some(mean)) = (still, self.mag_mean[k]) {
-                    let d2 = ((m[0] - mean[0]).powi(2) + (m[1] - mean[1]).powi(2) + (m[2] - mean[2]).powi(2)) / 3.0;
-                    self.mag_var[k] = Some(match self.mag_var[k] {
-                        Some(v) => v + alpha * (d2 - v),
-                        None => d2,
-                    });
-                }
                 self.mag_mean[k] = Some(ema(self.mag_mean[k], m));
             }
         }
-        // Slow drift of the running means ends a run too.
-        let dist = |a: &[f64; 3], b: &[f64; 3]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+        // Slow drift of the running means ends a run too, where it stands out
+        // of the running mean's own noise: two values of an exponential mean
+        // of weight α, far apart, differ by 2σ²·α/(2 − α) per axis (nearer,
+        // by less), whose allowance noise_allows takes (a noisy sensor would
+        // otherwise end every hold early).
+        let drift_var = |v: f64| 2.0 * v * alpha / (2.0 - alpha);
         let drifted = still
             && self.run_ref.as_ref().is_some_and(|r| {
                 (0..MAX_SENSORS).any(|k| {
                     let acc = matches!((&r[k].0, &self.acc_mean[k]), (Some(a), Some(b))
-                        if dist(a, b) > self.cfg.acc_drift * unit_factor(len3(a), crate::STANDARD_GRAVITY, &ACC_UNITS));
-                    // The drift must also stand out of the running mean's own
-                    // noise: two values of an exponential mean of weight α differ
-                    // by σ·√(2α/(2 − α)) per axis, and 5 of that is beyond its
-                    // 99.99th percentile (a noisy magnetometer would otherwise
-                    // end every hold early).
-                    let noise = self.mag_var[k].map_or(0.0, |v| 5.0 * (v * 2.0 * alpha / (2.0 - alpha).max(1.0)).sqrt());
+                        if dist3(a, b) > self.cfg.acc_drift * unit_factor(len3(a), crate::STANDARD_GRAVITY, &ACC_UNITS)
+                            && dist3(a, b) > self.noise_allows(self.acc_noise[k].var(&self.committed[k].acc).map(drift_var)));
                     let mag = matches!((&r[k].1, &self.mag_mean[k]), (Some(a), Some(b))
-                        if dist(a, b) > (self.cfg.mag_drift_ut * unit_factor(len3(a), TYPICAL_FIELD_UT, &MAG_UNITS)).max(noise));
+                        if dist3(a, b) > self.cfg.mag_drift_ut * unit_factor(len3(a), TYPICAL_FIELD_UT, &MAG_UNITS)
+                            && dist3(a, b) > self.noise_allows(self.mag_noise[k].var(&self.committed[k].mag).map(drift_var)));
                     acc || mag
                 })
             });
@@ -499,6 +594,7 @@ impl PoseDetector {
             return ended.or_else(|| self.end_run());
         }
         self.still_now = true;
+        self.run_cycles += 1;
         let start = *self.run_start.get_or_insert(c.t_ms);
         if c.t_ms - start < self.cfg.trim_ms {
             return ended; // settling
@@ -530,10 +626,18 @@ impl PoseDetector {
     /// returns it if it was long enough.
     pub fn end_run(&mut self) -> Option<(Vec<SensorPose>, f64, f64)> {
         self.run_ref = None;
+        self.run_cycles = 0;
         let start = self.run_start.take()?;
         self.pending.clear();
         let sums = std::mem::take(&mut self.committed);
         let (t0, t1) = std::mem::replace(&mut self.committed_t, (f64::INFINITY, f64::NEG_INFINITY));
+        if t1 >= t0 {
+            let keep = if self.cfg.noise_ms > 0.0 { libm::exp(-(t1 - t0) / self.cfg.noise_ms) } else { 0.0 };
+            for k in 0..MAX_SENSORS {
+                self.acc_noise[k].fold(&sums[k].acc, keep);
+                self.mag_noise[k].fold(&sums[k].mag, keep);
+            }
+        }
         let end = self.last_t.unwrap_or(start);
         if end - start < self.cfg.min_still_ms || !(t1 >= t0) {
             return None;

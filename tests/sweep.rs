@@ -617,6 +617,15 @@ fn the_rods_that_showed_a_fault_of_the_diagnosis() {
         // One IMU whose gyroscope is far off zero, or sends raw counts: no pose.
         (15, "poses found"),
         (130, "poses found"),
+        // Accelerometers of 0.05 m/s² noise: at 200 Hz a sample crossed the
+        // fixed 0.25 m/s² (rod 105), at 25 Hz the running mean's drift 0.1
+        // (rod 82); a magnetometer's drift against a noise estimate of 200 ms
+        // (rods 139 and 56, whose hold of 1.8 s was cut under a pose's 1 s):
+        // held poses split in two, or lost.
+        (105, "poses found"),
+        (82, "poses found"),
+        (139, "poses found"),
+        (56, "poses found"),
     ];
     let mut errs = Vec::new();
     for &(i, what) in pinned {

@@ -215,3 +215,71 @@ fn slow_turning_without_gyroscope_is_not_a_pose() {
     poses.extend(d.end_run());
     assert!(poses.is_empty(), "{} poses from turning", poses.len());
 }
+
+/// Gaussian noise for the tests (SplitMix64 and Box–Muller).
+struct Gauss(u64);
+
+impl Gauss {
+    fn unit(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn normal(&mut self) -> f64 {
+        let u = self.unit().max(1e-300);
+        (-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * self.unit()).cos()
+    }
+    fn vec(&mut self, v: [f64; 3], sd: f64) -> [f64; 3] {
+        [v[0] + sd * self.normal(), v[1] + sd * self.normal(), v[2] + sd * self.normal()]
+    }
+}
+
+/// Six sensors of MEMS noise (accelerometer `acc_sd` m/s², magnetometer
+/// 0.5 µT, gyroscope 0.2 °/s per axis) at `rate_hz`: `holds` holds of 3 s,
+/// each tilted 30° from the one before, with 2 s of turning at 15 °/s
+/// between them. The poses found.
+fn noisy_holds(rate_hz: f64, acc_sd: f64, holds: usize) -> usize {
+    let mut d = PoseDetector::new(PoseConfig::default());
+    let mut cb = CycleBuilder::new(0.5 * 1000.0 / rate_hz);
+    let mut g = Gauss(7);
+    let dt = 1000.0 / rate_hz;
+    let mut n = 0;
+    let mut i = 0u64;
+    for h in 0..holds {
+        let tilt = (30.0 * h as f64).to_radians();
+        let acc = [9.81 * tilt.sin(), 0.0, 9.81 * tilt.cos()];
+        for (span, rate) in [(3000.0, 0.0), (2000.0, 15.0)] {
+            let end = i as f64 * dt + span;
+            while (i as f64) * dt < end {
+                let t = i as f64 * dt;
+                for k in 0..6 {
+                    let s = Sample { t_ms: t, sensor: k, acc: Some(g.vec(acc, acc_sd)), gyro: Some(g.vec([0.0, rate, 0.0], 0.2)), mag: Some(g.vec([20.0, 0.0, -44.0], 0.5)) };
+                    if let Some(c) = cb.push(s) {
+                        n += d.push(&c).into_iter().count();
+                    }
+                }
+                i += 1;
+            }
+        }
+    }
+    if let Some(c) = cb.flush() {
+        n += d.push(&c).into_iter().count();
+    }
+    n + d.end_run().into_iter().count()
+}
+
+#[test]
+fn a_noisy_mems_accelerometer_does_not_split_a_held_pose() {
+    // An MPU-9250 (300 µg/√Hz) read through its default 218 Hz filter has
+    // 0.054 m/s² of noise per axis, an ICM-20948 (230 µg/√Hz) 0.04: against
+    // the fixed 0.25 m/s² alone, a sample of six such sensors crossed it
+    // every second or so at 200 Hz, and at 25 Hz their running mean's drift
+    // crossed 0.1 m/s².
+    for rate in [25.0, 50.0, 100.0, 200.0] {
+        for sd in [0.01, 0.04, 0.054] {
+            assert_eq!(noisy_holds(rate, sd, 12), 12, "{rate} Hz, {sd} m/s² of noise");
+        }
+    }
+}
