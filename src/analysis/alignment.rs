@@ -411,20 +411,40 @@ fn turns_only(t: &TurnTerm, pairs: &[(Vector3<f64>, Vector3<f64>)], cfg: &Alignm
 }
 
 /// How much wider than a normal's a Student-t variable of `dof` degrees of
-/// freedom must be taken to pass its `z` σ point as rarely: `t_q / z` with
-/// `P(T > t_q) = P(Z > z)`. Both tails are integrated numerically: with
-/// `x = √ν tan θ` the t density is `∝ cos^(ν−1) θ` on (−π/2, π/2).
+/// freedom (a whole number, at least 1) must be taken to pass its `z` σ
+/// point as rarely: `t_q / z` with `P(T > t_q) = P(Z > z)`. The t tail in
+/// closed form (Abramowitz & Stegun 26.7.3–4: with `θ = atan(t/√ν)`, a sum
+/// of `ν/2` powers of `cos θ`), the normal's from `erfc`; the quantile by
+/// bisection. (Integrating both densities numerically, 2000 points per
+/// tail at each of 100 bisection steps, took 270 million instructions a
+/// report, 70 times the rest of it.)
 pub(crate) fn t_widening(dof: f64, z: f64) -> f64 {
-    let simpson = |f: &dyn Fn(f64) -> f64, a: f64, b: f64| {
-        let n = 2000;
-        let h = (b - a) / n as f64;
-        (0..=n).map(|i| f(a + i as f64 * h) * if i == 0 || i == n { 1.0 } else if i % 2 == 1 { 4.0 } else { 2.0 }).sum::<f64>() * h / 3.0
+    let nu = dof.round().max(1.0) as u64;
+    let normal_tail = 0.5 * libm::erfc(z / std::f64::consts::SQRT_2);
+    // P(T > t) = (1 − A(t|ν)) / 2, A the probability of |T| < t.
+    let tail = |t: f64| {
+        let th = (t / (nu as f64).sqrt()).atan();
+        let (s, c) = (th.sin(), th.cos());
+        let c2 = c * c;
+        let a = if nu % 2 == 1 {
+            // θ + sin θ (cos θ + 2/3 cos³θ + … + (2·4⋯(ν−3))/(1·3⋯(ν−2)) cos^(ν−2) θ), times 2/π.
+            let (mut term, mut sum) = (c, if nu > 1 { c } else { 0.0 });
+            for j in (3..=nu.saturating_sub(2)).step_by(2) {
+                term *= c2 * (j - 1) as f64 / j as f64;
+                sum += term;
+            }
+            std::f64::consts::FRAC_2_PI * (th + s * sum)
+        } else {
+            // sin θ (1 + 1/2 cos²θ + … + (1·3⋯(ν−3))/(2·4⋯(ν−2)) cos^(ν−2) θ).
+            let (mut term, mut sum) = (1.0, 1.0);
+            for j in (2..=nu - 2).step_by(2) {
+                term *= c2 * (j - 1) as f64 / j as f64;
+                sum += term;
+            }
+            s * sum
+        };
+        0.5 * (1.0 - a)
     };
-    let half_pi = std::f64::consts::FRAC_PI_2;
-    let normal_tail = simpson(&|x: f64| (-x * x / 2.0).exp(), z, z + 40.0) / (2.0 * std::f64::consts::PI).sqrt();
-    let dens = |t: f64| t.cos().max(0.0).powf(dof - 1.0);
-    let total = simpson(&dens, -half_pi, half_pi);
-    let tail = |q: f64| simpson(&dens, (q / dof.sqrt()).atan(), half_pi) / total;
     // Bisection on the quantile, between z and far beyond it.
     let (mut lo, mut hi) = (z, z * 1e4);
     for _ in 0..100 {
@@ -632,6 +652,15 @@ mod tests {
         let x = t4 / (t4 * t4 + 4.0).sqrt();
         assert!((0.5 + 0.75 * x - 0.25 * x.powi(3) - p).abs() < 1e-6, "{t4}");
         assert!((t_widening(1000.0, 3.0) - 1.0).abs() < 0.01);
+        // Odd ν: ν = 1 (Cauchy) P(T > t) = 1/2 − atan(t)/π; ν = 3
+        // P(|T| < t) = (2/π)(θ + sin θ cos θ), θ = atan(t/√3).
+        let t1 = t_widening(1.0, 3.0) * 3.0;
+        assert!((0.5 - t1.atan() / std::f64::consts::PI - (1.0 - p)).abs() < 1e-9, "{t1}");
+        let th = (t_widening(3.0, 3.0) * 3.0 / 3f64.sqrt()).atan();
+        assert!((0.5 * (1.0 - std::f64::consts::FRAC_2_PI * (th + th.sin() * th.cos())) - (1.0 - p)).abs() < 1e-9);
+        // Monotone: fewer degrees of freedom, wider.
+        let w: Vec<f64> = (1..60).map(|k| t_widening(k as f64, 3.0)).collect();
+        assert!(w.windows(2).all(|p| p[0] > p[1] && p[1] > 1.0), "{w:?}");
     }
     use super::*;
     use crate::solve::axis_angle;
