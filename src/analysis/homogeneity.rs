@@ -259,9 +259,10 @@ fn gls(y: &DVector<f64>, x: &DMatrix<f64>, d: &DVector<f64>, f: &DMatrix<f64>) -
     yx.view_mut((0, 1), (n, k)).copy_from(x);
     let dyx = DMatrix::from_fn(n, k + 1, |i, j| yx[(i, j)] * dinv[i]);
     let df = DMatrix::from_fn(n, f.ncols(), |i, j| f[(i, j)] * dinv[i]);
-    let kk = DMatrix::identity(f.ncols(), f.ncols()) + f.transpose() * &df;
-    let b = f.transpose() * &dyx;
-    let q = yx.transpose() * &dyx - b.transpose() * kk.cholesky().map_or_else(|| DMatrix::zeros(f.ncols(), k + 1), |c| c.solve(&b));
+    // `A.tr_mul(B)` is `A' B` without a transposed copy of `A`.
+    let kk = DMatrix::identity(f.ncols(), f.ncols()) + f.tr_mul(&df);
+    let b = f.tr_mul(&dyx);
+    let q = yx.tr_mul(&dyx) - b.tr_mul(&kk.cholesky().map_or_else(|| DMatrix::zeros(f.ncols(), k + 1), |c| c.solve(&b)));
     let qxx = q.view((1, 1), (k, k)).into_owned();
     let qxy = q.view((1, 0), (k, 1)).into_owned();
     let chi2 = match qxx.clone().cholesky() {
@@ -269,10 +270,10 @@ fn gls(y: &DVector<f64>, x: &DMatrix<f64>, d: &DVector<f64>, f: &DMatrix<f64>) -
         None => f64::INFINITY,
     };
     // tr(P Σ) = tr Σ − tr((X'X)⁻¹ X'ΣX).
-    let xf = x.transpose() * f;
+    let xf = x.tr_mul(f);
     let xdx = DMatrix::from_fn(k, k, |i, j| (0..n).map(|r| x[(r, i)] * d[r] * x[(r, j)]).sum::<f64>());
     let xsx = xdx + &xf * xf.transpose();
-    let tr_hat = (x.transpose() * x).cholesky().map_or(0.0, |c| c.solve(&xsx).trace());
+    let tr_hat = x.tr_mul(x).cholesky().map_or(0.0, |c| c.solve(&xsx).trace());
     let tr = d.sum() + f.norm_squared() - tr_hat;
     Judged { chi2: chi2.max(0.0), dof, expected_var: tr / dof }
 }
