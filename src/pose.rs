@@ -12,13 +12,15 @@
 //! still run yields exactly one. Times come from `t_ms`, never from the
 //! clock, so a live rod, a recording and an accelerated replay agree.
 //!
-//! May import: `protocol` (the sample type) and the crate's constants.
+//! May import: `protocol` (the sample type), `solve::quantile` and the
+//! crate's constants.
 
 use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
 
 use crate::protocol::Sample;
+use crate::solve::quantile::falling_tail_quantile;
 use crate::MAX_SENSORS;
 
 /// Stillness and pose settings.
@@ -294,23 +296,26 @@ fn len3(v: &[f64; 3]) -> f64 {
 
 /// The length `k` that a 3-vector of independent standard normal components
 /// exceeds with chance `p` (the χ distribution's quantile with 3 degrees of
-/// freedom): P(χ₃ > k) = erfc(k/√2) + √(2/π)·k·e^(−k²/2), solved by
-/// bisection (it falls from 1 at 0 to 10⁻³⁰⁰ near 37).
+/// freedom): P(χ₃ > k) = erfc(k/√2) + √(2/π)·k·e^(−k²/2), whose density is
+/// √(2/π)·k²·e^(−k²/2), solved by Newton's method
+/// ([`falling_tail_quantile`], within 10⁻¹³ of itself) from the
+/// asymptote's `k² = 2(ln(1/p) + ln √(2/π) + ln k)` at `k = √(2 ln(1/p))`,
+/// a few hundredths from the root at the chances used (10⁻⁶ over a run's
+/// cycles): three or four steps, where a bisection over 0..40 took 60.
 fn chi3_quantile(p: f64) -> f64 {
     if !(p > 0.0) {
         return f64::INFINITY;
     }
-    let tail = |k: f64| libm::erfc(k / std::f64::consts::SQRT_2) + (2.0 / std::f64::consts::PI).sqrt() * k * libm::exp(-k * k / 2.0);
-    let (mut lo, mut hi) = (0.0, 40.0);
-    for _ in 0..60 {
-        let mid = 0.5 * (lo + hi);
-        if tail(mid) > p {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
+    if p >= 1.0 {
+        return 0.0;
     }
-    hi
+    let c = (2.0 / std::f64::consts::PI).sqrt();
+    let tail = |k: f64| libm::erfc(k / std::f64::consts::SQRT_2) + c * k * libm::exp(-k * k / 2.0);
+    let density = |k: f64| c * k * k * libm::exp(-k * k / 2.0);
+    let l = -p.ln();
+    let k1 = (2.0 * l).sqrt();
+    let k0 = (2.0 * (l + c.ln() + k1.ln())).max(0.0).sqrt();
+    falling_tail_quantile(tail, density, p, 0.0, 40.0, k0)
 }
 
 /// A sensor's noise in one quantity, pooled over still runs: their sums of

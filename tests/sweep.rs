@@ -338,6 +338,15 @@ fn run(c: &mut Case) -> Outcome {
         for i in &r.intrinsic {
             println!("  intrinsic {}", serde_json::to_string(i).unwrap_or_default());
         }
+        for s in &r.sensors {
+            let b = &s.by_quantity;
+            for (q, qr) in [("mag", &b.magnetometer), ("acc", &b.accelerometer), ("gyro", &b.gyroscope)] {
+                if let Some(qr) = qr {
+                    let err = angle(&from_rows(&qr.matrix), &truth.rotation(0, s.sensor));
+                    println!("  sensor {} {q}: {err:.3}° off, ±{:.3}°, {} pairs, {}, residual {:.4}, used {}", s.sensor, qr.uncertainty_deg, qr.pairs, qr.vectors, qr.residual_rms, qr.used);
+                }
+            }
+        }
     }
     let mut raised: BTreeMap<String, BTreeSet<Option<usize>>> = BTreeMap::new();
     for w in &r.warnings {

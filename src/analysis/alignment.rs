@@ -415,7 +415,7 @@ fn turns_only(t: &TurnTerm, pairs: &[(Vector3<f64>, Vector3<f64>)], cfg: &Alignm
 /// point as rarely: `t_q / z` with `P(T > t_q) = P(Z > z)`. The t tail in
 /// closed form (Abramowitz & Stegun 26.7.3–4: with `θ = atan(t/√ν)`, a sum
 /// of `ν/2` powers of `cos θ`), the normal's from `erfc`; the quantile by
-/// bisection. (Integrating both densities numerically, 2000 points per
+/// Newton's method kept in its bracket ([`crate::solve::quantile`]). (Integrating both densities numerically, 2000 points per
 /// tail at each of 100 bisection steps, took 270 million instructions a
 /// report, 70 times the rest of it.)
 pub(crate) fn t_widening(dof: f64, z: f64) -> f64 {
@@ -445,17 +445,12 @@ pub(crate) fn t_widening(dof: f64, z: f64) -> f64 {
         };
         0.5 * (1.0 - a)
     };
-    // Bisection on the quantile, between z and far beyond it.
-    let (mut lo, mut hi) = (z, z * 1e4);
-    for _ in 0..100 {
-        let mid = 0.5 * (lo + hi);
-        if tail(mid) > normal_tail {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    0.5 * (lo + hi) / z
+    // Student's t density, Γ((ν+1)/2) / (√(νπ) Γ(ν/2)) · (1 + t²/ν)^(−(ν+1)/2).
+    let nuf = nu as f64;
+    let norm = (libm::lgamma((nuf + 1.0) / 2.0) - libm::lgamma(nuf / 2.0)).exp() / (nuf * std::f64::consts::PI).sqrt();
+    let density = |t: f64| norm * (1.0 + t * t / nuf).powf(-(nuf + 1.0) / 2.0);
+    // The quantile, between z and far beyond it.
+    crate::solve::quantile::falling_tail_quantile(tail, density, normal_tail, z, z * 1e4, z) / z
 }
 
 /// RMS angle of a turn with covariance `p` (radians²), degrees; 180 when unknown.

@@ -283,3 +283,34 @@ fn a_noisy_mems_accelerometer_does_not_split_a_held_pose() {
         }
     }
 }
+
+/// The χ(3) quantile by Newton's method is the one the 60-step bisection
+/// over 0..40 it replaced found (to 10⁻¹² of itself), at every chance the
+/// stillness tests ask for (10⁻⁶ over 1 to 10⁷ cycles) and beyond, and
+/// χ²₃'s table values (5 %: 7.814728, 0.1 %: 16.26624).
+#[test]
+fn the_chi3_quantile_is_the_bisections() {
+    let bisect = |p: f64| {
+        let tail = |k: f64| libm::erfc(k / std::f64::consts::SQRT_2) + (2.0 / std::f64::consts::PI).sqrt() * k * libm::exp(-k * k / 2.0);
+        let (mut lo, mut hi) = (0.0, 40.0);
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if tail(mid) > p {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        hi
+    };
+    let mut p = 0.9;
+    while p > 1e-300 {
+        let (k, want) = (chi3_quantile(p), bisect(p));
+        assert!((k / want - 1.0).abs() < 1e-12, "p {p:e}: {k} against the bisection's {want}");
+        p *= 0.37;
+    }
+    assert!((chi3_quantile(0.05).powi(2) - 7.814728).abs() < 1e-5);
+    assert!((chi3_quantile(0.001).powi(2) - 16.26624).abs() < 1e-4);
+    assert_eq!(chi3_quantile(0.0), f64::INFINITY);
+    assert_eq!(chi3_quantile(1.0), 0.0);
+}

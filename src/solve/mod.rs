@@ -4,13 +4,15 @@
 //! - [`wahba`]: the proper rotation (weighted orthogonal Procrustes / Kabsch, Wahba's problem) with its Fisher information.
 //! - [`polar`]: polar decomposition `A = Q P` of a general matrix into rotation and symmetric stretch.
 //! - [`ellipsoid`]: hard/soft-iron and accelerometer bias/scale by ellipsoid fit.
+//! - [`quantile`]: where a falling tail probability crosses a chance (Newton, kept in its bracket).
 //!
 //! May import: nalgebra, `error`. Imported by the analysis, the
-//! diagnosis, the motion accumulators and the engine.
+//! diagnosis, the motion accumulators, the pose detector and the engine.
 
 pub mod ellipsoid;
 pub mod eq7;
 pub mod polar;
+pub mod quantile;
 pub mod wahba;
 
 use nalgebra::{Matrix3, Vector3};
