@@ -6,7 +6,7 @@
 //! own uncertainty at each pose ([`null_test`]: a χ² of the poses' number of
 //! degrees of freedom, at the chance of `homogeneity_sigma` σ), with floors.
 
-use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use nalgebra::{DMatrix, Matrix3, SMatrix, Vector3};
 
 use crate::report::{Homogeneity, HomogeneitySensor, Warning, WarningCode};
 use crate::solve::v3;
@@ -193,89 +193,150 @@ fn null_test(poses: &[PoseObs], mf: &Fitted, on_poses: bool, af: &Fitted, align:
     let au = af.fit.unit_det_matrix();
     let a = align.copied().unwrap_or_else(Matrix3::identity);
 
-    let mut len_y = DVector::zeros(n);
-    let mut len_d = DVector::zeros(n);
-    let mut len_f = DMatrix::zeros(n, 9);
-    let mut dip_y = DVector::zeros(n);
-    let mut dip_d = DVector::zeros(n);
-    let mut dip_f = DMatrix::zeros(n, 18);
-    let mut dip_x = DMatrix::zeros(n, 4);
-    for (i, p) in poses.iter().enumerate() {
+    let use_align = align.is_some() && n > 4;
+    // z = [y, x…] of each row: the length's [ℓ, 1]; the dip's
+    // [u'Av, the alignment's turn (3), its dip (−1)].
+    let mut len = GlsSums::<9, 2>::new();
+    let mut dip = GlsSums::<18, 5>::new();
+    let mut cos_sum = 0.0;
+    for p in poses {
         let (c, jm) = mf.fit.calibrated_jacobian(&p.mag);
         let (g, ja) = af.fit.calibrated_jacobian(&p.acc);
         let (lc, lg) = (c.norm().max(1e-300), g.norm().max(1e-300));
         let (v, u) = (c / lc, g / lg);
         let var_m = per_axis(&p.mag_std, mf.fit.radius).map_or(0.0, |v| v / p.n);
         let var_a = per_axis(&p.acc_std, af.fit.radius).map_or(0.0, |v| v / p.n);
-        len_y[i] = lc;
-        len_d[i] = (mu.transpose() * v).norm_squared() * var_m + model_err * model_err + floor;
-        len_f.row_mut(i).copy_from(&(v.transpose() * jm * lm));
+        let d = (mu.transpose() * v).norm_squared() * var_m + model_err * model_err + floor;
+        let f = (v.transpose() * jm * lm).transpose();
+        len.add(&[lc, 1.0], d, &f.into());
         // x = u' A v: its gradients by the field's and gravity's vectors.
         let w = a * v;
         let dx_dc = (Matrix3::identity() - v * v.transpose()) * a.transpose() * u / lc;
         let dx_dg = (Matrix3::identity() - u * u.transpose()) * w / lg;
-        dip_y[i] = u.dot(&w);
-        dip_d[i] = (mu.transpose() * dx_dc).norm_squared() * var_m
+        let x = u.dot(&w);
+        cos_sum += x;
+        let d = (mu.transpose() * dx_dc).norm_squared() * var_m
             + (au.transpose() * dx_dg).norm_squared() * var_a
             + (dx_dc.norm_squared() + dx_dg.norm_squared()) * (model_err * model_err + floor);
-        dip_f.view_mut((i, 0), (1, 9)).copy_from(&(dx_dc.transpose() * jm * lm));
-        dip_f.view_mut((i, 9), (1, 9)).copy_from(&(dx_dg.transpose() * ja * la));
+        let mut f = [0.0; 18];
+        f[..9].copy_from_slice((dx_dc.transpose() * jm * lm).as_slice());
+        f[9..].copy_from_slice((dx_dg.transpose() * ja * la).as_slice());
         let gr = w.cross(&u);
-        dip_x.row_mut(i).copy_from(&nalgebra::RowVector4::new(gr.x, gr.y, gr.z, -1.0));
+        dip.add(&[x, gr.x, gr.y, gr.z, -1.0], d, &f);
     }
-    let ones = DMatrix::from_element(n, 1, 1.0);
-    let length = gls(&len_y, &ones, &len_d, &len_f);
-    let cos = dip_y.mean().clamp(-1.0, 1.0);
+    let length = len.judge(&[1]);
+    let cos = (cos_sum / n as f64).clamp(-1.0, 1.0);
     // Without an alignment (too few poses for it) the dip's spread is
     // only reported, about its mean.
-    let dip_cols = if align.is_some() && n > 4 { dip_x } else { dip_x.columns(3, 1).into_owned() };
-    let dip = gls(&dip_y, &dip_cols, &dip_d, &dip_f);
-    let dip = if align.is_some() && n > 4 { Ok(dip) } else { Err(dip) };
+    let dip = if use_align { Ok(dip.judge(&[1, 2, 3, 4])) } else { Err(dip.judge(&[4])) };
     NullTest { length, dip, sin_dip: (1.0 - cos * cos).max(1e-6).sqrt() }
 }
 
-/// `L` with `L L' = cov · var` (cov symmetric, positive semi-definite).
-fn factor(cov: &nalgebra::SMatrix<f64, 9, 9>, var: f64) -> nalgebra::SMatrix<f64, 9, 9> {
-    let e = nalgebra::SymmetricEigen::new(*cov * var);
-    let mut l = e.eigenvectors;
-    for (k, lambda) in e.eigenvalues.iter().enumerate() {
-        let s = lambda.max(0.0).sqrt();
-        l.column_mut(k).scale_mut(s);
+/// `L` with `L L' = cov · var` (cov symmetric, positive semi-definite: the
+/// simpler models leave their unused parameters' rows 0). A Cholesky that
+/// gives a pivot at rounding level (below 1e-13 of the largest diagonal,
+/// where a semi-definite matrix's column is 0 too) a zero column.
+fn factor(cov: &SMatrix<f64, 9, 9>, var: f64) -> SMatrix<f64, 9, 9> {
+    let c = cov * var;
+    let tol = 1e-13 * (0..9).map(|i| c[(i, i)]).fold(0.0, f64::max);
+    let mut l = SMatrix::<f64, 9, 9>::zeros();
+    for j in 0..9 {
+        let pivot = c[(j, j)] - (0..j).map(|k| l[(j, k)] * l[(j, k)]).sum::<f64>();
+        if !(pivot > tol) {
+            continue;
+        }
+        let r = pivot.sqrt();
+        l[(j, j)] = r;
+        for i in j + 1..9 {
+            l[(i, j)] = (c[(i, j)] - (0..j).map(|k| l[(i, k)] * l[(j, k)]).sum::<f64>()) / r;
+        }
     }
     l
 }
 
-/// Generalised least squares of `y` on the columns of `x` under the
-/// covariance `Σ = diag(d) + F F'` (Woodbury: only `F`'s width is
-/// inverted): `min_β (y − Xβ)' Σ⁻¹ (y − Xβ)`, χ² with n − k degrees of
-/// freedom when the model holds; and `tr(P Σ) / (n − k)`, the variance per
-/// degree of freedom of the ordinary residual `P y` it predicts.
-fn gls(y: &DVector<f64>, x: &DMatrix<f64>, d: &DVector<f64>, f: &DMatrix<f64>) -> Judged {
-    let (n, k) = (y.len(), x.ncols());
-    let dof = n.saturating_sub(k).max(1) as f64;
-    let dinv = d.map(|v| 1.0 / v.max(1e-300));
-    let mut yx = DMatrix::zeros(n, k + 1);
-    yx.column_mut(0).copy_from(y);
-    yx.view_mut((0, 1), (n, k)).copy_from(x);
-    let dyx = DMatrix::from_fn(n, k + 1, |i, j| yx[(i, j)] * dinv[i]);
-    let df = DMatrix::from_fn(n, f.ncols(), |i, j| f[(i, j)] * dinv[i]);
-    // `A.tr_mul(B)` is `A' B` without a transposed copy of `A`.
-    let kk = DMatrix::identity(f.ncols(), f.ncols()) + f.tr_mul(&df);
-    let b = f.tr_mul(&dyx);
-    let q = yx.tr_mul(&dyx) - b.tr_mul(&kk.cholesky().map_or_else(|| DMatrix::zeros(f.ncols(), k + 1), |c| c.solve(&b)));
-    let qxx = q.view((1, 1), (k, k)).into_owned();
-    let qxy = q.view((1, 0), (k, 1)).into_owned();
-    let chi2 = match qxx.clone().cholesky() {
-        Some(c) => q[(0, 0)] - (qxy.transpose() * c.solve(&qxy))[(0, 0)],
-        None => f64::INFINITY,
-    };
-    // tr(P Σ) = tr Σ − tr((X'X)⁻¹ X'ΣX).
-    let xf = x.tr_mul(f);
-    let xdx = DMatrix::from_fn(k, k, |i, j| (0..n).map(|r| x[(r, i)] * d[r] * x[(r, j)]).sum::<f64>());
-    let xsx = xdx + &xf * xf.transpose();
-    let tr_hat = x.tr_mul(x).cholesky().map_or(0.0, |c| c.solve(&xsx).trace());
-    let tr = d.sum() + f.norm_squared() - tr_hat;
-    Judged { chi2: chi2.max(0.0), dof, expected_var: tr / dof }
+/// The sums of a generalised least squares of `y` on the columns of `x`
+/// under the covariance `Σ = diag(d) + F F'`, one row at a time (`z` is
+/// `[y, x…]`, `K` wide; `F`'s rows are `M` wide): `Z'D⁻¹Z`, `F'D⁻¹F`,
+/// `F'D⁻¹Z`, and for the trace `Z'Z`, `Z'DZ`, `Z'F`, `Σd`, `‖F‖²`. Only
+/// the upper triangles of the symmetric ones are summed.
+struct GlsSums<const M: usize, const K: usize> {
+    zdz: [[f64; K]; K],
+    fdf: [[f64; M]; M],
+    fdz: [[f64; K]; M],
+    zz: [[f64; K]; K],
+    zsz: [[f64; K]; K],
+    zf: [[f64; M]; K],
+    d_sum: f64,
+    f_sq: f64,
+    n: usize,
+}
+
+impl<const M: usize, const K: usize> GlsSums<M, K> {
+    fn new() -> Self {
+        GlsSums { zdz: [[0.0; K]; K], fdf: [[0.0; M]; M], fdz: [[0.0; K]; M], zz: [[0.0; K]; K], zsz: [[0.0; K]; K], zf: [[0.0; M]; K], d_sum: 0.0, f_sq: 0.0, n: 0 }
+    }
+
+    fn add(&mut self, z: &[f64; K], d: f64, f: &[f64; M]) {
+        let dinv = 1.0 / d.max(1e-300);
+        for a in 0..K {
+            let (za, zda, zsa) = (z[a], z[a] * dinv, z[a] * d);
+            for b in a..K {
+                self.zdz[a][b] += zda * z[b];
+                self.zz[a][b] += za * z[b];
+                self.zsz[a][b] += zsa * z[b];
+            }
+            let zf = &mut self.zf[a];
+            for m in 0..M {
+                zf[m] += za * f[m];
+            }
+        }
+        for m in 0..M {
+            let fdm = f[m] * dinv;
+            let row = &mut self.fdf[m];
+            for q in m..M {
+                row[q] += fdm * f[q];
+            }
+            let fdz = &mut self.fdz[m];
+            for a in 0..K {
+                fdz[a] += fdm * z[a];
+            }
+            self.f_sq += f[m] * f[m];
+        }
+        self.d_sum += d;
+        self.n += 1;
+    }
+
+    /// The GLS of `y` on the columns `cols` of `z` (1-based: `z[0]` is
+    /// `y`), `min_β (y − Xβ)' Σ⁻¹ (y − Xβ)` through Woodbury (only `F`'s
+    /// width is inverted), χ² with n − k degrees of freedom when the model
+    /// holds; and `tr(P Σ) / (n − k)`, the variance per degree of freedom of
+    /// the ordinary residual `P y` it predicts.
+    fn judge(&self, cols: &[usize]) -> Judged {
+        let k = cols.len();
+        let dof = self.n.saturating_sub(k).max(1) as f64;
+        let sym = |s: &[[f64; K]; K], a: usize, b: usize| if a <= b { s[a][b] } else { s[b][a] };
+        // Z'Σ⁻¹Z = Z'D⁻¹Z − (F'D⁻¹Z)' (I + F'D⁻¹F)⁻¹ (F'D⁻¹Z), on [y, cols].
+        let pick: Vec<usize> = std::iter::once(0).chain(cols.iter().copied()).collect();
+        let kk = DMatrix::from_fn(M, M, |a, b| if a <= b { self.fdf[a][b] } else { self.fdf[b][a] } + if a == b { 1.0 } else { 0.0 });
+        let b = DMatrix::from_fn(M, k + 1, |m, j| self.fdz[m][pick[j]]);
+        let kb = kk.cholesky().map_or_else(|| DMatrix::zeros(M, k + 1), |c| c.solve(&b));
+        let q = DMatrix::from_fn(k + 1, k + 1, |i, j| sym(&self.zdz, pick[i], pick[j])) - b.tr_mul(&kb);
+        let qxx = q.view((1, 1), (k, k)).into_owned();
+        let qxy = q.view((1, 0), (k, 1)).into_owned();
+        let chi2 = match qxx.cholesky() {
+            Some(c) => q[(0, 0)] - qxy.dot(&c.solve(&qxy)),
+            None => f64::INFINITY,
+        };
+        // tr(P Σ) = tr Σ − tr((X'X)⁻¹ X'ΣX), X'ΣX = X'DX + (X'F)(X'F)'.
+        let xsx = DMatrix::from_fn(k, k, |i, j| {
+            let (a, b) = (cols[i], cols[j]);
+            sym(&self.zsz, a, b) + (0..M).map(|m| self.zf[a][m] * self.zf[b][m]).sum::<f64>()
+        });
+        let xx = DMatrix::from_fn(k, k, |i, j| sym(&self.zz, cols[i], cols[j]));
+        let tr_hat = xx.cholesky().map_or(0.0, |c| c.solve(&xsx).trace());
+        let tr = self.d_sum + self.f_sq - tr_hat;
+        Judged { chi2: chi2.max(0.0), dof, expected_var: tr / dof }
+    }
 }
 
 /// The upper point of χ² with `dof` degrees of freedom that a normal
@@ -333,6 +394,66 @@ pub(crate) fn verdict(h: HomogeneityResult, raw_fail_explained_by_sensor: bool) 
             verdict: "homogeneous".into(),
             message: "The field is homogeneous at every sensor tested, within the noise.".into(),
             sensors,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::map::building::Rng;
+
+    /// The same GLS with `Σ` written out and inverted whole.
+    fn dense(y: &DMatrix<f64>, x: &DMatrix<f64>, d: &[f64], f: &DMatrix<f64>) -> (f64, f64) {
+        let n = y.nrows();
+        let sigma = DMatrix::from_fn(n, n, |i, j| if i == j { d[i] } else { 0.0 }) + f * f.transpose();
+        let si = sigma.clone().cholesky().expect("Σ positive definite").inverse();
+        let beta = (x.transpose() * &si * x).cholesky().expect("X'Σ⁻¹X").solve(&(x.transpose() * &si * y));
+        let r = y - x * beta;
+        let chi2 = (r.transpose() * &si * &r)[(0, 0)];
+        let p = DMatrix::identity(n, n) - x * (x.transpose() * x).cholesky().expect("X'X").inverse() * x.transpose();
+        (chi2, (p * sigma).trace() / (n - x.ncols()) as f64)
+    }
+
+    #[test]
+    fn the_row_sums_give_the_dense_gls() {
+        let mut rng = Rng::new(7);
+        for (n, cols) in [(6usize, vec![4usize]), (9, vec![1, 2, 3, 4]), (40, vec![1, 2, 3, 4]), (13, vec![2])] {
+            let mut sums = GlsSums::<18, 5>::new();
+            let (mut y, mut x, mut f, mut d) = (DMatrix::zeros(n, 1), DMatrix::zeros(n, cols.len()), DMatrix::zeros(n, 18), vec![0.0; n]);
+            for i in 0..n {
+                let z: [f64; 5] = std::array::from_fn(|_| rng.normal());
+                let fi: [f64; 18] = std::array::from_fn(|_| 0.3 * rng.normal());
+                d[i] = 0.5 + rng.uniform();
+                sums.add(&z, d[i], &fi);
+                y[(i, 0)] = z[0];
+                for (j, &c) in cols.iter().enumerate() {
+                    x[(i, j)] = z[c];
+                }
+                f.row_mut(i).copy_from_slice(&fi);
+            }
+            let got = sums.judge(&cols);
+            let (chi2, var) = dense(&y, &x, &d, &f);
+            assert!((got.chi2 - chi2).abs() <= 1e-9 * chi2, "n {n}: χ² {} against {chi2}", got.chi2);
+            assert!((got.expected_var - var).abs() <= 1e-9 * var, "n {n}: variance {} against {var}", got.expected_var);
+            assert_eq!(got.dof, (n - cols.len()) as f64);
+        }
+    }
+
+    #[test]
+    fn the_factor_of_a_semidefinite_covariance() {
+        let mut rng = Rng::new(3);
+        // Full rank, rank 5 (a product of 9×5), and the sphere's 4 slots.
+        for rank in [9usize, 5, 4] {
+            let g = SMatrix::<f64, 9, 9>::from_fn(|_, j| if j < rank { rng.normal() } else { 0.0 });
+            let mut cov = g * g.transpose();
+            if rank == 4 {
+                cov = SMatrix::from_fn(|i, j| if i < 4 && j < 4 { cov[(i, j)] } else { 0.0 });
+            }
+            let l = factor(&cov, 2.5);
+            let err = (l * l.transpose() - cov * 2.5).abs().max();
+            assert!(err <= 1e-12 * cov.abs().max(), "rank {rank}: |LL' − C| = {err}");
+            assert!(l.iter().all(|v| v.is_finite()));
         }
     }
 }
