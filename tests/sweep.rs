@@ -635,6 +635,18 @@ fn the_rods_that_showed_a_fault_of_the_diagnosis() {
         (82, "poses found"),
         (139, "poses found"),
         (56, "poses found"),
+        // Slow sweeps whose holds line up near one great circle: the
+        // accelerometers' gains are not calibrated, and the rotation of
+        // their centred vectors claimed the residual's uncertainty alone
+        // while the unknown gains turned it by a degree.
+        (106, "sensor_disagreement"),
+        (194, "sensor_disagreement"),
+        (395, "sensor_disagreement"),
+        (461, "sensor_disagreement"),
+        (512, "sensor_disagreement"),
+        (810, "sensor_disagreement"),
+        (74, "rotation"),
+        (689, "rotation"),
     ];
     let mut errs = Vec::new();
     for &(i, what) in pinned {

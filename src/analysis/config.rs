@@ -6,6 +6,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::solve::ellipsoid::EllipsoidConfig;
 
+/// √3: a uniform distribution within ±b has the standard deviation b/√3.
+const SQRT_3: f64 = 1.732_050_807_568_877_2;
+
 /// Tolerances and thresholds of the solve and its checks.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -49,6 +52,17 @@ pub struct SolveConfig {
     pub acc_floor: f64,
     /// deg/s.
     pub gyro_floor_dps: f64,
+    /// The gain errors left in vectors whose gains are not calibrated
+    /// (offsets removed by centring only, when the poses do not fix the
+    /// sensor's own calibration): standard deviations of the diagonal and
+    /// off-diagonal terms of each sensor's symmetric gain error `I + E`.
+    /// MEMS datasheets bound an accelerometer's sensitivity at ±3 % and its
+    /// cross-axis sensitivity at ±2 % (MPU-9250 product specification);
+    /// taken as uniform within those bounds, σ = 3 %/√3 and 2 %/√3. A
+    /// magnetometer's gains are as uncertain at least (the board's soft iron
+    /// adds to them). Their turn of the rotation is added to its
+    /// uncertainty (rotations.rs, `gain_covariance`).
+    pub centred_gain_sd: (f64, f64),
     /// A recommended rotation less certain than this raises
     /// `uncertain_rotation`, degrees.
     pub max_uncertainty_deg: f64,
@@ -90,6 +104,7 @@ impl Default for SolveConfig {
             mag_floor_ut: 0.01,
             acc_floor: 0.001,
             gyro_floor_dps: 0.02,
+            centred_gain_sd: (0.03 / SQRT_3, 0.02 / SQRT_3),
             max_uncertainty_deg: 5.0,
             gyro_polar_max_cond: 1e4,
             min_gyro_pairs: 10,

@@ -42,6 +42,19 @@ impl QRot {
     fn uncertainty_deg(&self) -> f64 {
         uncertainty_deg(&self.info)
     }
+
+    /// Adds `extra` (rad²) to the rotation's covariance: an error common to
+    /// every pair, which no number of pairs averages out. Its weight in the
+    /// fusion falls alike.
+    fn widen(&mut self, extra: &Matrix3<f64>) {
+        if let Some(cov) = self.info.try_inverse() {
+            let widened = cov + extra;
+            if let Some(info) = widened.try_inverse() {
+                self.sums = self.sums.scaled(cov.trace() / widened.trace());
+                self.info = info;
+            }
+        }
+    }
 }
 
 /// The gyroscopes' turns over each stretch between poses that both sensors
@@ -77,7 +90,20 @@ fn calibrated_of<'a>(p: &'a Option<(Vec<Vector3<f64>>, Vec<Vector3<f64>>, &'stat
 /// `directions`: the reference-frame vectors before any centring, whose
 /// spread of directions decides the excitation (centred vectors of poses
 /// that all point one way are noise, not directions).
-fn vector_rotation(q: Quantity, r: &[Vector3<f64>], k: &[Vector3<f64>], directions: &[Vector3<f64>], vectors: &'static str, floor: f64) -> Option<QRot> {
+///
+/// `gains`: for vectors whose gains are not calibrated ("centred"), the
+/// standard deviations of each sensor's unknown gain error (diagonal,
+/// off-diagonal; [`SolveConfig::centred_gain_sd`]), whose turn of the fit
+/// ([`gain_covariance`]) is added to its covariance.
+fn vector_rotation(
+    q: Quantity,
+    r: &[Vector3<f64>],
+    k: &[Vector3<f64>],
+    directions: &[Vector3<f64>],
+    vectors: &'static str,
+    floor: f64,
+    gains: Option<(f64, f64)>,
+) -> Option<QRot> {
     if r.len() < 2 {
         return None;
     }
@@ -89,7 +115,7 @@ fn vector_rotation(q: Quantity, r: &[Vector3<f64>], k: &[Vector3<f64>], directio
     let n = r.len() as f64;
     let dof = (3.0 * n - 3.0).max(1.0);
     let sigma2 = (fit.weighted_sse / dof).max(floor * floor);
-    Some(QRot {
+    let mut out = QRot {
         q,
         sums: s.scaled(1.0 / sigma2),
         rotation: fit.rotation,
@@ -98,7 +124,39 @@ fn vector_rotation(q: Quantity, r: &[Vector3<f64>], k: &[Vector3<f64>], directio
         vectors,
         excitation: crate::diagnose::excitation(directions),
         info: fit.information / sigma2,
-    })
+    };
+    if let Some(extra) = gains.and_then(|(d, o)| gain_covariance(r, k, &fit.rotation, &fit.information, d, o)) {
+        out.widen(&extra);
+    }
+    Some(out)
+}
+
+/// The covariance (rad²) that unknown gains leave in a rotation fitted to
+/// vectors whose gains are not calibrated: each sensor's vectors carry its
+/// own symmetric gain error `I + E` (diagonal standard deviation `d`,
+/// off-diagonal `o`, independent), which the fit cannot tell from a turn
+/// unless the poses' directions cover the sphere evenly. To first order
+/// the fit's angle error is `H⁻¹ Σᵢ rᵢ × (E_r rᵢ − R E_k kᵢ)`, `H` the fit's
+/// unit information `Σ (‖rᵢ‖² I − rᵢ rᵢ')`: nothing for an isotropic
+/// scatter `Σ rᵢ rᵢ'` (a symmetric `E` then only stretches), about the
+/// gain errors themselves (a degree for 2 %) for poses near one great
+/// circle, as in a slow sweep whose holds line up. `None` when `H` is
+/// singular.
+fn gain_covariance(r: &[Vector3<f64>], k: &[Vector3<f64>], rotation: &Matrix3<f64>, h: &Matrix3<f64>, d: f64, o: f64) -> Option<Matrix3<f64>> {
+    let h_inv = h.try_inverse()?;
+    let mut c = Matrix3::zeros();
+    for a in 0..3 {
+        for b in a..3 {
+            let mut e = Matrix3::zeros();
+            e[(a, b)] = 1.0;
+            e[(b, a)] = 1.0;
+            let sd = if a == b { d } else { o };
+            let turn = |v: &[Vector3<f64>]| v.iter().fold(Vector3::zeros(), |acc, x| acc + x.cross(&(e * x)));
+            let (vr, vk) = (turn(r), rotation * turn(k));
+            c += (vr * vr.transpose() + vk * vk.transpose()) * (sd * sd);
+        }
+    }
+    Some(h_inv * c * h_inv)
 }
 
 /// Rotation from the gyroscope pair sums. The polar factor of the linear
@@ -256,6 +314,8 @@ pub(crate) fn solve_all(
         pose_index.insert(p.id, i);
     }
     let stretch_ends: Vec<Option<usize>> = inp.between.iter().map(|s| pose_index.get(&s.to_pose).copied()).collect();
+    // Vectors whose gains are not calibrated carry the datasheets' gain errors.
+    let gains = |how: &str| (how == "centred").then_some(cfg.centred_gain_sd);
     for &k in health.present.iter().filter(|&&k| k != reference) {
         let both = |qi: usize| health.usable[reference][qi] && health.usable[k][qi];
         let mut mp = if both(0) { paired(inp, reference, k, |s| s.mag) } else { Paired::default() };
@@ -280,19 +340,13 @@ pub(crate) fn solve_all(
         };
         if let Some((r, kk, how)) = &mag_prep {
             let dirs = if *how == "calibrated" { r } else { mr };
-            let mut qr = vector_rotation(Quantity::Magnetometer, r, kk, dirs, how, mag_floor);
+            let mut qr = vector_rotation(Quantity::Magnetometer, r, kk, dirs, how, mag_floor, gains(how));
             // An applied alignment's own error turns every field vector of
             // its sensor alike: it does not average out over the poses, so
             // it is added to the rotation's covariance, not to the noise.
             let align_var = intr.applied_alignment_variance(reference) + intr.applied_alignment_variance(k);
             if let Some(q) = qr.as_mut().filter(|_| *how == "calibrated" && align_var > 0.0) {
-                if let Some(cov) = q.info.try_inverse() {
-                    let widened = cov + Matrix3::identity() * (align_var / 3.0);
-                    if let Some(info) = widened.try_inverse() {
-                        q.sums = q.sums.scaled(cov.trace() / widened.trace());
-                        q.info = info;
-                    }
-                }
+                q.widen(&(Matrix3::identity() * (align_var / 3.0)));
             }
             qrots.extend(qr);
         }
@@ -307,7 +361,7 @@ pub(crate) fn solve_all(
         };
         if let Some((r, kk, how)) = &acc_prep {
             let dirs = if *how == "calibrated" { r } else { ar };
-            qrots.extend(vector_rotation(Quantity::Accelerometer, r, kk, dirs, how, acc_floor));
+            qrots.extend(vector_rotation(Quantity::Accelerometer, r, kk, dirs, how, acc_floor, gains(how)));
         }
         if both(2) {
             if let (Some((br, _)), Some((bk, _))) = (intr.gyro_bias[reference], intr.gyro_bias[k]) {
@@ -370,7 +424,7 @@ pub(crate) fn solve_all(
                 let Some((r, kk, how)) = prep else { continue };
                 let (r2, k2): (Vec<_>, Vec<_>) =
                     pairs.pose.iter().zip(r.iter().zip(kk)).filter(|(p, _)| **p >= first_after).map(|(_, (a, b))| (*a, *b)).unzip();
-                after.extend(vector_rotation(q, &r2, &k2, &r2, how, floor));
+                after.extend(vector_rotation(q, &r2, &k2, &r2, how, floor, gains(how)));
             }
             qrots.retain(|q| q.q == Quantity::Gyroscope);
             dropped.insert(
@@ -443,7 +497,7 @@ pub(crate) fn solve_all(
                     Some(k),
                     None,
                     format!(
-                        "Sensor {k}'s rotation rests on {} vectors whose gains could not be calibrated from these poses (offsets are removed). Gain errors of a few % can turn it by up to a degree or two; its ±{:.2}° includes what the residuals show. Add poses in other directions to calibrate the gains.",
+                        "Sensor {k}'s rotation rests on {} vectors whose gains could not be calibrated from these poses (offsets are removed). Gain errors of a few % can turn it by up to a degree or two; its ±{:.2}° includes what the residuals show and what gain errors of the datasheets' size turn it by in these poses. Add poses in other directions to calibrate the gains.",
                         centred.join(" and "),
                         rot.uncertainty_deg
                     ),
@@ -555,4 +609,99 @@ pub(crate) fn solve_all(
         }
     }
     Solved { sensors, raw_fail_explained_by_sensor }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::gain_covariance;
+    use crate::solve::wahba::WahbaSums;
+    use crate::solve::{rotation_angle_deg, rotation_axis};
+    use nalgebra::{Matrix3, Rotation3, Vector3};
+
+    /// A standard normal from a seeded SplitMix64 (Box–Muller).
+    struct Normal(u64);
+    impl Normal {
+        fn unit(&mut self) -> f64 {
+            self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+        }
+        fn next(&mut self) -> f64 {
+            let (a, b) = (self.unit().max(1e-300), self.unit());
+            (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
+        }
+        /// `I + E`, E symmetric with diagonal sd `d` and off-diagonal sd `o`.
+        fn gain(&mut self, d: f64, o: f64) -> Matrix3<f64> {
+            let mut e = Matrix3::identity();
+            for a in 0..3 {
+                e[(a, a)] += d * self.next();
+                for b in a + 1..3 {
+                    let x = o * self.next();
+                    e[(a, b)] += x;
+                    e[(b, a)] += x;
+                }
+            }
+            e
+        }
+    }
+
+    fn fit(r: &[Vector3<f64>], k: &[Vector3<f64>]) -> (Matrix3<f64>, Matrix3<f64>) {
+        let mut s = WahbaSums::default();
+        for (a, b) in r.iter().zip(k) {
+            s.add(a, b, 1.0);
+        }
+        let f = s.solve().expect("fit");
+        (f.rotation, f.information)
+    }
+
+    /// Gravity at 13 holds of a slow sweep: half a great circle, a little
+    /// off it, centred as the rotation solve centres uncalibrated vectors.
+    fn sweep_holds() -> Vec<Vector3<f64>> {
+        let u: Vec<Vector3<f64>> = (0..13)
+            .map(|i| {
+                let t = std::f64::consts::PI * i as f64 / 12.0;
+                Vector3::new(t.sin(), 0.15 * (3.0 * t).sin(), t.cos()).normalize() * 9.8
+            })
+            .collect();
+        let mean = u.iter().sum::<Vector3<f64>>() / u.len() as f64;
+        u.iter().map(|x| x - mean).collect()
+    }
+
+    /// Vectors of 13 sweep holds, each sensor's with a random symmetric gain
+    /// error: the rotation fitted to them errs, over 3000 draws, with the
+    /// covariance `gain_covariance` predicts (its trace within 6 %); over
+    /// the six axis directions (an isotropic scatter) it predicts nothing.
+    #[test]
+    fn unknown_gains_turn_the_rotation_as_predicted() {
+        let truth = Rotation3::new(Vector3::new(1.0, 2.0, 3.0).normalize() * 0.5).into_inner();
+        let u = sweep_holds();
+        let (d, o) = (0.017, 0.012);
+        let k0: Vec<Vector3<f64>> = u.iter().map(|x| truth.transpose() * x).collect();
+        let (_, h) = fit(&u, &k0);
+        let predicted = gain_covariance(&u, &k0, &truth, &h, d, o).expect("covariance");
+        let mut rng = Normal(7);
+        let mut seen = Matrix3::zeros();
+        let trials = 3000;
+        for _ in 0..trials {
+            let (gr, gk) = (rng.gain(d, o), rng.gain(d, o));
+            let r: Vec<Vector3<f64>> = u.iter().map(|x| gr * x).collect();
+            let k: Vec<Vector3<f64>> = k0.iter().map(|x| gk * x).collect();
+            let (rot, _) = fit(&r, &k);
+            let err = rot * truth.transpose();
+            let phi = rotation_axis(&err) * rotation_angle_deg(&err).to_radians();
+            seen += phi * phi.transpose();
+        }
+        seen /= trials as f64;
+        let ratio = seen.trace() / predicted.trace();
+        assert!((ratio - 1.0).abs() < 0.06, "seen {seen} against predicted {predicted} (ratio {ratio})");
+        // About a degree for 1.7 % gains on a sweep's holds.
+        assert!(predicted.trace().sqrt().to_degrees() > 0.5, "{}", predicted.trace().sqrt().to_degrees());
+        let axes: Vec<Vector3<f64>> = [Vector3::x(), Vector3::y(), Vector3::z()].iter().flat_map(|a| [a * 9.8, -a * 9.8]).collect();
+        let ka: Vec<Vector3<f64>> = axes.iter().map(|x| truth.transpose() * x).collect();
+        let (_, ha) = fit(&axes, &ka);
+        let none = gain_covariance(&axes, &ka, &truth, &ha, d, o).expect("covariance");
+        assert!(none.norm() < 1e-20, "{none}");
+    }
 }
