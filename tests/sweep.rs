@@ -647,6 +647,14 @@ fn the_rods_that_showed_a_fault_of_the_diagnosis() {
         (810, "sensor_disagreement"),
         (74, "rotation"),
         (689, "rotation"),
+        // The same sweeps with magnetometers turned inside their IMU: no
+        // alignment without a calibrated accelerometer, and the
+        // magnetometer's rotation claimed none of the misalignment it carries.
+        (96, "sensor_disagreement"),
+        (576, "sensor_disagreement"),
+        (850, "sensor_disagreement"),
+        (887, "sensor_disagreement"),
+        (704, "rotation"),
     ];
     let mut errs = Vec::new();
     for &(i, what) in pinned {

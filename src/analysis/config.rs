@@ -225,6 +225,12 @@ pub struct AlignmentConfig {
     /// noise-free data; MEMS datasheets allow ±3 % (MPU-9250: sensitivity
     /// scale factor tolerance ±3 %), hence 0.5°.
     pub turn_floor_deg: f64,
+    /// The RMS turn of a magnetometer inside its IMU when no alignment is
+    /// applied (none estimated, or too uncertain), degrees: the median of
+    /// 1.35° measured on a public board of 30 magnetometers against its
+    /// IMU, whose turns reached 2.5°. The rotations take it as the
+    /// alignment's error (rotations.rs).
+    pub unknown_deg: f64,
 }
 
 impl Default for AlignmentConfig {
@@ -239,6 +245,7 @@ impl Default for AlignmentConfig {
             min_turn_windows: 20,
             max_rate_ratio_error: 0.1,
             turn_floor_deg: 0.5,
+            unknown_deg: 1.5,
         }
     }
 }

@@ -81,12 +81,15 @@ pub(crate) struct Intrinsics {
 }
 
 impl Intrinsics {
-    /// Variance of the alignment put on sensor `s`'s field vectors, rad²
-    /// (its RMS angle error squared; 0 when none was applied).
-    pub fn applied_alignment_variance(&self, s: usize) -> f64 {
+    /// Variance of the alignment of sensor `s`'s field vectors, rad²: the
+    /// applied alignment's RMS angle error squared, or, when none was
+    /// applied (not estimated, or too uncertain), `unknown_deg` squared: the
+    /// turn the magnetometer has inside its IMU, which the identity then
+    /// leaves in every field vector.
+    pub fn alignment_variance(&self, s: usize, unknown_deg: f64) -> f64 {
         match (self.align.get(s), self.align_fit.get(s).and_then(|f| f.as_ref())) {
             (Some(a), Some(f)) if *a == f.matrix => f.uncertainty_deg.to_radians().powi(2),
-            _ => 0.0,
+            _ => unknown_deg.to_radians().powi(2),
         }
     }
 

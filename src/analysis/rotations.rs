@@ -341,10 +341,13 @@ pub(crate) fn solve_all(
         if let Some((r, kk, how)) = &mag_prep {
             let dirs = if *how == "calibrated" { r } else { mr };
             let mut qr = vector_rotation(Quantity::Magnetometer, r, kk, dirs, how, mag_floor, gains(how));
-            // An applied alignment's own error turns every field vector of
-            // its sensor alike: it does not average out over the poses, so
-            // it is added to the rotation's covariance, not to the noise.
-            let align_var = intr.applied_alignment_variance(reference) + intr.applied_alignment_variance(k);
+            // An applied alignment's own error, or without one the
+            // magnetometer's unknown turn inside its IMU, turns every field
+            // vector of its sensor alike: it does not average out over the
+            // poses, so it is added to the rotation's covariance, not to the
+            // noise.
+            let unknown = cfg.alignment.unknown_deg;
+            let align_var = intr.alignment_variance(reference, unknown) + intr.alignment_variance(k, unknown);
             if let Some(q) = qr.as_mut().filter(|_| *how == "calibrated" && align_var > 0.0) {
                 q.widen(&(Matrix3::identity() * (align_var / 3.0)));
             }
