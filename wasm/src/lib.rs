@@ -27,8 +27,13 @@ fn to_js<T: Serialize + ?Sized>(v: &T) -> Result<JsValue, JsError> {
 
 /// Rust value → compact JSON text: the documents the page saves or
 /// exports (the report's text, the map document), as the CLI writes them.
+///
+/// serde_json fails only on a map key that is not a string or a
+/// `Serialize` impl's own error, which these types have not: the message is
+/// fixed, so that serde_json's error texts (its parser's, std::io's) stay out
+/// of the module.
 fn json<T: Serialize + ?Sized>(v: &T) -> Result<String, JsError> {
-    serde_json::to_string(v).map_err(|e| JsError::new(&e.to_string()))
+    serde_json::to_string(v).map_err(|_| JsError::new("cannot write JSON"))
 }
 
 fn err(e: rodcal::Error) -> JsError {
@@ -385,7 +390,9 @@ impl WasmFieldMap {
             m.covariance_factor.clear();
         }
         d.basis.indices.clear();
-        to_js(&d)
+        // JSON.parse of the text `documentJson` writes: the serde_json
+        // serialisation the document already has, not a second one.
+        js_sys::JSON::parse(&json(&d)?).map_err(|_| JsError::new("summary: cannot read JSON"))
     }
 
     /// Mean and standard deviation at `points` (rows of 3): rows of 8,
