@@ -13,6 +13,12 @@ use wasm_bindgen::prelude::*;
 use rodcal::engine::{Engine, EngineConfig};
 use rodcal::sim::{DemoForm, SimConfig, Simulator};
 
+/// The allocator: talc instead of std's dlmalloc on wasm32 (smaller in the
+/// module; the heap grows through `memory.grow` as dlmalloc's does).
+#[cfg(all(target_arch = "wasm32", not(target_feature = "atomics")))]
+#[global_allocator]
+static ALLOC: talc::wasm::WasmDynamicTalc = talc::wasm::new_wasm_dynamic_allocator();
+
 /// Rust value → JS object, built field by field by serde-wasm-bindgen
 /// with maps as plain objects and `None` as `null`: the object `JSON.parse`
 /// makes of serde_json's text for the same value (tests/web.rs checks it on
