@@ -347,6 +347,10 @@ impl Noise {
     }
 }
 
+/// A sensor's running means (accelerometer, magnetometer, gyroscope) when
+/// a still run has settled.
+type RunRef = (Option<[f64; 3]>, Option<[f64; 3]>, Option<[f64; 3]>);
+
 /// Finds still segments in a stream of cycles.
 #[derive(Debug, Clone)]
 pub struct PoseDetector {
@@ -364,7 +368,8 @@ pub struct PoseDetector {
     /// Cycles of the current still run tested so far (0 when moving).
     run_cycles: u64,
     /// The running means when the current run passed its settling time.
-    run_ref: Option<[(Option<[f64; 3]>, Option<[f64; 3]>); MAX_SENSORS]>,
+    /// (accelerometer, magnetometer, gyroscope).
+    run_ref: Option<[RunRef; MAX_SENSORS]>,
     last_t: Option<f64>,
     /// Whether each sensor's gyroscope ever read non-zero (hobby streams send zeros).
     gyro_alive: [bool; MAX_SENSORS],
@@ -581,7 +586,20 @@ impl PoseDetector {
                     let mag = matches!((&r[k].1, &self.mag_mean[k]), (Some(a), Some(b))
                         if dist3(a, b) > self.cfg.mag_drift_ut * unit_factor(len3(a), TYPICAL_FIELD_UT, &MAG_UNITS)
                             && dist3(a, b) > self.noise_allows(self.mag_noise[k].var(&self.committed[k].mag).map(drift_var)));
-                    acc || mag
+                    // Before its first pose a gyroscope's rate at rest is
+                    // not known, and a rod whose gyroscopes' offsets differ
+                    // is let through at any rate (sample_still): a turn
+                    // about gravity then shows only in the drift of the
+                    // magnetometer's running mean, within a weak horizontal
+                    // field's noise. But a turn changes the rate of every
+                    // gyroscope from what it read at the run's start, and an
+                    // offset does not: that drift ends the run too.
+                    let gyro = self.gyro_alive[k]
+                        && self.gyro_rest[k].is_none()
+                        && matches!((&r[k].2, &self.gyro_mean[k]), (Some(a), Some(b))
+                            if dist3(a, b) > self.cfg.gyro_still_dps
+                                && dist3(a, b) > self.noise_allows(Noise::default().var(&self.committed[k].gyro).map(drift_var)));
+                    acc || mag || gyro
                 })
             });
         if drifted {
@@ -606,9 +624,9 @@ impl PoseDetector {
         }
         // The reference is taken once the running means have settled.
         if self.run_ref.is_none() && c.t_ms - start >= self.cfg.trim_ms + 2.0 * self.cfg.acc_mean_ms {
-            let mut r = [(None, None); MAX_SENSORS];
+            let mut r = [(None, None, None); MAX_SENSORS];
             for k in 0..MAX_SENSORS {
-                r[k] = (self.acc_mean[k], self.mag_mean[k]);
+                r[k] = (self.acc_mean[k], self.mag_mean[k], self.gyro_mean[k]);
             }
             self.run_ref = Some(r);
         }

@@ -655,6 +655,13 @@ fn the_rods_that_showed_a_fault_of_the_diagnosis() {
         (850, "sensor_disagreement"),
         (887, "sensor_disagreement"),
         (704, "rotation"),
+        // Turning about the vertical only, gyroscopes of differing offsets:
+        // before the first pose any rate passed, and the first still run
+        // went on into the turn (holds merged or split, or poses lost).
+        (104, "poses found"),
+        (326, "poses found"),
+        (438, "poses found"),
+        (803, "poses found"),
     ];
     let mut errs = Vec::new();
     for &(i, what) in pinned {

@@ -314,3 +314,66 @@ fn the_chi3_quantile_is_the_bisections() {
     assert_eq!(chi3_quantile(0.0), f64::INFINITY);
     assert_eq!(chi3_quantile(1.0), 0.0);
 }
+
+/// A rod turning about gravity only: three holds of 3 s, each turned 12°
+/// about the vertical from the one before in 2 s (at most 9.4 °/s), six
+/// gyroscopes whose offsets differ by up to 2.5 °/s (so before the first
+/// pose their rates disagree and any rate is let through), a horizontal
+/// field of 3 µT (the turn moves it by 0.6 µT, within what 1 µT of noise
+/// allows the magnetometer's drift), the accelerometer unchanged. The
+/// poses found, and the first one's span, ms.
+fn yaw_holds(rate_hz: f64) -> (usize, f64) {
+    let mut d = PoseDetector::new(PoseConfig::default());
+    let mut cb = CycleBuilder::new(0.5 * 1000.0 / rate_hz);
+    let mut g = Gauss(11);
+    let dt = 1000.0 / rate_hz;
+    let mut poses = Vec::new();
+    let mut yaw: f64 = 0.0;
+    let mut t = 0.0;
+    for _ in 0..3 {
+        for (span, turn) in [(3000.0, 0.0), (2000.0, 12.0f64)] {
+            let end = t + span;
+            while t < end {
+                let tau = (t - (end - span)) / span;
+                // A smooth turn: rate ∝ sin(π τ), integrating to `turn` degrees.
+                let rate = turn * std::f64::consts::PI / (2.0 * span / 1000.0) * (std::f64::consts::PI * tau).sin();
+                yaw += rate * dt / 1000.0;
+                let (s, c) = yaw.to_radians().sin_cos();
+                for k in 0..6u8 {
+                    let off = [0.5 * k as f64, -0.3 * k as f64, 0.2];
+                    let sample = Sample {
+                        t_ms: t,
+                        sensor: k,
+                        acc: Some(g.vec([0.0, 0.0, 9.81], 0.02)),
+                        gyro: Some(g.vec([off[0], off[1], off[2] + rate], 0.1)),
+                        mag: Some(g.vec([3.0 * c, -3.0 * s, -44.0], 1.0)),
+                    };
+                    if let Some(cy) = cb.push(sample) {
+                        poses.extend(d.push(&cy));
+                    }
+                }
+                t += dt;
+            }
+        }
+    }
+    if let Some(cy) = cb.flush() {
+        poses.extend(d.push(&cy));
+    }
+    poses.extend(d.end_run());
+    (poses.len(), poses.first().map_or(0.0, |p| p.2 - p.1))
+}
+
+#[test]
+fn a_turn_about_gravity_before_the_first_pose_ends_it() {
+    // Before, the first still run went on into the turn until the rate
+    // passed 10 °/s (or never ended): its pose averaged part of the turn,
+    // and gave the gyroscopes a rate at rest and a noise that hid the
+    // later turns too.
+    for rate in [25.0, 50.0, 100.0, 200.0] {
+        let (n, first) = yaw_holds(rate);
+        assert_eq!(n, 3, "{rate} Hz");
+        // The drift shows once the turn has reached a few °/s: at most its
+        // first 0.4 s (under 1°) in the pose.
+        assert!(first < 3400.0, "{rate} Hz: the first pose spans {first} ms of a 3 s hold");
+    }
+}
