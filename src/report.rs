@@ -370,7 +370,7 @@ warning_codes! {
     UncertainRotation = "uncertain_rotation",
     /// (with `quantity`) A sensor sits at its full-scale value: saturated. It is left out.
     SensorSaturated = "sensor_saturated",
-    /// Magnetometer points far beyond the noise off the fitted ellipsoid (a magnet or tool passing by) were left out.
+    /// Magnetometer points of the motion far beyond the noise off the fitted ellipsoid (a magnet or tool passing by, or iron close to the rod's path) were left out.
     Outliers = "outliers",
     /// Nothing determines that sensor's rotation yet.
     NoRotation = "no_rotation",

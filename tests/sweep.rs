@@ -307,6 +307,13 @@ fn run(c: &mut Case) -> Outcome {
             } else if l > 0.02 || d > 0.02 {
                 c.maybe.push(("field_inhomogeneous", k));
             }
+            // The iron bends the field along the rod's moves too, where it
+            // passes nearer the iron than at the holds: points of the motion
+            // off the sensor's ellipsoid are then true of the field, and
+            // `outliers` says so (a magnet, or iron near the rod's path).
+            if l > 0.02 || d > 0.02 {
+                c.maybe.push(("outliers", k));
+            }
         }
     }
     let bytes = sim.generate_all();

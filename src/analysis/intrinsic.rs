@@ -129,7 +129,7 @@ pub(crate) fn outlier_warnings(intr: &Intrinsics, inhomogeneous: &[usize], cfg: 
             Some(s),
             Some(Quantity::Magnetometer),
             format!(
-                "{outliers} of {points} magnetometer points of sensor {s} were far beyond the noise off the fitted ellipsoid (a magnet or tool passing by?) and were left out."
+                "{outliers} of {points} magnetometer points of sensor {s}, taken while the rod moved, were far beyond the noise off the fitted ellipsoid: the field there was not the field of the poses (a magnet or tool passing by, or iron close to the rod's path). They were left out of the fit."
             ),
         ));
     }
