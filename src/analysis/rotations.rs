@@ -621,19 +621,11 @@ mod tests {
     use crate::solve::{rotation_angle_deg, rotation_axis};
     use nalgebra::{Matrix3, Rotation3, Vector3};
 
-    /// A standard normal from a seeded SplitMix64 (Box–Muller).
-    struct Normal(u64);
+    /// Standard normals from the crate's seeded generator.
+    struct Normal(crate::map::building::Rng);
     impl Normal {
-        fn unit(&mut self) -> f64 {
-            self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-            ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-        }
         fn next(&mut self) -> f64 {
-            let (a, b) = (self.unit().max(1e-300), self.unit());
-            (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
+            self.0.normal()
         }
         /// `I + E`, E symmetric with diagonal sd `d` and off-diagonal sd `o`.
         fn gain(&mut self, d: f64, o: f64) -> Matrix3<f64> {
@@ -684,7 +676,7 @@ mod tests {
         let k0: Vec<Vector3<f64>> = u.iter().map(|x| truth.transpose() * x).collect();
         let (_, h) = fit(&u, &k0);
         let predicted = gain_covariance(&u, &k0, &truth, &h, d, o).expect("covariance");
-        let mut rng = Normal(7);
+        let mut rng = Normal(crate::map::building::Rng::new(7));
         let mut seen = Matrix3::zeros();
         let trials = 3000;
         for _ in 0..trials {

@@ -216,23 +216,12 @@ fn slow_turning_without_gyroscope_is_not_a_pose() {
     assert!(poses.is_empty(), "{} poses from turning", poses.len());
 }
 
-/// Gaussian noise for the tests (SplitMix64 and Box–Muller).
-struct Gauss(u64);
+/// Gaussian noise for the tests, from the crate's seeded generator.
+struct Gauss(crate::map::building::Rng);
 
 impl Gauss {
-    fn unit(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn normal(&mut self) -> f64 {
-        let u = self.unit().max(1e-300);
-        (-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * self.unit()).cos()
-    }
     fn vec(&mut self, v: [f64; 3], sd: f64) -> [f64; 3] {
-        [v[0] + sd * self.normal(), v[1] + sd * self.normal(), v[2] + sd * self.normal()]
+        [v[0] + sd * self.0.normal(), v[1] + sd * self.0.normal(), v[2] + sd * self.0.normal()]
     }
 }
 
@@ -243,7 +232,7 @@ impl Gauss {
 fn noisy_holds(rate_hz: f64, acc_sd: f64, holds: usize) -> usize {
     let mut d = PoseDetector::new(PoseConfig::default());
     let mut cb = CycleBuilder::new(0.5 * 1000.0 / rate_hz);
-    let mut g = Gauss(7);
+    let mut g = Gauss(crate::map::building::Rng::new(7));
     let dt = 1000.0 / rate_hz;
     let mut n = 0;
     let mut i = 0u64;
@@ -325,7 +314,7 @@ fn the_chi3_quantile_is_the_bisections() {
 fn yaw_holds(rate_hz: f64) -> (usize, f64) {
     let mut d = PoseDetector::new(PoseConfig::default());
     let mut cb = CycleBuilder::new(0.5 * 1000.0 / rate_hz);
-    let mut g = Gauss(11);
+    let mut g = Gauss(crate::map::building::Rng::new(11));
     let dt = 1000.0 / rate_hz;
     let mut poses = Vec::new();
     let mut yaw: f64 = 0.0;
