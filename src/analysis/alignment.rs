@@ -449,8 +449,14 @@ pub(crate) fn t_widening(dof: f64, z: f64) -> f64 {
     let nuf = nu as f64;
     let norm = (libm::lgamma((nuf + 1.0) / 2.0) - libm::lgamma(nuf / 2.0)).exp() / (nuf * std::f64::consts::PI).sqrt();
     let density = |t: f64| norm * (1.0 + t * t / nuf).powf(-(nuf + 1.0) / 2.0);
-    // The quantile, between z and far beyond it.
-    crate::solve::quantile::falling_tail_quantile(tail, density, normal_tail, z, z * 1e4, z) / z
+    // The quantile, between z and far beyond it: 10⁴ z holds it for one
+    // degree of freedom up to z ≈ 4.2 (Cauchy's tail falls as 1/(πt));
+    // beyond, the bracket grows until it holds the chance.
+    let mut hi = z * 1e4;
+    while tail(hi) > normal_tail && hi < 1e300 {
+        hi *= 1e4;
+    }
+    crate::solve::quantile::falling_tail_quantile(tail, density, normal_tail, z, hi, z) / z
 }
 
 /// RMS angle of a turn with covariance `p` (radians²), degrees; 180 when unknown.
@@ -653,6 +659,11 @@ mod tests {
         assert!((0.5 - t1.atan() / std::f64::consts::PI - (1.0 - p)).abs() < 1e-9, "{t1}");
         let th = (t_widening(3.0, 3.0) * 3.0 / 3f64.sqrt()).atan();
         assert!((0.5 * (1.0 - std::f64::consts::FRAC_2_PI * (th + th.sin() * th.cos())) - (1.0 - p)).abs() < 1e-9);
+        // Far in the tail at one degree of freedom, where 10⁴ z does not
+        // hold the quantile: Cauchy's t = tan(π (1/2 − p)).
+        let p5 = 0.5 * libm::erfc(5.0 / std::f64::consts::SQRT_2);
+        let c5 = (std::f64::consts::PI * (0.5 - p5)).tan();
+        assert!((t_widening(1.0, 5.0) * 5.0 / c5 - 1.0).abs() < 1e-8, "{} against {c5}", t_widening(1.0, 5.0) * 5.0);
         // Monotone: fewer degrees of freedom, wider.
         let w: Vec<f64> = (1..60).map(|k| t_widening(k as f64, 3.0)).collect();
         assert!(w.windows(2).all(|p| p[0] > p[1] && p[1] > 1.0), "{w:?}");
