@@ -252,13 +252,14 @@ const RUNNERS = {
         }
         let newlines = 0;
         for (let i = 0; i < total; i++) if (all[i] === 10) newlines++;
-        const f = { total, newlines, durationMs: sim.durationMs(), off: 0, active: true, raf: 0, clicks: [], counterUpdates: 0 };
+        const f = { total, newlines, durationMs: sim.durationMs(), off: 0, active: true, raf: 0, clicks: [], counterUpdates: 0, t0: performance.now(), t1: 0 };
         window.__flood = f;
         let seed = 99;
         const ch = new MessageChannel();
         ch.port1.onmessage = () => {
           if (f.off >= total) {
             f.active = false;
+            f.t1 = performance.now();
             return;
           }
           seed = (Math.imul(seed, 1664525) + 1013904223) >>> 0;
@@ -284,10 +285,15 @@ const RUNNERS = {
       await waitForText(page.getByTestId('message'), /pose captured/i);
       await page.waitForFunction(() => !window.__flood.active, null, { timeout: 60_000 });
       const f = await page.evaluate(() => window.__flood);
-      t.diagnostic(`flood: ${f.total} bytes, ${f.newlines} lines; ${f.raf} frames and ${f.counterUpdates} counter updates during it; click at byte ${f.clicks[0]?.off}`);
+      const floodMs = f.t1 - f.t0;
+      t.diagnostic(`flood: ${f.total} bytes, ${f.newlines} lines in ${floodMs.toFixed(0)} ms; ${f.raf} frames and ${f.counterUpdates} counter updates during it; click at byte ${f.clicks[0]?.off}`);
       assert.ok(f.clicks.length >= 1 && f.clicks[0].active, `the click reached the page while the flood went on (at byte ${f.clicks[0]?.off} of ${f.total})`);
       assert.ok(f.raf >= 3, `animation frames ran during the flood (${f.raf})`);
-      assert.ok(f.counterUpdates >= 2, `the line counter moved during the flood (${f.counterUpdates} updates)`);
+      // The numbers follow every TEXT_EVERY_MS (250 ms) while frames run: a
+      // flood of a second or more moves the counter more than once, a
+      // shorter one (a fast machine takes the 26 MB in half a second) at least once.
+      const wantUpdates = floodMs >= 1000 ? 2 : 1;
+      assert.ok(f.counterUpdates >= wantUpdates, `the line counter moved during the flood (${f.counterUpdates} updates in ${floodMs.toFixed(0)} ms)`);
       // Every line sent is counted, none lost.
       await waitNum(page, 'lines', flood.newlines, 30_000);
       assert.equal(await num(page, 'rejected'), 0);
