@@ -156,9 +156,18 @@ async function benchPage(browser, url) {
 /** In the page: median ms per call of f(), each sample at least sampleMs. */
 const TIMING_HELPERS = `
 globalThis.__median = (xs) => { const s = [...xs].sort((a, b) => a - b); const n = s.length; return n % 2 ? s[(n - 1) / 2] : (s[n / 2 - 1] + s[n / 2]) / 2; };
-globalThis.__perCall = (f, sampleMs, samples) => {
+// Warm-up: at least 3 calls and at least warmMs of them. V8 runs a wasm
+// function in its baseline tier (Liftoff) until it has run enough to be
+// compiled again by TurboFan on a background thread; on 2 busy cores the
+// first hundred report() calls of a fresh page took 1.5 ms each against 0.7
+// afterwards, and 3 calls of warm-up left half the samples in that stretch
+// (min 1.1, median 2.0, max 4.8 ms in one run). The steady state is what a
+// page that refreshes its report all session long runs; the first calls
+// are timed on their own (reportTime's first_ms).
+globalThis.__perCall = (f, sampleMs, samples, warmMs = 1000) => {
   let reps = 1, sink = 0;
-  for (let i = 0; i < 3; i++) sink += f() || 0; // warm up
+  const tw = performance.now();
+  for (let i = 0; i < 3 || performance.now() - tw < warmMs; i++) sink += f() || 0;
   for (;;) {
     const t = performance.now();
     for (let i = 0; i < reps; i++) sink += f() || 0;
@@ -252,6 +261,18 @@ async function reportTime(page) {
       e.finish();
       sim.free();
       out.stream_poses = e.stats().poses;
+      // The first calls, before V8 has optimised the module's code: the
+      // first report after the stream (its fits made), then the medians of
+      // calls 2-11 and 2-101.
+      const first = [];
+      for (let i = 0; i < 101; i++) {
+        const t = performance.now();
+        e.report(0);
+        first.push(performance.now() - t);
+      }
+      out.first_ms = first[0];
+      out.first_10_median_ms = __median(first.slice(1, 11));
+      out.first_100_median_ms = __median(first.slice(1));
       const rep = __perCall(() => e.report(0).sensors.length, 50, 21);
       const json = __perCall(() => e.reportJson(0).length, 50, 21);
       out.report_ms = rep.ms;

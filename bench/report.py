@@ -247,6 +247,16 @@ def main(work, out_json, out_md):
         "< 1 ms",
         rep["report_ms"] < 1,
     )
+    if "first_ms" in rep:
+        row(
+            "2",
+            "(beside) the first reports of that page, before V8 has optimised the module: the first (its motion fits made), then the median of the next 10 and of the next 100",
+            fmt_s(rep["first_ms"] / 1e3),
+            f"{fmt_s(rep['first_10_median_ms'] / 1e3)}, {fmt_s(rep['first_100_median_ms'] / 1e3)}",
+            "—",
+            "—",
+            None,
+        )
     row(
         "2",
         f"(beside) the same report natively, and reportJson(0) in wasm",
