@@ -630,6 +630,17 @@ fn the_rods_that_showed_a_fault_of_the_diagnosis() {
         (131, "alignment"),
         (806, "alignment"),
         (149, "alignment"),
+        // Iron close to the rod's path, or a magnet carried past, left the
+        // motion points of a sensor off every ellipsoid: no fit, and
+        // `intrinsic_unidentified` asked for more directions where 30 or
+        // 100 poses had them all; the poses' fit now calibrates the sensor,
+        // the homogeneity test judges its poses, and the motion points off
+        // that fit are the outliers.
+        (9, "field_inhomogeneous"),
+        (154, "intrinsic_unidentified"),
+        (762, "field_inhomogeneous"),
+        (972, "outliers"),
+        (875, "outliers"),
         // One IMU whose gyroscope is far off zero, or sends raw counts: no pose.
         (15, "poses found"),
         (130, "poses found"),

@@ -207,6 +207,25 @@ fn magnetometer(
             None => fit_magnetometer(pose_mag, None, "poses", cfg),
         },
     };
+    // Motion points that fix no model, though the poses do: what the field
+    // did while the rod moved (iron close to its path, a magnet carried past)
+    // left them off every ellipsoid. The poses' fit calibrates the sensor;
+    // the homogeneity test judges the poses, and the motion points are
+    // judged against it (those far off it are `outliers`).
+    let fitted = match fitted {
+        Err(e) => match inp.mag_thin.get(s).filter(|t| t.len() >= MIN_MOTION_POINTS) {
+            Some(t) => match fit_magnetometer(pose_mag, None, "poses", cfg) {
+                Ok(on_poses) => {
+                    let (pts, counts) = t.points_with_counts();
+                    let (quality, outliers) = ellipsoid::quality_on(&on_poses.fit, &pts, Some(&counts), &cfg.ellipsoid);
+                    Ok(MagFit { quality, outliers, points: pts.len(), ..on_poses })
+                }
+                Err(_) => Err(e),
+            },
+            None => Err(e),
+        },
+        ok => ok,
+    };
     let MagFit { fit, quality: q, outliers, points, source } = match fitted {
         Ok(f) => f,
         Err(e) => {
