@@ -126,9 +126,9 @@ fn case(seed: u64) -> Case {
         cfg.sweep_s = 12.0 * poses as f64;
     }
     if one && rng.unit() < 0.5 {
-        // MotionCal lines carry no time: the parser assumes 100 Hz.
+        // MotionCal lines carry no time: the engine times them from the
+        // rod's turns (src/engine/timing.rs), at whatever rate the sketch prints.
         cfg.format = SimFormat::MotioncalRaw;
-        cfg.rate_hz = 100.0;
     } else if !one && rng.unit() < 0.3 {
         cfg.format = SimFormat::Wide;
     }
@@ -641,6 +641,11 @@ fn the_rods_that_showed_a_fault_of_the_diagnosis() {
         (762, "field_inhomogeneous"),
         (972, "outliers"),
         (875, "outliers"),
+        // A MotionCal stream at 25 Hz from an MPU-9250 (its AK8963's axes
+        // swapped and one reversed): the turns did not fit the period in
+        // one frame, the stream was read at the assumed 100 Hz, and its
+        // 2 s holds as 0.5 s: no pose.
+        (782, "poses found"),
         // One IMU whose gyroscope is far off zero, or sends raw counts: no pose.
         (15, "poses found"),
         (130, "poses found"),

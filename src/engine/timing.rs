@@ -25,10 +25,18 @@
 //! Only the magnetometer's vector is used. The accelerometer's, tried as
 //! well, carries the rod's own acceleration as it is turned, whose change
 //! is not `−ω × v`: on simulated rods it gave rates 7–25 % too high with a
-//! standard error of 1–3 %. The magnetometer's fails where its axes are
-//! not the gyroscope's (an MPU-9250's AK8963, x and y swapped and z
-//! reversed): its residual is then as large as its signal, no estimate
-//! holds, and the stream is stamped at the assumed period, as before.
+//! standard error of 1–3 %.
+//!
+//! Where the magnetometer's axes are not the gyroscope's (an MPU-9250's
+//! AK8963, x and y swapped and z reversed; a board that mirrors an axis)
+//! that model's residual is as large as its signal and no estimate holds.
+//! With `v_g = P v` in the gyroscope's frame (`P` orthogonal, proper or
+//! not), `Pᵀ(ω × P v) = Q ω × v` with `Q = det(P) Pᵀ` a rotation either
+//! way, so `Δv = −(C ω) × v̄` with `C = dt Q`: linear in the nine entries
+//! of `C`. The offsets enter as `D = [b]× C`, `e = C β` and `d = b × e`:
+//! 24 unknowns ([`AxesRateSums`]), and `dt = ‖C‖/√3`. It is used when the
+//! model in one frame gives no estimate; where neither does, the stream is
+//! stamped at the assumed period, as before.
 //!
 //! Until the rate is known the engine holds the stream's samples back
 //! ([`Untimed`]), then stamps them with it and lets them through: the
@@ -189,18 +197,128 @@ impl RateSums {
     }
 }
 
+/// Unknowns of the model with the magnetometer's axes unknown: `vec(C)`,
+/// `vec(D)`, `e`, `d`.
+const PA: usize = 24;
+
+/// The least-squares sums of the magnetometer's pairs when its axes may be
+/// turned or mirrored against the gyroscope's (the module's doc):
+/// `Δm = [m̄]× C ω − [m̄]× e − D ω + d`.
+#[derive(Debug, Clone)]
+pub(super) struct AxesRateSums {
+    ata: Vec<[f64; PA]>,
+    aty: [f64; PA],
+    yty: f64,
+    rows: u64,
+    turning: u64,
+    prev: Option<([f64; 3], [f64; 3])>,
+    block: (Vec<[f64; PA]>, [f64; 3], u32),
+}
+
+impl AxesRateSums {
+    pub(super) fn new() -> Self {
+        AxesRateSums { ata: vec![[0.0; PA]; PA], aty: [0.0; PA], yty: 0.0, rows: 0, turning: 0, prev: None, block: (vec![[0.0; PA]; 3], [0.0; 3], 0) }
+    }
+
+    /// As [`RateSums::add`].
+    pub(super) fn add(&mut self, v: Option<&[f64; 3]>, g: Option<&[f64; 3]>) -> bool {
+        let (Some(v), Some(g)) = (v, g) else {
+            self.prev = None;
+            return self.close_block();
+        };
+        let w_now = g.map(f64::to_radians);
+        let Some((v0, w0)) = self.prev.replace((*v, w_now)) else { return false };
+        let m = [0, 1, 2].map(|i| 0.5 * (v0[i] + v[i]));
+        let w = [0, 1, 2].map(|i| 0.5 * (w0[i] + w_now[i]));
+        // [m̄]×, row by row.
+        let mx = [[0.0, -m[2], m[1]], [m[2], 0.0, -m[0]], [-m[1], m[0], 0.0]];
+        let (rows, dv, n) = &mut self.block;
+        for i in 0..3 {
+            let a = &mut rows[i];
+            for j in 0..3 {
+                for k in 0..3 {
+                    // C_jk (column-major slot j + 3k): ([m̄]×)_ij ω_k.
+                    a[j + 3 * k] += mx[i][j] * w[k];
+                }
+                // e_j: −([m̄]×)_ij.
+                a[18 + j] -= mx[i][j];
+            }
+            for k in 0..3 {
+                // D_ik: −ω_k.
+                a[9 + i + 3 * k] -= w[k];
+            }
+            a[21 + i] += 1.0;
+            dv[i] += v[i] - v0[i];
+        }
+        *n += 1;
+        if (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt() >= TURNING_DPS.to_radians() {
+            self.turning += 1;
+        }
+        *n >= BLOCK && self.close_block()
+    }
+
+    fn close_block(&mut self) -> bool {
+        let (rows, dv, n) = std::mem::replace(&mut self.block, (vec![[0.0; PA]; 3], [0.0; 3], 0));
+        if n == 0 {
+            return false;
+        }
+        for (a, y) in rows.iter().zip(dv) {
+            for r in 0..PA {
+                self.aty[r] += a[r] * y;
+                for c in r..PA {
+                    self.ata[r][c] += a[r] * a[c];
+                }
+            }
+            self.yty += y * y;
+        }
+        self.rows += 3;
+        true
+    }
+
+    /// `(dt, its standard error)` in seconds from `C`, or `None` while the
+    /// pairs do not determine it, or `C` is not `dt` times a rotation
+    /// within its errors (the vector is not one fixed vector turned by the
+    /// gyroscope's rate).
+    pub(super) fn estimate(&self) -> Option<(f64, f64)> {
+        if self.turning < MIN_TURNING_PAIRS || self.rows < 3 * MIN_BLOCKS + PA as u64 {
+            return None;
+        }
+        let n = nalgebra::DMatrix::<f64>::from_fn(PA, PA, |r, c| if r <= c { self.ata[r][c] } else { self.ata[c][r] });
+        let b = nalgebra::DVector::<f64>::from_column_slice(&self.aty);
+        let ch = nalgebra::Cholesky::new(n)?;
+        let theta = ch.solve(&b);
+        let rss = (self.yty - theta.dot(&b)).max(0.0);
+        let s2 = rss / (self.rows - PA as u64) as f64;
+        let c = nalgebra::Matrix3::from_column_slice(&theta.as_slice()[..9]);
+        let dt = c.norm() / 3f64.sqrt();
+        // var(dt) = g' Σ g, g = ∂dt/∂vec(C) = vec(C) / (3 dt), Σ = s² N⁻¹.
+        let mut g = nalgebra::DVector::<f64>::zeros(PA);
+        for i in 0..9 {
+            g[i] = theta[i] / (3.0 * dt);
+        }
+        let se = (s2 * g.dot(&ch.solve(&g))).max(0.0).sqrt();
+        // Cᵀ C = dt² I for C = dt Q: what is left of it is the fit's error.
+        let off = (c.transpose() * c / (dt * dt) - nalgebra::Matrix3::identity()).norm();
+        // 0.25: a magnetometer's own gain errors (a few %) bend `C` a little.
+        let rotation = off <= 0.25_f64.max(6.0 * se / dt);
+        (dt.is_finite() && se.is_finite() && dt > 0.0 && rotation).then_some((dt, se))
+    }
+}
+
 /// The samples of a stream without times, held back until its rate is known.
 #[derive(Debug, Clone)]
 pub(super) struct Untimed {
     pub held: Vec<Sample>,
     mag: RateSums,
+    /// The same pairs with the magnetometer's axes unknown.
+    mag_axes: AxesRateSums,
     /// Lines in a row with a gyroscope of exactly 0, 0, 0.
     zero_gyro: u32,
 }
 
 impl Untimed {
     pub(super) fn new() -> Self {
-        Untimed { held: Vec::new(), mag: RateSums::new(), zero_gyro: 0 }
+        Untimed { held: Vec::new(), mag: RateSums::new(), mag_axes: AxesRateSums::new(), zero_gyro: 0 }
     }
 
     /// Holds the next sample; true when it closed a block of pairs (the
@@ -208,7 +326,8 @@ impl Untimed {
     pub(super) fn add(&mut self, s: &Sample) -> bool {
         self.held.push(*s);
         self.zero_gyro = if s.gyro == Some([0.0; 3]) { self.zero_gyro.saturating_add(1) } else { 0 };
-        self.mag.add(s.mag.as_ref(), s.gyro.as_ref())
+        let axes = self.mag_axes.add(s.mag.as_ref(), s.gyro.as_ref());
+        self.mag.add(s.mag.as_ref(), s.gyro.as_ref()) | axes
     }
 
     /// True when the lines say there is no gyroscope ([`NO_GYRO_LINES`]).
@@ -218,10 +337,14 @@ impl Untimed {
 
     /// The magnetometer's estimate, if within `max_rel_se` and the
     /// plausible rates, as a rate.
+    /// The model in the gyroscope's frame first; the one with the
+    /// magnetometer's axes unknown when that gives none.
     pub(super) fn rate(&self, max_rel_se: f64) -> Option<LineRate> {
-        let (dt, se) = self.mag.estimate()?;
-        (se <= max_rel_se * dt && (PLAUSIBLE_HZ.0..=PLAUSIBLE_HZ.1).contains(&(1.0 / dt)))
-            .then(|| LineRate { hz: 1.0 / dt, uncertainty_hz: Some((se / dt).hypot(GYRO_SCALE_REL) / dt), source: RateSource::Magnetometer })
+        let take = |(dt, se): (f64, f64)| {
+            (se <= max_rel_se * dt && (PLAUSIBLE_HZ.0..=PLAUSIBLE_HZ.1).contains(&(1.0 / dt)))
+                .then(|| LineRate { hz: 1.0 / dt, uncertainty_hz: Some((se / dt).hypot(GYRO_SCALE_REL) / dt), source: RateSource::Magnetometer })
+        };
+        self.mag.estimate().and_then(take).or_else(|| self.mag_axes.estimate().and_then(take))
     }
 }
 
@@ -274,9 +397,38 @@ mod tests {
     }
 
     #[test]
-    fn magnetometer_axes_of_another_convention_give_no_rate() {
-        // An MPU-9250's AK8963: x and y swapped, z reversed.
-        assert_eq!(turning(40.0, 20.0, |m| [m[1], m[0], -m[2]]).rate(ACCEPT_REL_SE), None);
+    fn magnetometer_axes_of_another_convention_are_timed_too() {
+        // An MPU-9250's AK8963 (x and y swapped, z reversed), a mirrored x,
+        // and axes turned 2° about a tilted axis.
+        let turn = nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(nalgebra::Vector3::new(1.0, 2.0, 0.5)), 2f64.to_radians());
+        let maps: [(&str, Box<dyn Fn([f64; 3]) -> [f64; 3]>); 3] = [
+            ("AK8963", Box::new(|m| [m[1], m[0], -m[2]])),
+            ("mirrored x", Box::new(|m| [-m[0], m[1], m[2]])),
+            ("turned 2°", Box::new(move |m| (turn * nalgebra::Vector3::from(m)).into())),
+        ];
+        for (name, map) in &maps {
+            // In one frame: no estimate (the model's residual is its signal).
+            let u = turning(40.0, 40.0, map);
+            if *name != "turned 2°" {
+                assert_eq!(u.mag.estimate().and_then(|(dt, se)| (se <= ACCEPT_REL_SE * dt).then_some(dt)), None, "{name}: in one frame");
+            }
+            for hz in [25.0, 40.0, 200.0] {
+                let rate = turning(hz, 40.0, map).rate(SETTLE_REL_SE).unwrap_or_else(|| panic!("{name}: no estimate at {hz} Hz"));
+                assert!((rate.hz - hz).abs() < 0.005 * hz, "{name}: {hz} Hz estimated as {rate:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_vector_that_is_not_turned_by_the_gyroscope_gives_no_rate() {
+        // The field read as a fixed vector plus the gyroscope's own rate
+        // (a sketch printing the wrong quantity): no fixed vector turns so.
+        let mut u = Untimed::new();
+        for s in &turning(100.0, 40.0, |m| m).held {
+            let g = s.gyro.unwrap();
+            u.add(&Sample { mag: Some([20.0 + g[0], g[1], -45.0 + g[2]]), ..*s });
+        }
+        assert_eq!(u.rate(ACCEPT_REL_SE), None);
     }
 
     #[test]
