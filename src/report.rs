@@ -386,6 +386,8 @@ warning_codes! {
     PoseNotStill = "pose_not_still",
     /// More than 500 poses were found; the rest were counted, not kept.
     PoseLimit = "pose_limit",
+    /// The lines carry no time (MotionCal's) and the rod's turns did not fix the line rate: read at the assumed rate, so holds' and turns' lengths are right only if the sketch prints at that rate.
+    RateAssumed = "rate_assumed",
 }
 
 /// Compares with the serialised name (`code == "outliers"`).

@@ -136,6 +136,11 @@ fn case(seed: u64) -> Case {
     let mut c = Case { cfg, fault: "none", expect: vec![], also: vec![], maybe: vec![], no_rotation: vec![], align_judged: true };
     let fault = rng.pick(FAULTS);
     let raw = c.cfg.format == SimFormat::MotioncalRaw;
+    if raw {
+        // A statement about the reading: the turns did not fix the rate
+        // of lines without times (true whenever it is said).
+        c.also.push("rate_assumed");
+    }
     let cycle_s = |c: &SimConfig| c.hold_s + if c.motion == Motion::Sweep { c.sweep_s / (c.poses as f64 - 1.0) } else { c.move_s };
     match fault {
         "slip" | "reference_slip" if poses >= 8 && (fault == "slip" || n > 2) => {

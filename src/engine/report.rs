@@ -101,6 +101,17 @@ impl Engine {
                 ));
             }
         }
+        if let Some(rate) = r.input.line_rate.filter(|l| l.source == crate::report::RateSource::Assumed) {
+            r.warnings.push(crate::report::Warning::new(
+                crate::report::WarningCode::RateAssumed,
+                None,
+                None,
+                format!(
+                    "The lines carry no time, and the rod's turns did not fix the line rate (the magnetometer's turning with the gyroscope, within 3 % over the first 6000 lines or the whole stream): it was read at {:.0} Hz. If the sketch prints at another rate, holds and turns are read too short or too long and poses may be lost or merged: give the rate (rodcal solve --rate HZ).",
+                    rate.hz
+                ),
+            ));
+        }
         if let Some(msg) = input_warning {
             r.warnings.insert(
                 0,

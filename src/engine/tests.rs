@@ -2,6 +2,7 @@
 //! by the other modules' tests.
 
 use super::*;
+use crate::report::WarningCode;
 
 /// A simulator made from `cfg`, its whole stream fed at once to a new
 /// engine, then finished ("simulate, feed, finish"; tests/common does the
@@ -293,6 +294,7 @@ fn a_stream_without_times_is_stamped_at_its_own_rate() {
         assert!((rate.hz - rate_hz).abs() <= 3.0 * u, "{rate_hz} Hz estimated {} ± {u}", rate.hz);
         assert!(u <= 0.03 * rate_hz, "{rate_hz} Hz: ± {u}");
         assert_eq!(e.poses().len(), held, "{rate_hz} Hz");
+        assert!(!r.warnings.iter().any(|w| w.code == WarningCode::RateAssumed), "{rate_hz} Hz: the rate was found");
     }
 }
 
@@ -305,16 +307,22 @@ fn a_rate_given_is_kept_and_one_not_found_is_said_to_be_assumed() {
     let mut e = Engine::new(cfg);
     e.feed(&bytes);
     e.finish();
-    let rate = e.report(0).expect("a report").input.line_rate.expect("a line rate");
+    let r = e.report(0).expect("a report");
+    let rate = r.input.line_rate.expect("a line rate");
     assert_eq!((rate.hz, rate.source), (50.0, RateSource::Given));
+    assert!(!r.warnings.iter().any(|w| w.code == WarningCode::RateAssumed), "a rate given is not assumed");
     // A sensor that never turns: nothing fixes the rate.
     let mut e = Engine::default();
     for _ in 0..500 {
         e.feed(b"Raw:0,0,8192,1,-2,0,200,0,-400\n");
     }
     e.finish();
-    let rate = e.report(0).map(|r| r.input.line_rate);
-    assert!(matches!(rate, Ok(Some(LineRate { hz, uncertainty_hz: None, source: RateSource::Assumed })) if hz == 100.0), "{rate:?}");
+    let r = e.report(0).expect("a report");
+    let rate = r.input.line_rate;
+    assert!(matches!(rate, Some(LineRate { hz, uncertainty_hz: None, source: RateSource::Assumed }) if hz == 100.0), "{rate:?}");
+    // The report says so.
+    let said: Vec<&str> = r.warnings.iter().filter(|w| w.code == WarningCode::RateAssumed).map(|w| w.message.as_str()).collect();
+    assert!(said.len() == 1 && said[0].contains("100 Hz") && said[0].contains("--rate"), "{said:?}");
     // The held samples went through: a still stream of 5 s is one pose.
     assert_eq!(e.poses().len(), 1);
 }
