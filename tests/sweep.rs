@@ -368,6 +368,21 @@ fn run(c: &mut Case) -> Outcome {
     if r.poses != c.cfg.poses {
         errors.push(format!("{} poses found of {} held", r.poses, c.cfg.poses));
     }
+    // Lines without times are timed from the rod's turns wherever a
+    // magnetometer and a gyroscope in plausible units turn together: the
+    // rate within 3 of its uncertainties of the simulator's.
+    let untimeable = c.fault == "gyro_units" || [c.cfg.dead, c.cfg.saturated].iter().flatten().any(|f| f.quantity != SimQuantity::Accelerometer);
+    if c.cfg.format == SimFormat::MotioncalRaw && !untimeable {
+        match r.input.line_rate {
+            Some(l) if l.source == rodcal::report::RateSource::Magnetometer => {
+                let u = l.uncertainty_hz.unwrap_or(0.0);
+                if (l.hz - c.cfg.rate_hz).abs() > 3.0 * u {
+                    errors.push(format!("line rate {:.1} ± {u:.1} Hz for {} Hz", l.hz, c.cfg.rate_hz));
+                }
+            }
+            other => errors.push(format!("line rate not found: {:?}", other.map(|l| l.source))),
+        }
+    }
     let mut max_rot: f64 = 0.0;
     let k_sigma = if c.cfg.poses < 13 { 4.0 } else { 3.0 };
     for s in &r.sensors {
@@ -566,6 +581,9 @@ fn kind(e: &str) -> String {
     }
     if e.contains("poses found") {
         return "poses found ≠ poses held".into();
+    }
+    if e.starts_with("line rate") {
+        return if e.contains("not found") { "line rate not found (read at the assumed rate)" } else { "line rate beyond its uncertainty" }.into();
     }
     e.to_string()
 }

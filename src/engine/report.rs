@@ -107,7 +107,7 @@ impl Engine {
                 None,
                 None,
                 format!(
-                    "The lines carry no time, and the rod's turns did not fix the line rate (the magnetometer's turning with the gyroscope, within 3 % over the first 6000 lines or the whole stream): it was read at {:.0} Hz. If the sketch prints at another rate, holds and turns are read too short or too long and poses may be lost or merged: give the rate (rodcal solve --rate HZ).",
+                    "The lines carry no time, and the rod's turns did not fix the line rate (the magnetometer's turning with the gyroscope, within 10 % over the first 6000 lines or the whole stream): it was read at {:.0} Hz. If the sketch prints at another rate, holds and turns are read too short or too long and poses may be lost or merged: give the rate (rodcal solve --rate HZ).",
                     rate.hz
                 ),
             ));

@@ -65,8 +65,14 @@ pub const MIN_BLOCKS: u64 = 15;
 pub const SETTLE_REL_SE: f64 = 0.01;
 
 /// At the end of the stream (or once [`HOLD_CAP`] samples are held), an
-/// estimate within this share is still taken; a worse one is not.
-pub const ACCEPT_REL_SE: f64 = 0.03;
+/// estimate within this share is still taken; a worse one is not. 10 %: it
+/// still reads a pose's one-second hold within a tenth of a second, where
+/// the assumed period is off by a factor of 2 to 10 for a sketch printing
+/// at 200 or 10 Hz. At 3 % the turns of 20 of the sweep's 96 MotionCal rods
+/// fixed no rate, 9 of them with nothing wrong: their estimates were
+/// within 2 % of the truth, their standard errors 4–9 % (the residual holds
+/// more than the noise, the magnetometer's soft iron among it).
+pub const ACCEPT_REL_SE: f64 = 0.10;
 
 /// The gyroscope's scale error allowed in the estimate's stated
 /// uncertainty, beside its standard error: 1 %, typical of MEMS parts
