@@ -458,7 +458,7 @@ fn describe(c: &Case) -> String {
     let f = Vector3::from(c.cfg.field_ut);
     let dip = (-f.z / f.norm()).asin().to_degrees();
     format!(
-        "{} sensors={} poses={} motion={:?} fmt={:?} rate={} hold={:.1} move={:.1} |B|={:.0} dip={:.0} mag_noise={:.2} acc_noise={:.3} gyro_noise={:.2} hard_iron={:.0} gain={:.3} mis={} gbias={:.1} seed={}",
+        "{} sensors={} poses={} motion={:?} fmt={:?} rate={} hold={:.1} move={:.1} |B|={:.0} dip={:.0} mag_noise={:.2} acc_noise={:.3} gyro_noise={:.2} hard_iron={:.0} gain={:.3} mis={} gbias={:.1} gyro_units={:.4} seed={}",
         c.fault,
         c.cfg.sensors,
         c.cfg.poses,
@@ -476,6 +476,7 @@ fn describe(c: &Case) -> String {
         c.cfg.gain_error,
         c.cfg.misalignment_deg,
         c.cfg.gyro_bias_dps,
+        c.cfg.gyro_units_per_dps,
         c.cfg.seed
     )
 }

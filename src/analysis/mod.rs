@@ -104,7 +104,7 @@ pub fn analyse(inp: &Inputs, reference: usize, cfg: &SolveConfig) -> Result<Repo
     let mut intr = intrinsic::fit_all(inp, &health, cfg, &mut warnings);
     units::check(inp, &health, &intr, cfg, &mut warnings);
     alignment::estimate_all(inp, &health, &mut intr, cfg, &mut warnings);
-    units::check_gyro_path(inp, &health, &mut warnings);
+    units::check_gyro_path(inp, &health, &intr, &mut warnings);
     let homog = homogeneity::test_all(inp, &health, &intr, cfg, &mut warnings);
     intrinsic::outlier_warnings(&intr, &homog.inhomogeneous, cfg, &mut warnings);
     let solved = rotations::solve_all(inp, reference, &health, &intr, &homog, cfg, &mut warnings);

@@ -96,33 +96,75 @@ pub(crate) fn gyro_group(hits: &[(usize, f64)], judged: usize) -> Option<GyroGro
     Some(GyroGroup { sensors, all, who })
 }
 
-/// Smallest turn of gravity between two poses for a stretch to count, degrees.
+/// Smallest turn between two poses for a stretch to count, degrees: the
+/// larger of gravity's and the calibrated field's turn in the sensor.
 const MIN_TILT_DEG: f64 = 20.0;
 /// Fewest such stretches, and most judged (the latest).
 const MIN_STRETCHES: usize = 3;
 const MAX_STRETCHES: usize = 15;
-/// A gyroscope in deg/s turns at least as far as gravity on a stretch
-/// (less its scale error of a few %): a median ratio below this is not
+/// A gyroscope in deg/s turns at least as far as gravity or the field on
+/// a stretch (less its scale error of a few %): a ratio below this is not
 /// deg/s. Far below 1, so that a gyroscope that clips on the fastest turns
 /// (±250 °/s parts) is not taken for one in rad/s, whose ratio is 1/57.3
-/// times the path's detour (1 to 5 between held poses, 10 and more in a
-/// slow sweep: 0.017–0.2).
+/// times the path's detour (1 to 5 between held poses: 0.017–0.1).
 const MAX_RAD_PATH_RATIO: f64 = 0.3;
-/// …and rad/s must bring it to at least this (a scale error of 20 % at most).
+/// …and a unit must bring it to at least this (a scale error of 20 % at most).
 const MIN_PATH_RATIO: f64 = 0.8;
 /// deg/s per rad/s.
 pub(crate) const DEG_PER_RAD: f64 = 180.0 / std::f64::consts::PI;
 
-/// `units_suspect` for a gyroscope whose rates are too small to be deg/s:
-/// between two poses the sensor's path, the integral of its rate, can be
-/// no shorter than the angle between gravity's directions in them (the
-/// attitude turned at least that far). A gyroscope in rad/s covers 1/57.3
-/// of it. The turn windows of the alignment name units from the rate of
-/// the field's turn, but they need rates above a threshold in deg/s that a
-/// gyroscope in rad/s never reaches; this needs only the poses. Named when
-/// the median ratio is what rad/s gives, on at least half the sensors with
-/// stretches.
-pub(crate) fn check_gyro_path(inp: &Inputs, health: &SensorHealth, warnings: &mut Vec<Warning>) {
+/// Raw counts of the InvenSense gyroscopes per deg/s at each full-scale
+/// range (MPU-6050/MPU-9250 datasheets: ±250, ±500, ±1000, ±2000 °/s),
+/// largest first.
+const GYRO_COUNTS: [(&str, f64); 4] = [
+    ("raw counts at ±250 °/s (131 per °/s)", 131.0),
+    ("raw counts at ±500 °/s (65.5 per °/s)", 65.5),
+    ("raw counts at ±1000 °/s (32.8 per °/s)", 32.8),
+    ("raw counts at ±2000 °/s (16.4 per °/s)", 16.4),
+];
+
+/// What a gyroscope's path ratio says of its unit (see [`check_gyro_path`]):
+/// its factor in units per deg/s, `None` for deg/s or no known unit. The
+/// ratio is the path (the integral of the rate) over the turn the
+/// accelerometer and the magnetometer show, a lower bound of the attitude's
+/// turn: in deg/s it is the path's detour, 1 or more (1 to 5 between held
+/// poses, about 1 on a sweep), so a ratio below [`MAX_RAD_PATH_RATIO`] that
+/// 57.3 brings to at least [`MIN_PATH_RATIO`] is rad/s, and one that is
+/// [`MIN_PATH_RATIO`] of a raw count's factor (13 and more) is raw counts:
+/// the largest factor that the ratio reaches (a detour is never below 1, so
+/// a factor above the ratio is not it; a larger detour than 1.6 names the
+/// next smaller range).
+pub(crate) fn gyro_unit_from_path_ratio(ratio: f64) -> Option<(&'static str, f64)> {
+    if !(ratio > 0.0) || !ratio.is_finite() {
+        return None;
+    }
+    if ratio < MAX_RAD_PATH_RATIO && ratio * DEG_PER_RAD >= MIN_PATH_RATIO {
+        return Some(("rad/s", 1.0 / DEG_PER_RAD));
+    }
+    GYRO_COUNTS.iter().copied().find(|(_, u)| ratio >= MIN_PATH_RATIO * u)
+}
+
+/// The lower quartile of `v` (not empty): the stretches of least detour,
+/// nearest the gyroscope's own scale, past a broken one or two.
+fn lower_quartile(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[(v.len() - 1) / 4]
+}
+
+/// `units_suspect` for a gyroscope whose rates are not deg/s: between two
+/// poses the sensor's path, the integral of its rate, can be no shorter
+/// than the angle between gravity's directions in them, nor than the angle
+/// between the (calibrated) field's (the attitude turned at least that
+/// far), and on a move from one held pose to the next it is not many times
+/// longer. A gyroscope in rad/s covers 1/57.3 of it, one sending raw
+/// counts 16.4–131 times it. The turn windows of the alignment name units
+/// from the rate of the field's turn, but they need a calibrated
+/// accelerometer and rates above a threshold in deg/s that a gyroscope in
+/// rad/s never reaches; this needs only the poses. Named when the lower
+/// quartile of the ratios says the same kind of unit (rad/s, or raw
+/// counts) on at least half the sensors with stretches; the range of the
+/// raw counts from their median.
+pub(crate) fn check_gyro_path(inp: &Inputs, health: &SensorHealth, intr: &Intrinsics, warnings: &mut Vec<Warning>) {
     if warnings.iter().any(|w| w.code == WarningCode::UnitsSuspect && w.quantity.as_deref() == Some(Quantity::Gyroscope.name())) {
         return;
     }
@@ -131,42 +173,71 @@ pub(crate) fn check_gyro_path(inp: &Inputs, health: &SensorHealth, warnings: &mu
         index.insert(p.id, p);
     }
     let acc = |id: u32, s: usize| index.get(&id).and_then(|p| p.sensor(s)?.acc).map(v3);
+    let field = |id: u32, s: usize| {
+        let m = index.get(&id).and_then(|p| p.sensor(s)?.mag).map(v3)?;
+        intr.mag.get(s)?.as_ref().map(|f| f.apply(&m))
+    };
+    let angle = |a: Option<nalgebra::Vector3<f64>>, b: Option<nalgebra::Vector3<f64>>| match (a, b) {
+        (Some(a), Some(b)) if a.norm() > 0.0 && b.norm() > 0.0 => a.angle(&b).to_degrees(),
+        _ => 0.0,
+    };
     let mut ratios: Vec<(usize, f64)> = Vec::new();
     for &s in &health.present {
         if !health.usable[s][2] {
             continue;
         }
-        // The latest stretches are enough for a median.
+        let use_field = health.usable[s][0];
+        // The latest stretches are enough.
         let r: Vec<f64> = inp
             .between
             .iter()
             .rev()
             .filter_map(|st| {
                 let t = st.sensors.get(s).copied().flatten()?;
-                let tilt = acc(st.from_pose, s)?.angle(&acc(st.to_pose, s)?).to_degrees();
-                (tilt >= MIN_TILT_DEG).then(|| t.path_deg / tilt)
+                let tilt = angle(acc(st.from_pose, s), acc(st.to_pose, s));
+                let turn = if use_field { angle(field(st.from_pose, s), field(st.to_pose, s)) } else { 0.0 };
+                let bound = tilt.max(turn);
+                (bound >= MIN_TILT_DEG).then(|| t.path_deg / bound)
             })
             .take(MAX_STRETCHES)
             .collect();
         if r.len() >= MIN_STRETCHES {
-            if let Some(m) = median(r) {
-                ratios.push((s, m));
-            }
+            ratios.push((s, lower_quartile(r)));
         }
     }
-    let hits: Vec<(usize, f64)> = ratios.iter().copied().filter(|(_, m)| *m < MAX_RAD_PATH_RATIO && *m * DEG_PER_RAD >= MIN_PATH_RATIO).collect();
-    let Some(GyroGroup { sensors, all, who }) = gyro_group(&hits, ratios.len()) else { return };
-    let pct = 100.0 * hits.iter().map(|h| h.1).sum::<f64>() / hits.len() as f64;
-    push_suspect(
-        warnings,
-        (!all).then_some(sensors[0]),
-        Quantity::Gyroscope,
-        1.0 / DEG_PER_RAD,
-        format!(
-            "Between poses, the rates of {who} add up to only {pct:.1} % of the turn its accelerometer shows (a gyroscope in deg/s turns at least that far): the firmware probably sends rad/s (a factor of {:.5}: one deg/s is that many rad/s). Its rates stay below the rates this tool reads as turning in deg/s, so the gyroscope takes no part in the rotations or the magnetometer's alignment; the rotations come from the other quantities. Convert the rates to deg/s to use it.",
-            1.0 / DEG_PER_RAD
-        ),
-    );
+    let unit = |r: f64| gyro_unit_from_path_ratio(r).map(|u| u.1);
+    let rad: Vec<(usize, f64)> = ratios.iter().copied().filter(|h| unit(h.1) == Some(1.0 / DEG_PER_RAD)).collect();
+    let counts: Vec<(usize, f64)> = ratios.iter().copied().filter(|h| unit(h.1).is_some_and(|u| u > 1.0)).collect();
+    for (hits, is_rad) in [(rad, true), (counts, false)] {
+        let Some(GyroGroup { sensors, all, who }) = gyro_group(&hits, ratios.len()) else { continue };
+        if is_rad {
+            let pct = 100.0 * hits.iter().map(|h| h.1).sum::<f64>() / hits.len() as f64;
+            push_suspect(
+                warnings,
+                (!all).then_some(sensors[0]),
+                Quantity::Gyroscope,
+                1.0 / DEG_PER_RAD,
+                format!(
+                    "Between poses, the rates of {who} add up to only {pct:.1} % of the turn its accelerometer and magnetometer show (a gyroscope in deg/s turns at least that far): the firmware probably sends rad/s (a factor of {:.5}: one deg/s is that many rad/s). Its rates stay below the rates this tool reads as turning in deg/s, so the gyroscope takes no part in the rotations or the magnetometer's alignment; the rotations come from the other quantities. Convert the rates to deg/s to use it.",
+                    1.0 / DEG_PER_RAD
+                ),
+            );
+        } else {
+            let m = median(hits.iter().map(|h| h.1).collect()).unwrap_or(hits[0].1);
+            let Some((name, per_dps)) = gyro_unit_from_path_ratio(m) else { continue };
+            push_suspect(
+                warnings,
+                (!all).then_some(sensors[0]),
+                Quantity::Gyroscope,
+                per_dps,
+                format!(
+                    "Between poses, the rates of {who} add up to {m:.0} times the turn its accelerometer and magnetometer show (a gyroscope in deg/s turns about that far, a few times at most on a move between poses): the firmware probably sends {name} (a factor of {}). The rotations do not depend on the gyroscope's scale. Convert the rates to deg/s for rates in deg/s.",
+                    fmt_factor(per_dps)
+                ),
+            );
+        }
+        return;
+    }
 }
 
 /// Pushes a `units_suspect` warning of `q`, for `sensor` (`None`: the
@@ -248,6 +319,24 @@ mod tests {
         assert!(suspect(9.81, g, &ACC_UNITS).is_none());
         assert!(suspect(1.0, g, &ACC_UNITS).is_some_and(|u| (u.per_protocol_unit * crate::STANDARD_GRAVITY - 1.0).abs() < 1e-12));
         assert!(suspect(1000.0, g, &ACC_UNITS).is_some_and(|u| (u.per_protocol_unit * crate::STANDARD_GRAVITY - 1000.0).abs() < 1e-9));
+    }
+
+    /// The path ratio names rad/s below 0.3, raw counts from 13 on (the
+    /// largest range the ratio reaches at 80 %), and nothing in between
+    /// (deg/s, a detour of 1 to 5 on a move between poses).
+    #[test]
+    fn the_path_ratio_names_rad_s_and_raw_counts() {
+        let u = |r: f64| gyro_unit_from_path_ratio(r).map(|u| u.1);
+        assert_eq!(u(1.0 / DEG_PER_RAD), Some(1.0 / DEG_PER_RAD));
+        assert_eq!(u(2.0 / DEG_PER_RAD), Some(1.0 / DEG_PER_RAD));
+        for deg in [0.5, 1.0, 1.05, 3.0, 8.0] {
+            assert_eq!(u(deg), None, "{deg}");
+        }
+        assert_eq!(u(16.4 * 1.02), Some(16.4));
+        assert_eq!(u(16.4 * 0.9), Some(16.4));
+        assert_eq!(u(32.8 * 1.1), Some(32.8));
+        assert_eq!(u(131.0 * 1.3), Some(131.0));
+        assert_eq!(u(f64::NAN), None);
     }
 
     use super::super::config::UnitsConfig;
