@@ -11,17 +11,21 @@
 //! both ends (where the rod is settling). Motion never yields a pose; a long
 //! still run yields exactly one. Times come from `t_ms`, never from the
 //! clock, so a live rod, a recording and an accelerated replay agree.
+//! The gyroscope's rates in deg/s are taken in the unit it sends (rad/s, or
+//! raw counts) once the turn its accelerometer shows tells it (see
+//! `pose/scale.rs`); before its first pose its noise is the one its
+//! successive samples show.
 //!
-//! May import: `protocol` (the sample type), `solve::quantile` and the
-//! crate's constants.
+//! May import: `protocol` (the sample type), `solve::quantile`, nalgebra
+//! (the scale's fit) and the crate's constants.
 
 use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
 
 use crate::protocol::Sample;
-use crate::solve::quantile::falling_tail_quantile;
 use crate::MAX_SENSORS;
+use noise::{chi3_quantile, Noise};
 
 /// Stillness and pose settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -294,59 +298,6 @@ fn len3(v: &[f64; 3]) -> f64 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
 
-/// The length `k` that a 3-vector of independent standard normal components
-/// exceeds with chance `p` (the χ distribution's quantile with 3 degrees of
-/// freedom): P(χ₃ > k) = erfc(k/√2) + √(2/π)·k·e^(−k²/2), whose density is
-/// √(2/π)·k²·e^(−k²/2), solved by Newton's method
-/// ([`falling_tail_quantile`], within 10⁻¹³ of itself) from the
-/// asymptote's `k² = 2(ln(1/p) + ln √(2/π) + ln k)` at `k = √(2 ln(1/p))`,
-/// a few hundredths from the root at the chances used (10⁻⁶ over a run's
-/// cycles): three or four steps, where a bisection over 0..40 took 60.
-fn chi3_quantile(p: f64) -> f64 {
-    if !(p > 0.0) {
-        return f64::INFINITY;
-    }
-    if p >= 1.0 {
-        return 0.0;
-    }
-    let c = (2.0 / std::f64::consts::PI).sqrt();
-    let tail = |k: f64| libm::erfc(k / std::f64::consts::SQRT_2) + c * k * libm::exp(-k * k / 2.0);
-    let density = |k: f64| c * k * k * libm::exp(-k * k / 2.0);
-    let l = -p.ln();
-    let k1 = (2.0 * l).sqrt();
-    let k0 = (2.0 * (l + c.ln() + k1.ln())).max(0.0).sqrt();
-    falling_tail_quantile(tail, density, p, 0.0, 40.0, k0)
-}
-
-/// A sensor's noise in one quantity, pooled over still runs: their sums of
-/// squared deviations from each run's own mean (all axes) and degrees of
-/// freedom, each run weighed down as later ones come (see
-/// [`PoseConfig::noise_ms`]).
-#[derive(Debug, Clone, Copy, Default)]
-struct Noise {
-    m2: f64,
-    dof: f64,
-}
-
-impl Noise {
-    fn of(m: &Moments3) -> Noise {
-        Noise { m2: m.m2.iter().sum(), dof: 3.0 * m.n.saturating_sub(1) as f64 }
-    }
-    /// Takes a finished run's samples in, the earlier runs weighing `keep`.
-    fn fold(&mut self, run: &Moments3, keep: f64) {
-        let r = Noise::of(run);
-        if r.m2.is_finite() {
-            *self = Noise { m2: keep * self.m2 + r.m2, dof: keep * self.dof + r.dof };
-        }
-    }
-    /// The per-axis variance, the current run's samples `run` included.
-    fn var(&self, run: &Moments3) -> Option<f64> {
-        let r = Noise::of(run);
-        let v = (self.m2 + r.m2) / (self.dof + r.dof);
-        (v.is_finite() && v >= 0.0).then_some(v)
-    }
-}
-
 /// A sensor's running means (accelerometer, magnetometer, gyroscope) when
 /// a still run has settled.
 type RunRef = (Option<[f64; 3]>, Option<[f64; 3]>, Option<[f64; 3]>);
@@ -377,10 +328,19 @@ pub struct PoseDetector {
     gyro_mean: [Option<[f64; 3]>; MAX_SENSORS],
     /// Each gyroscope's rate at rest (the mean of its latest pose), deg/s.
     gyro_rest: [Option<[f64; 3]>; MAX_SENSORS],
-    /// Each gyroscope's stillness tolerance in its own units: `gyro_still_dps`,
-    /// or [`GYRO_NOISE_TOL`] times the noise its latest pose showed if more
-    /// (a gyroscope sending raw counts has 16–131 times the noise in numbers).
-    gyro_tol: [f64; MAX_SENSORS],
+    /// The noise each gyroscope's latest pose showed (the length of its
+    /// per-axis standard deviations), in its own units: its stillness
+    /// tolerance is [`GYRO_NOISE_TOL`] times it, or `gyro_still_dps` in its
+    /// units if more (see [`PoseDetector::gyro_tol`]).
+    gyro_noise: [f64; MAX_SENSORS],
+    /// Each gyroscope's scale, from the turn its accelerometer shows.
+    gyro_scale: [scale::GyroScale; MAX_SENSORS],
+    /// Each gyroscope's noise before its first pose: half the squared
+    /// differences of its successive samples in cycles whose accelerometer
+    /// is still (a smooth turn changes little from one sample to the next),
+    /// a cycle's weight falling by e⁻¹ over `noise_ms`; and its latest sample.
+    gyro_diff_noise: [Noise; MAX_SENSORS],
+    gyro_prev: [Option<[f64; 3]>; MAX_SENSORS],
     /// Start of the current still run.
     run_start: Option<f64>,
     /// Cycles of the current run not yet older than `trim_ms`.
@@ -427,7 +387,10 @@ impl PoseDetector {
             gyro_alive: [false; MAX_SENSORS],
             gyro_mean: [None; MAX_SENSORS],
             gyro_rest: [None; MAX_SENSORS],
-            gyro_tol: [cfg.gyro_still_dps; MAX_SENSORS],
+            gyro_noise: [0.0; MAX_SENSORS],
+            gyro_scale: [scale::GyroScale::new(); MAX_SENSORS],
+            gyro_diff_noise: [Noise::default(); MAX_SENSORS],
+            gyro_prev: [None; MAX_SENSORS],
             run_start: None,
             pending: VecDeque::new(),
             committed: [SensorSums::default(); MAX_SENSORS],
@@ -441,6 +404,22 @@ impl PoseDetector {
 
     pub fn config(&self) -> &PoseConfig {
         &self.cfg
+    }
+
+    /// deg/s per unit sensor `k`'s gyroscope sends, as the turn its
+    /// accelerometer shows tells it (1 until it does: deg/s).
+    pub fn gyro_dps_per_unit(&self, k: usize) -> f64 {
+        self.gyro_scale.get(k).map_or(1.0, |s| s.dps_per_unit())
+    }
+
+    /// A rate of `dps` deg/s in sensor `k`'s gyroscope's units.
+    fn gyro_units(&self, k: usize, dps: f64) -> f64 {
+        dps / self.gyro_dps_per_unit(k)
+    }
+
+    /// Sensor `k`'s gyroscope's stillness tolerance in its own units.
+    fn gyro_tol(&self, k: usize) -> f64 {
+        (GYRO_NOISE_TOL * self.gyro_noise[k]).max(self.gyro_units(k, self.cfg.gyro_still_dps))
     }
 
     /// True when the latest cycle was still.
@@ -481,16 +460,29 @@ impl PoseDetector {
             // to disagree with: beyond any MEMS offset its rate is taken for
             // an offset in the same way, the magnetometer's and the
             // accelerometer's drift telling a slow turn.
-            let lone_far_off = self.lone_gyro && len3(&g) > self.cfg.gyro_max_rest_dps;
+            let max_rest = self.gyro_units(k, self.cfg.gyro_max_rest_dps);
+            let lone_far_off = self.lone_gyro && len3(&g) > max_rest;
+            let tol = self.gyro_tol(k);
+            // Nor is its noise known before its first pose: a gyroscope
+            // sending raw counts has tens of them, beyond the tolerance in
+            // deg/s. Its samples are let off their running mean by what the
+            // noise of its successive differences allows, and a rate at rest
+            // is an offset plus that noise.
+            let var = self.gyro_diff_noise[k].var(&Moments3::default());
             let (rest, within, steady) = match self.gyro_rest[k] {
-                Some(r) => (r, self.gyro_tol[k], self.gyro_tol[k]),
+                Some(r) => (r, tol, tol),
                 None if (self.rates_disagree || lone_far_off) && s.mag.is_some() && s.acc.is_some() => ([0.0; 3], f64::INFINITY, f64::INFINITY),
-                None => ([0.0; 3], self.cfg.gyro_max_rest_dps, self.gyro_tol[k]),
+                None => ([0.0; 3], max_rest + self.noise_allows(var), tol.max(self.noise_allows(var.map(|v| v * 2.0 / (2.0 - self.alpha))))),
             };
             if dist3(&g, &mean) > steady || dist3(&g, &rest) > within {
                 return false;
             }
         }
+        self.acc_sample_still(s, k)
+    }
+
+    /// Whether sensor `k`'s accelerometer sample is near its running mean.
+    fn acc_sample_still(&self, s: &Sample, k: usize) -> bool {
         if let (Some(a), Some(m)) = (&s.acc, &self.acc_mean[k]) {
             // A sample of noise σ² per axis deviates from an exponential
             // mean of weight α (before it takes the sample in) by
@@ -533,6 +525,10 @@ impl PoseDetector {
                     self.gyro_alive[k] = true;
                 }
             }
+            if let Some(s) = s.as_ref().filter(|s| s.gyro.is_some() && self.gyro_alive[k]) {
+                let g = s.gyro.as_ref().filter(|_| gap.is_some_and(|g| (0.0..=self.cfg.max_gap_ms).contains(&g)));
+                self.gyro_scale[k].turn(g, dt / 1000.0);
+            }
         }
         // Only a gyroscope without a rest rate yet asks whether the rates
         // disagree (sample_still); once every one has its rest rate (after
@@ -549,6 +545,20 @@ impl PoseDetector {
                 .iter()
                 .enumerate()
                 .all(|(k, s)| s.as_ref().is_none_or(|s| self.sample_still(s, k)));
+        // The gyroscopes' noise from successive differences, where the
+        // accelerometer is still (judged before the running means move).
+        let keep = if self.cfg.noise_ms > 0.0 { libm::exp(-dt / self.cfg.noise_ms) } else { 0.0 };
+        for (k, s) in c.samples.iter().enumerate() {
+            let g = s.as_ref().and_then(|s| s.gyro).filter(|g| self.gyro_alive[k] && g.iter().all(|x| x.abs() < 1e5));
+            if let (Some(g), Some(p), Some(s)) = (g, self.gyro_prev[k].filter(|_| dt > 0.0), s.as_ref()) {
+                if self.acc_sample_still(s, k) {
+                    let d = [g[0] - p[0], g[1] - p[1], g[2] - p[2]];
+                    let n = &mut self.gyro_diff_noise[k];
+                    *n = Noise { m2: keep * n.m2 + (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) / 2.0, dof: keep * n.dof + 3.0 };
+                }
+            }
+            self.gyro_prev[k] = g;
+        }
         // Update the running means after judging, so a jump is seen.
         let ema = |mean: Option<[f64; 3]>, v: [f64; 3]| -> [f64; 3] {
             // While moving the mean follows quickly, so it has caught up when the rod stops.
@@ -597,7 +607,7 @@ impl PoseDetector {
                     let gyro = self.gyro_alive[k]
                         && self.gyro_rest[k].is_none()
                         && matches!((&r[k].2, &self.gyro_mean[k]), (Some(a), Some(b))
-                            if dist3(a, b) > self.cfg.gyro_still_dps
+                            if dist3(a, b) > self.gyro_units(k, self.cfg.gyro_still_dps)
                                 && dist3(a, b) > self.noise_allows(Noise::default().var(&self.committed[k].gyro).map(drift_var)));
                     acc || mag || gyro
                 })
@@ -627,6 +637,19 @@ impl PoseDetector {
             let mut r = [(None, None, None); MAX_SENSORS];
             for k in 0..MAX_SENSORS {
                 r[k] = (self.acc_mean[k], self.mag_mean[k], self.gyro_mean[k]);
+                if let (Some(a), Some(g), true) = (&r[k].0, &r[k].2, self.gyro_alive[k]) {
+                    let unit = self.gyro_scale[k].dps_per_unit();
+                    self.gyro_scale[k].settled(a, g);
+                    // A rate at rest and a noise learned while the unit was
+                    // taken wrong come from a pose judged with thresholds in
+                    // that unit (a move of a gyroscope in rad/s looks still
+                    // in deg/s): it may hold part of a move. The next pose
+                    // tells them.
+                    if self.gyro_scale[k].dps_per_unit() != unit {
+                        self.gyro_rest[k] = None;
+                        self.gyro_noise[k] = 0.0;
+                    }
+                }
             }
             self.run_ref = Some(r);
         }
@@ -718,8 +741,7 @@ impl PoseDetector {
             let k = sp.sensor as usize;
             if let (Some(g), Some(rest)) = (sp.gyro, self.gyro_rest.get_mut(k)) {
                 *rest = Some(g);
-                let noise = sp.gyro_std.map_or(0.0, |d| len3(&d));
-                self.gyro_tol[k] = (GYRO_NOISE_TOL * noise).max(self.cfg.gyro_still_dps);
+                self.gyro_noise[k] = sp.gyro_std.map_or(0.0, |d| len3(&d));
             }
         }
     }
@@ -760,5 +782,7 @@ impl CycleBuilder {
     }
 }
 
+mod noise;
+mod scale;
 #[cfg(test)]
 mod tests;

@@ -80,6 +80,9 @@ pub struct Inputs<'a> {
     pub between: &'a [crate::between::Stretch],
     /// Per sensor: magnetometer, accelerometer, gyroscope health.
     pub health: &'a [[crate::diagnose::Health; 3]],
+    /// Per sensor: deg/s per unit its gyroscope sends, as the turn of
+    /// gravity between holds told the pose detector (1: deg/s, or not told).
+    pub gyro_dps_per_unit: [f64; crate::MAX_SENSORS],
     pub input: InputSummary,
     /// Magnetometer fits of the motion points already made (by sensor);
     /// `None` entries are fitted here.

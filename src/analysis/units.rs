@@ -113,37 +113,6 @@ const MIN_PATH_RATIO: f64 = 0.8;
 /// deg/s per rad/s.
 pub(crate) const DEG_PER_RAD: f64 = 180.0 / std::f64::consts::PI;
 
-/// Raw counts of the InvenSense gyroscopes per deg/s at each full-scale
-/// range (MPU-6050/MPU-9250 datasheets: ±250, ±500, ±1000, ±2000 °/s),
-/// largest first.
-const GYRO_COUNTS: [(&str, f64); 4] = [
-    ("raw counts at ±250 °/s (131 per °/s)", 131.0),
-    ("raw counts at ±500 °/s (65.5 per °/s)", 65.5),
-    ("raw counts at ±1000 °/s (32.8 per °/s)", 32.8),
-    ("raw counts at ±2000 °/s (16.4 per °/s)", 16.4),
-];
-
-/// What a gyroscope's path ratio says of its unit (see [`check_gyro_path`]):
-/// its factor in units per deg/s, `None` for deg/s or no known unit. The
-/// ratio is the path (the integral of the rate) over the turn the
-/// accelerometer and the magnetometer show, a lower bound of the attitude's
-/// turn: in deg/s it is the path's detour, 1 or more (1 to 5 between held
-/// poses, about 1 on a sweep), so a ratio below [`MAX_RAD_PATH_RATIO`] that
-/// 57.3 brings to at least [`MIN_PATH_RATIO`] is rad/s, and one that is
-/// [`MIN_PATH_RATIO`] of a raw count's factor (13 and more) is raw counts:
-/// the largest factor that the ratio reaches (a detour is never below 1, so
-/// a factor above the ratio is not it; a larger detour than 1.6 names the
-/// next smaller range).
-pub(crate) fn gyro_unit_from_path_ratio(ratio: f64) -> Option<(&'static str, f64)> {
-    if !(ratio > 0.0) || !ratio.is_finite() {
-        return None;
-    }
-    if ratio < MAX_RAD_PATH_RATIO && ratio * DEG_PER_RAD >= MIN_PATH_RATIO {
-        return Some(("rad/s", 1.0 / DEG_PER_RAD));
-    }
-    GYRO_COUNTS.iter().copied().find(|(_, u)| ratio >= MIN_PATH_RATIO * u)
-}
-
 /// The lower quartile of `v` (not empty): the stretches of least detour,
 /// nearest the gyroscope's own scale, past a broken one or two.
 fn lower_quartile(mut v: Vec<f64>) -> f64 {
@@ -151,21 +120,57 @@ fn lower_quartile(mut v: Vec<f64>) -> f64 {
     v[(v.len() - 1) / 4]
 }
 
-/// `units_suspect` for a gyroscope whose rates are not deg/s: between two
-/// poses the sensor's path, the integral of its rate, can be no shorter
-/// than the angle between gravity's directions in them, nor than the angle
-/// between the (calibrated) field's (the attitude turned at least that
-/// far), and on a move from one held pose to the next it is not many times
-/// longer. A gyroscope in rad/s covers 1/57.3 of it, one sending raw
-/// counts 16.4–131 times it. The turn windows of the alignment name units
-/// from the rate of the field's turn, but they need a calibrated
-/// accelerometer and rates above a threshold in deg/s that a gyroscope in
-/// rad/s never reaches; this needs only the poses. Named when the lower
-/// quartile of the ratios says the same kind of unit (rad/s, or raw
-/// counts) on at least half the sensors with stretches; the range of the
-/// raw counts from their median.
+/// The units firmware sends instead of deg/s that the pose detector names
+/// (see `pose/scale.rs`), as deg/s per unit received: rad/s, and the raw
+/// counts of the InvenSense gyroscopes at each full-scale range
+/// (MPU-6050/MPU-9250 datasheets).
+const GYRO_UNITS: [(&str, f64); 5] = [
+    ("rad/s", DEG_PER_RAD),
+    ("raw counts at ±250 °/s (131 per °/s)", 1.0 / 131.0),
+    ("raw counts at ±500 °/s (65.5 per °/s)", 1.0 / 65.5),
+    ("raw counts at ±1000 °/s (32.8 per °/s)", 1.0 / 32.8),
+    ("raw counts at ±2000 °/s (16.4 per °/s)", 1.0 / 16.4),
+];
+
+/// `units_suspect` for a gyroscope whose rates are not deg/s, from the
+/// turn its accelerometer shows. (1) The pose detector integrates the
+/// rate between settled holds in each unit firmware sends, and names the
+/// one that turns gravity where the accelerometer finds it (only
+/// directions at rest are compared: see `pose/scale.rs`); on a slow sweep
+/// that spins the rod through several turns between holds, this alone
+/// tells raw counts' range. (2) Without it (a restored session), between
+/// two poses the sensor's path, the integral of its rate, can be no
+/// shorter than the angle between gravity's directions in them, nor than
+/// the angle between the (calibrated) field's: a gyroscope in rad/s covers
+/// 1/57.3 of it, named when the lower quartile of the ratios is what rad/s
+/// gives. The turn windows of the alignment name units from the rate of the
+/// field's turn, but they need a calibrated accelerometer and rates above
+/// a threshold in deg/s that a gyroscope in rad/s never reaches. Named on
+/// at least half the sensors judged.
 pub(crate) fn check_gyro_path(inp: &Inputs, health: &SensorHealth, intr: &Intrinsics, warnings: &mut Vec<Warning>) {
     if warnings.iter().any(|w| w.code == WarningCode::UnitsSuspect && w.quantity.as_deref() == Some(Quantity::Gyroscope.name())) {
+        return;
+    }
+    let gyros: Vec<usize> = health.present.iter().copied().filter(|&s| health.usable[s][2]).collect();
+    for (name, dps_per_unit) in GYRO_UNITS {
+        let same = |u: f64| (u / dps_per_unit - 1.0).abs() < 1e-6;
+        let hits: Vec<(usize, f64)> = gyros.iter().filter(|&&s| inp.gyro_dps_per_unit.get(s).is_some_and(|&u| same(u))).map(|&s| (s, dps_per_unit)).collect();
+        let Some(GyroGroup { sensors, all, who }) = gyro_group(&hits, gyros.len()) else { continue };
+        push_suspect(
+            warnings,
+            (!all).then_some(sensors[0]),
+            Quantity::Gyroscope,
+            1.0 / dps_per_unit,
+            format!(
+                "Between holds, gravity turned in {who} as far as its rates integrate to in {name}, not in deg/s: the firmware probably sends {name} (a factor of {}). The stillness of its rates was judged in that unit once it showed. {}",
+                fmt_factor(1.0 / dps_per_unit),
+                if dps_per_unit > 1.0 {
+                    "Its rates stay below the rates this tool reads as turning in deg/s, so the gyroscope takes no part in the rotations or the magnetometer's alignment; the rotations come from the other quantities. Convert the rates to deg/s to use it."
+                } else {
+                    "The rotations do not depend on the gyroscope's scale. Convert the rates to deg/s for rates in deg/s."
+                }
+            ),
+        );
         return;
     }
     let mut index = std::collections::BTreeMap::new();
@@ -182,10 +187,7 @@ pub(crate) fn check_gyro_path(inp: &Inputs, health: &SensorHealth, intr: &Intrin
         _ => 0.0,
     };
     let mut ratios: Vec<(usize, f64)> = Vec::new();
-    for &s in &health.present {
-        if !health.usable[s][2] {
-            continue;
-        }
+    for &s in &gyros {
         let use_field = health.usable[s][0];
         // The latest stretches are enough.
         let r: Vec<f64> = inp
@@ -205,39 +207,19 @@ pub(crate) fn check_gyro_path(inp: &Inputs, health: &SensorHealth, intr: &Intrin
             ratios.push((s, lower_quartile(r)));
         }
     }
-    let unit = |r: f64| gyro_unit_from_path_ratio(r).map(|u| u.1);
-    let rad: Vec<(usize, f64)> = ratios.iter().copied().filter(|h| unit(h.1) == Some(1.0 / DEG_PER_RAD)).collect();
-    let counts: Vec<(usize, f64)> = ratios.iter().copied().filter(|h| unit(h.1).is_some_and(|u| u > 1.0)).collect();
-    for (hits, is_rad) in [(rad, true), (counts, false)] {
-        let Some(GyroGroup { sensors, all, who }) = gyro_group(&hits, ratios.len()) else { continue };
-        if is_rad {
-            let pct = 100.0 * hits.iter().map(|h| h.1).sum::<f64>() / hits.len() as f64;
-            push_suspect(
-                warnings,
-                (!all).then_some(sensors[0]),
-                Quantity::Gyroscope,
-                1.0 / DEG_PER_RAD,
-                format!(
-                    "Between poses, the rates of {who} add up to only {pct:.1} % of the turn its accelerometer and magnetometer show (a gyroscope in deg/s turns at least that far): the firmware probably sends rad/s (a factor of {:.5}: one deg/s is that many rad/s). Its rates stay below the rates this tool reads as turning in deg/s, so the gyroscope takes no part in the rotations or the magnetometer's alignment; the rotations come from the other quantities. Convert the rates to deg/s to use it.",
-                    1.0 / DEG_PER_RAD
-                ),
-            );
-        } else {
-            let m = median(hits.iter().map(|h| h.1).collect()).unwrap_or(hits[0].1);
-            let Some((name, per_dps)) = gyro_unit_from_path_ratio(m) else { continue };
-            push_suspect(
-                warnings,
-                (!all).then_some(sensors[0]),
-                Quantity::Gyroscope,
-                per_dps,
-                format!(
-                    "Between poses, the rates of {who} add up to {m:.0} times the turn its accelerometer and magnetometer show (a gyroscope in deg/s turns about that far, a few times at most on a move between poses): the firmware probably sends {name} (a factor of {}). The rotations do not depend on the gyroscope's scale. Convert the rates to deg/s for rates in deg/s.",
-                    fmt_factor(per_dps)
-                ),
-            );
-        }
-        return;
-    }
+    let hits: Vec<(usize, f64)> = ratios.iter().copied().filter(|(_, m)| *m < MAX_RAD_PATH_RATIO && *m * DEG_PER_RAD >= MIN_PATH_RATIO).collect();
+    let Some(GyroGroup { sensors, all, who }) = gyro_group(&hits, ratios.len()) else { return };
+    let pct = 100.0 * hits.iter().map(|h| h.1).sum::<f64>() / hits.len() as f64;
+    push_suspect(
+        warnings,
+        (!all).then_some(sensors[0]),
+        Quantity::Gyroscope,
+        1.0 / DEG_PER_RAD,
+        format!(
+            "Between poses, the rates of {who} add up to only {pct:.1} % of the turn its accelerometer and magnetometer show (a gyroscope in deg/s turns at least that far): the firmware probably sends rad/s (a factor of {:.5}: one deg/s is that many rad/s). Its rates stay below the rates this tool reads as turning in deg/s, so the gyroscope takes no part in the rotations or the magnetometer's alignment; the rotations come from the other quantities. Convert the rates to deg/s to use it.",
+            1.0 / DEG_PER_RAD
+        ),
+    );
 }
 
 /// Pushes a `units_suspect` warning of `q`, for `sensor` (`None`: the
@@ -321,22 +303,28 @@ mod tests {
         assert!(suspect(1000.0, g, &ACC_UNITS).is_some_and(|u| (u.per_protocol_unit * crate::STANDARD_GRAVITY - 1000.0).abs() < 1e-9));
     }
 
-    /// The path ratio names rad/s below 0.3, raw counts from 13 on (the
-    /// largest range the ratio reaches at 80 %), and nothing in between
-    /// (deg/s, a detour of 1 to 5 on a move between poses).
+    /// A slow sweep (13 holds) with gyroscopes sending raw counts (16.4 per
+    /// °/s): 15° of tilt between holds, under the 20° a stretch needed of
+    /// gravity alone, no calibrated accelerometer for the alignment's turn
+    /// windows, and a spin through several turns between holds that no
+    /// path's length can tell a range from. The rate integrated between
+    /// holds in each unit names the counts.
     #[test]
-    fn the_path_ratio_names_rad_s_and_raw_counts() {
-        let u = |r: f64| gyro_unit_from_path_ratio(r).map(|u| u.1);
-        assert_eq!(u(1.0 / DEG_PER_RAD), Some(1.0 / DEG_PER_RAD));
-        assert_eq!(u(2.0 / DEG_PER_RAD), Some(1.0 / DEG_PER_RAD));
-        for deg in [0.5, 1.0, 1.05, 3.0, 8.0] {
-            assert_eq!(u(deg), None, "{deg}");
-        }
-        assert_eq!(u(16.4 * 1.02), Some(16.4));
-        assert_eq!(u(16.4 * 0.9), Some(16.4));
-        assert_eq!(u(32.8 * 1.1), Some(32.8));
-        assert_eq!(u(131.0 * 1.3), Some(131.0));
-        assert_eq!(u(f64::NAN), None);
+    fn a_sweep_in_raw_counts_is_named_from_the_path_between_poses() {
+        let cfg = crate::sim::SimConfig {
+            seed: 705_887,
+            poses: 13,
+            motion: crate::sim::Motion::Sweep,
+            sweep_s: 156.0,
+            hold_s: 2.8,
+            rate_hz: 50.0,
+            gyro_units_per_dps: 16.4,
+            ..crate::sim::SimConfig::default()
+        };
+        let r = crate::engine::tests::simulated(cfg).1.report(0).expect("report");
+        let w = r.warnings.iter().find(|w| w.code == WarningCode::UnitsSuspect && w.quantity.as_deref() == Some("gyroscope"));
+        assert_eq!(w.and_then(|w| w.factor), Some(16.4), "{:?}", r.warnings.iter().map(|w| w.code.as_str()).collect::<Vec<_>>());
+        assert!(w.is_some_and(|w| w.sensor.is_none()));
     }
 
     use super::super::config::UnitsConfig;

@@ -70,6 +70,7 @@ impl Engine {
             gyro_segments: self.gyro_segments,
             between: &self.between.done,
             health: &self.health,
+            gyro_dps_per_unit: std::array::from_fn(|k| self.detector.gyro_dps_per_unit(k)),
             input,
             mag_fits: &self.mag_fits(max_stale),
             acc_fits: &self.acc_fits(),

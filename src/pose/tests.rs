@@ -366,3 +366,73 @@ fn a_turn_about_gravity_before_the_first_pose_ends_it() {
         assert!(first < 3400.0, "{rate} Hz: the first pose spans {first} ms of a 3 s hold");
     }
 }
+
+/// A slow sweep of the rod (13 holds, the turn about its own axis at
+/// 30 °/s between them), its gyroscopes sending `units_per_dps`.
+fn sweep(units_per_dps: f64, sensors: usize, seed: u64) -> crate::sim::SimConfig {
+    let one = sensors == 1;
+    crate::sim::SimConfig {
+        seed,
+        sensors,
+        heights_m: if one { vec![0.985] } else { crate::sim::DEFAULT_HEIGHTS_M.to_vec() },
+        poses: if one { 8 } else { 13 },
+        motion: crate::sim::Motion::Sweep,
+        sweep_s: if one { 96.0 } else { 156.0 },
+        hold_s: 2.2,
+        rate_hz: 200.0,
+        mag_noise_ut: 0.9,
+        acc_noise: 0.04,
+        gyro_noise_dps: 0.25,
+        gyro_bias_dps: if one { 0.7 } else { 3.8 },
+        gyro_units_per_dps: units_per_dps,
+        ..crate::sim::SimConfig::default()
+    }
+}
+
+#[test]
+fn a_gyroscope_in_rad_s_does_not_let_a_slow_sweep_look_still() {
+    // In rad/s a sweep's 32 °/s read 0.56, under the 3 °/s of a still
+    // sensor: the slow ends of each move were taken for holds, and a hold
+    // was split in two where the move's end drifted out of the run. The
+    // turn of gravity between holds names rad/s, and the thresholds are
+    // taken in it.
+    for seed in [441_863, 77_790] {
+        let cfg = sweep(std::f64::consts::PI / 180.0, 6, seed);
+        let held = crate::sim::Simulator::new(cfg.clone()).expect("valid settings").truth().poses_held;
+        let (_, e) = crate::engine::tests::simulated(cfg);
+        assert_eq!(e.poses().len(), held, "seed {seed}");
+    }
+}
+
+#[test]
+fn a_lone_gyroscope_in_raw_counts_finds_its_first_hold() {
+    // One IMU sending 16.4 counts per °/s: its noise (4 counts per axis)
+    // was beyond the 3 of a still rate, and its offset about the 10 of a
+    // plausible one, before the first pose told either: no pose was found.
+    let cfg = sweep(16.4, 1, 679_250);
+    let held = crate::sim::Simulator::new(cfg.clone()).expect("valid settings").truth().poses_held;
+    let (_, e) = crate::engine::tests::simulated(cfg);
+    assert_eq!(e.poses().len(), held);
+}
+
+#[test]
+fn the_turn_between_holds_names_the_gyroscopes_unit() {
+    // Holds at gravity 40° apart, a turn about x between them at 40 °/s
+    // read in each unit; rest rates of 2 °/s.
+    let deg = std::f64::consts::PI / 180.0;
+    for (units_per_dps, dps_per_unit) in [(1.0, 1.0), (deg, 1.0 / deg), (16.4, 1.0 / 16.4), (131.0, 1.0 / 131.0)] {
+        let mut s = scale::GyroScale::new();
+        let rest = [2.0 * units_per_dps, -1.0 * units_per_dps, 0.5 * units_per_dps];
+        let mut angle: f64 = 0.0;
+        for _ in 0..4 {
+            let g = [0.0, 9.8 * angle.to_radians().sin(), 9.8 * angle.to_radians().cos()];
+            s.settled(&g, &rest);
+            for _ in 0..100 {
+                let w = [rest[0] + 40.0 * units_per_dps, rest[1], rest[2]];
+                s.turn(Some(&w), 0.01);
+            }
+            angle += 40.0;
+        }
+        assert!((s.dps_per_unit() / dps_per_unit - 1.0).abs() < 1e-9, "{units_per_dps}: {}", s.dps_per_unit());
+    }
+}

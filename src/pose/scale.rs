@@ -1,0 +1,106 @@
+//! A gyroscope's scale from the turn its accelerometer shows between
+//! holds. At rest the accelerometer reads gravity alone, and between two
+//! settled still runs the sensor's attitude turned by the integral of its
+//! rate: gravity's direction in the second is the first's turned back by
+//! that rotation. The rate is integrated (its rate at rest, the running mean
+//! when the first run settled, taken off) in each unit firmware is known to
+//! send; the one that brings gravity where the accelerometer finds it is
+//! the gyroscope's. The stillness thresholds are rates in deg/s: a
+//! gyroscope in rad/s reads every move of a slow sweep below them, and one
+//! in raw counts has tens of counts of noise. Only directions at rest are
+//! compared, so the linear acceleration of the moves (the rod's jerk at
+//! the start of a move is ġ of several m/s³) plays no part.
+
+use nalgebra::{UnitQuaternion, Vector3};
+
+/// deg/s per unit received of the scales firmware sends: deg/s, rad/s, and
+/// the raw counts of the InvenSense parts at each full-scale range
+/// (MPU-6050/MPU-9250 datasheets: 16.4, 32.8, 65.5 and 131 LSB per °/s).
+const DPS_PER_UNIT: [f64; 6] = [1.0, 180.0 / std::f64::consts::PI, 1.0 / 16.4, 1.0 / 32.8, 1.0 / 65.5, 1.0 / 131.0];
+
+/// Smallest turn of gravity between two settled runs that is judged,
+/// degrees (a turn about gravity alone says nothing of the scale).
+const MIN_TILT_DEG: f64 = 10.0;
+
+/// A unit is named when the gravity it predicts misses the measured by
+/// less than this fraction of gravity's turn (RMS over the stretches
+/// judged: a scale error of a few %, a rate at rest off by its noise, the
+/// running mean's lag)…
+const MAX_MISS: f64 = 0.25;
+/// …and every other unit misses by more than this fraction (half the turn
+/// or more: a scale off by 2 turns it twice as far).
+const MIN_OTHER_MISS: f64 = 0.5;
+
+#[derive(Debug, Clone, Copy)]
+pub(super) struct GyroScale {
+    /// The stretch in progress: gravity and the rate at rest where it
+    /// began, and the attitude the rate integrates to in each unit.
+    start: Option<(Vector3<f64>, Vector3<f64>)>,
+    turned: [UnitQuaternion<f64>; 6],
+    /// Squared misses of each unit, and squared turns of gravity, over the
+    /// stretches judged (radians²).
+    miss2: [f64; 6],
+    tilt2: f64,
+    /// deg/s per unit received: 1 until the stretches name another unit.
+    dps_per_unit: f64,
+}
+
+impl GyroScale {
+    pub(super) fn new() -> Self {
+        GyroScale { start: None, turned: [UnitQuaternion::identity(); 6], miss2: [0.0; 6], tilt2: 0.0, dps_per_unit: 1.0 }
+    }
+
+    /// deg/s per unit the gyroscope sends, as the stretches have it (1: deg/s).
+    pub(super) fn dps_per_unit(&self) -> f64 {
+        self.dps_per_unit
+    }
+
+    /// Integrates one sample's rate over `dt_s` seconds; `None` (a gap, a
+    /// reading no gyroscope gives) abandons the stretch.
+    pub(super) fn turn(&mut self, gyro: Option<&[f64; 3]>, dt_s: f64) {
+        let Some((_, rest)) = self.start else { return };
+        let Some(g) = gyro.filter(|g| g.iter().all(|x| x.is_finite() && x.abs() < 1e5)) else {
+            self.start = None;
+            return;
+        };
+        let w = (Vector3::from(*g) - rest) * (dt_s * std::f64::consts::PI / 180.0);
+        for (q, u) in self.turned.iter_mut().zip(DPS_PER_UNIT) {
+            *q *= UnitQuaternion::from_scaled_axis(w * u);
+        }
+    }
+
+    /// A still run has settled with gravity `acc` and rate `rest` (running
+    /// means): the stretch since the last one is judged where gravity
+    /// turned far enough, and the next begins.
+    pub(super) fn settled(&mut self, acc: &[f64; 3], rest: &[f64; 3]) {
+        let g1 = Vector3::from(*acc);
+        if !(g1.norm() > 0.0) || !g1.iter().chain(rest.iter()).all(|x| x.is_finite()) {
+            self.start = None;
+            return;
+        }
+        if let Some((g0, _)) = self.start {
+            let tilt = g0.angle(&g1);
+            // Turned too little: the stretch goes on to a later run (a
+            // gyroscope in rad/s lets a slow sweep look still again and
+            // again, a degree of turn apart).
+            if tilt < MIN_TILT_DEG.to_radians() {
+                return;
+            }
+            for (m, q) in self.miss2.iter_mut().zip(&self.turned) {
+                *m += q.inverse_transform_vector(&g0).angle(&g1).powi(2);
+            }
+            self.tilt2 += tilt * tilt;
+            self.judge();
+        }
+        self.start = Some((g1, Vector3::from(*rest)));
+        self.turned = [UnitQuaternion::identity(); 6];
+    }
+
+    fn judge(&mut self) {
+        let miss = self.miss2.map(|m| (m / self.tilt2).sqrt());
+        let best = (0..6).fold(0, |b, i| if miss[i] < miss[b] { i } else { b });
+        if miss[best] < MAX_MISS && (0..6).all(|i| i == best || miss[i] > MIN_OTHER_MISS) {
+            self.dps_per_unit = DPS_PER_UNIT[best];
+        }
+    }
+}
