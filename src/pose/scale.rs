@@ -22,13 +22,14 @@ const DPS_PER_UNIT: [f64; 6] = [1.0, 180.0 / std::f64::consts::PI, 1.0 / 16.4, 1
 /// degrees (a turn about gravity alone says nothing of the scale).
 const MIN_TILT_DEG: f64 = 10.0;
 
-/// A unit is named when the gravity it predicts misses the measured by
-/// less than this fraction of gravity's turn (RMS over the stretches
-/// judged: a scale error of a few %, a rate at rest off by its noise, the
-/// running mean's lag)…
-const MAX_MISS: f64 = 0.25;
-/// …and every other unit misses by more than this fraction (half the turn
-/// or more: a scale off by 2 turns it twice as far).
+/// A unit is named when every other unit's gravity misses the measured by
+/// more than this many times as far as its own (RMS over the stretches
+/// judged; its own miss is the gyroscope's scale error, a few % of a path
+/// that on a slow sweep spins through a turn or more between holds, its
+/// rate at rest off by its noise, the running mean's lag)…
+const OTHER_MISS_RATIO: f64 = 2.0;
+/// …and by more than this fraction of gravity's turn (a scale off by 2
+/// turns it twice as far).
 const MIN_OTHER_MISS: f64 = 0.5;
 
 #[derive(Debug, Clone, Copy)]
@@ -99,7 +100,7 @@ impl GyroScale {
     fn judge(&mut self) {
         let miss = self.miss2.map(|m| (m / self.tilt2).sqrt());
         let best = (0..6).fold(0, |b, i| if miss[i] < miss[b] { i } else { b });
-        if miss[best] < MAX_MISS && (0..6).all(|i| i == best || miss[i] > MIN_OTHER_MISS) {
+        if (0..6).all(|i| i == best || (miss[i] > MIN_OTHER_MISS && miss[i] > OTHER_MISS_RATIO * miss[best])) {
             self.dps_per_unit = DPS_PER_UNIT[best];
         }
     }
