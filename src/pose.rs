@@ -643,10 +643,11 @@ impl PoseDetector {
                     // A rate at rest and a noise learned while the unit was
                     // taken wrong come from a pose judged with thresholds in
                     // that unit (a move of a gyroscope in rad/s looks still
-                    // in deg/s): it may hold part of a move. The next pose
-                    // tells them.
+                    // in deg/s): it may hold part of a move. The rate at
+                    // rest where the naming stretch began stands for it
+                    // until the next pose tells both.
                     if self.gyro_scale[k].dps_per_unit() != unit {
-                        self.gyro_rest[k] = None;
+                        self.gyro_rest[k] = self.gyro_scale[k].named_rest();
                         self.gyro_noise[k] = 0.0;
                     }
                 }

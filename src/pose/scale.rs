@@ -22,15 +22,21 @@ const DPS_PER_UNIT: [f64; 6] = [1.0, 180.0 / std::f64::consts::PI, 1.0 / 16.4, 1
 /// degrees (a turn about gravity alone says nothing of the scale).
 const MIN_TILT_DEG: f64 = 10.0;
 
-/// A unit is named when every other unit's gravity misses the measured by
-/// more than this many times as far as its own (RMS over the stretches
-/// judged; its own miss is the gyroscope's scale error, a few % of a path
-/// that on a slow sweep spins through a turn or more between holds, its
-/// rate at rest off by its noise, the running mean's lag)…
+/// A unit passes a check when every other unit's gravity misses the
+/// measured by more than this many times as far as its own (its own miss
+/// is the gyroscope's scale error, a few % of a path that on a slow sweep
+/// spins through a turn or more between holds, its rate at rest off by its
+/// noise, the running mean's lag)…
 const OTHER_MISS_RATIO: f64 = 2.0;
 /// …and by more than this fraction of gravity's turn (a scale off by 2
-/// turns it twice as far).
-const MIN_OTHER_MISS: f64 = 0.5;
+/// turns it half as far or twice: half the turn)…
+const MIN_OTHER_MISS: f64 = 0.25;
+/// …and is named when it has passed this many checks in a row: a unit
+/// that turns the sensor many times too far (rad/s read from a gyroscope
+/// in deg/s) puts gravity anywhere, and near where it is at one check in
+/// some tens (and where the stream's line rate is not known, as a MotionCal
+/// stream's may not be, every unit misses).
+const MIN_CHECKS: u32 = 3;
 
 #[derive(Debug, Clone, Copy)]
 pub(super) struct GyroScale {
@@ -38,20 +44,28 @@ pub(super) struct GyroScale {
     /// began, and the attitude the rate integrates to in each unit.
     start: Option<(Vector3<f64>, Vector3<f64>)>,
     turned: [UnitQuaternion<f64>; 6],
-    /// Squared misses of each unit, and squared turns of gravity, over the
-    /// stretches judged (radians²).
-    miss2: [f64; 6],
-    tilt2: f64,
-    /// deg/s per unit received: 1 until the stretches name another unit.
+    /// The unit that passed the latest checks in a row, and how many.
+    streak: (usize, u32),
+    /// Whether the checks have named a unit (deg/s too).
+    named: bool,
+    /// The rate at rest where the stretch that named it began.
+    named_rest: Option<[f64; 3]>,
+    /// deg/s per unit received: 1 until the checks name another unit.
     dps_per_unit: f64,
 }
 
 impl GyroScale {
     pub(super) fn new() -> Self {
-        GyroScale { start: None, turned: [UnitQuaternion::identity(); 6], miss2: [0.0; 6], tilt2: 0.0, dps_per_unit: 1.0 }
+        GyroScale { start: None, turned: [UnitQuaternion::identity(); 6], streak: (0, 0), named: false, named_rest: None, dps_per_unit: 1.0 }
     }
 
-    /// deg/s per unit the gyroscope sends, as the stretches have it (1: deg/s).
+    /// The rate at rest where the stretch that named the unit began (a
+    /// settled run before any the wrong unit could have misjudged).
+    pub(super) fn named_rest(&self) -> Option<[f64; 3]> {
+        self.named_rest
+    }
+
+    /// deg/s per unit the gyroscope sends, as the checks have it (1: deg/s).
     pub(super) fn dps_per_unit(&self) -> f64 {
         self.dps_per_unit
     }
@@ -71,8 +85,12 @@ impl GyroScale {
     }
 
     /// A still run has settled with gravity `acc` and rate `rest` (running
-    /// means): the stretch since the last one is judged where gravity
-    /// turned far enough, and the next begins.
+    /// means): where gravity turned far enough since the stretch began, each
+    /// unit's prediction is checked. Until a unit is named the stretch goes
+    /// on from where it began: a run that settles before then may be the
+    /// slow end of a move (a gyroscope in rad/s lets a slow sweep look still
+    /// again and again), whose running rate is no rate at rest. Once one is,
+    /// each check begins the next stretch.
     pub(super) fn settled(&mut self, acc: &[f64; 3], rest: &[f64; 3]) {
         let g1 = Vector3::from(*acc);
         if !(g1.norm() > 0.0) || !g1.iter().chain(rest.iter()).all(|x| x.is_finite()) {
@@ -81,26 +99,36 @@ impl GyroScale {
         }
         if let Some((g0, _)) = self.start {
             let tilt = g0.angle(&g1);
-            // Turned too little: the stretch goes on to a later run (a
-            // gyroscope in rad/s lets a slow sweep look still again and
-            // again, a degree of turn apart).
             if tilt < MIN_TILT_DEG.to_radians() {
                 return;
             }
-            for (m, q) in self.miss2.iter_mut().zip(&self.turned) {
-                *m += q.inverse_transform_vector(&g0).angle(&g1).powi(2);
+            let miss = self.turned.map(|q| q.inverse_transform_vector(&g0).angle(&g1) / tilt);
+            let was = self.named;
+            self.judge(&miss);
+            if !self.named {
+                return;
             }
-            self.tilt2 += tilt * tilt;
-            self.judge();
+            if !was {
+                self.named_rest = self.start.map(|(_, r)| [r.x, r.y, r.z]);
+            }
         }
         self.start = Some((g1, Vector3::from(*rest)));
         self.turned = [UnitQuaternion::identity(); 6];
     }
 
-    fn judge(&mut self) {
-        let miss = self.miss2.map(|m| (m / self.tilt2).sqrt());
+    /// One check: the unit (if any) whose miss `miss` (fractions of the
+    /// turn) every other's exceeds by the margins above; named once it has
+    /// passed [`MIN_CHECKS`] checks in a row.
+    fn judge(&mut self, miss: &[f64; 6]) {
         let best = (0..6).fold(0, |b, i| if miss[i] < miss[b] { i } else { b });
-        if (0..6).all(|i| i == best || (miss[i] > MIN_OTHER_MISS && miss[i] > OTHER_MISS_RATIO * miss[best])) {
+        let passed = (0..6).all(|i| i == best || (miss[i] > MIN_OTHER_MISS && miss[i] > OTHER_MISS_RATIO * miss[best]));
+        self.streak = match (passed, self.streak) {
+            (false, _) => (0, 0),
+            (true, (b, n)) if b == best => (b, n + 1),
+            (true, _) => (best, 1),
+        };
+        if self.streak.1 >= MIN_CHECKS {
+            self.named = true;
             self.dps_per_unit = DPS_PER_UNIT[best];
         }
     }

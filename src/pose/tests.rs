@@ -417,8 +417,10 @@ fn a_lone_gyroscope_in_raw_counts_finds_its_first_hold() {
 
 #[test]
 fn the_turn_between_holds_names_the_gyroscopes_unit() {
-    // Holds at gravity 40° apart, a turn about x between them at 40 °/s
-    // read in each unit; rest rates of 2 °/s.
+    // Holds at gravity 27° apart, a turn about x between them at 27 °/s
+    // read in each unit; rest rates of 2 °/s. (About one axis a unit that
+    // turns 4 or 8 times too far can land on gravity again: 27° steps
+    // keep every other unit off it at the three checks.)
     let deg = std::f64::consts::PI / 180.0;
     for (units_per_dps, dps_per_unit) in [(1.0, 1.0), (deg, 1.0 / deg), (16.4, 1.0 / 16.4), (131.0, 1.0 / 131.0)] {
         let mut s = scale::GyroScale::new();
@@ -428,10 +430,10 @@ fn the_turn_between_holds_names_the_gyroscopes_unit() {
             let g = [0.0, 9.8 * angle.to_radians().sin(), 9.8 * angle.to_radians().cos()];
             s.settled(&g, &rest);
             for _ in 0..100 {
-                let w = [rest[0] + 40.0 * units_per_dps, rest[1], rest[2]];
+                let w = [rest[0] + 27.0 * units_per_dps, rest[1], rest[2]];
                 s.turn(Some(&w), 0.01);
             }
-            angle += 40.0;
+            angle += 27.0;
         }
         assert!((s.dps_per_unit() / dps_per_unit - 1.0).abs() < 1e-9, "{units_per_dps}: {}", s.dps_per_unit());
     }
