@@ -25,7 +25,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::protocol::Sample;
 use crate::MAX_SENSORS;
-use noise::{chi3_quantile, Noise};
+use noise::{Chi3Memo, Noise};
 
 /// Stillness and pose settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -318,6 +318,7 @@ pub struct PoseDetector {
     alpha: f64,
     /// Cycles of the current still run tested so far (0 when moving).
     run_cycles: u64,
+    chi3: Chi3Memo,
     /// The running means when the current run passed its settling time.
     /// (accelerometer, magnetometer, gyroscope).
     run_ref: Option<[RunRef; MAX_SENSORS]>,
@@ -381,6 +382,7 @@ impl PoseDetector {
             acc_noise: [Noise::default(); MAX_SENSORS],
             mag_noise: [Noise::default(); MAX_SENSORS],
             run_cycles: 0,
+            chi3: Chi3Memo::default(),
             alpha: 1.0,
             run_ref: None,
             last_t: None,
@@ -444,6 +446,12 @@ impl PoseDetector {
     }
 
     fn sample_still(&self, s: &Sample, k: usize) -> bool {
+        self.gyro_sample_still(s, k) && self.acc_sample_still(s, k)
+    }
+
+    /// Whether sensor `k`'s gyroscope sample is steady and at rest (true
+    /// without a gyroscope).
+    fn gyro_sample_still(&self, s: &Sample, k: usize) -> bool {
         if let Some(g) = s.gyro.filter(|_| self.gyro_alive[k]) {
             // Steady (near its running mean) and at its rest rate (or, before
             // the first pose, at a plausible one).
@@ -478,7 +486,7 @@ impl PoseDetector {
                 return false;
             }
         }
-        self.acc_sample_still(s, k)
+        true
     }
 
     /// Whether sensor `k`'s accelerometer sample is near its running mean.
@@ -501,7 +509,7 @@ impl PoseDetector {
     /// current still run (see [`PoseConfig::still_false_alarm`]); 0 before
     /// the noise is known.
     fn noise_allows(&self, var: Option<f64>) -> f64 {
-        var.map_or(0.0, |v| chi3_quantile(self.cfg.still_false_alarm / (self.run_cycles + 1) as f64) * v.max(0.0).sqrt())
+        var.map_or(0.0, |v| self.chi3.at(self.run_cycles + 1, self.cfg.still_false_alarm) * v.max(0.0).sqrt())
     }
 
     /// Feeds one cycle; returns the sensors' averages, start and end times
@@ -540,18 +548,21 @@ impl PoseDetector {
             lo.is_finite() && hi - lo > RIGID_RATE_SPREAD * hi
         };
         let any = c.samples.iter().any(|s| s.is_some());
+        // Each accelerometer judged once: the stillness and the gyroscopes'
+        // noise below both ask.
+        let acc_still: [bool; MAX_SENSORS] = std::array::from_fn(|k| c.samples.get(k).and_then(|s| s.as_ref()).is_some_and(|s| self.acc_sample_still(s, k)));
         let still = any
             && c.samples
                 .iter()
                 .enumerate()
-                .all(|(k, s)| s.as_ref().is_none_or(|s| self.sample_still(s, k)));
+                .all(|(k, s)| s.as_ref().is_none_or(|s| self.gyro_sample_still(s, k) && acc_still[k]));
         // The gyroscopes' noise from successive differences, where the
         // accelerometer is still (judged before the running means move).
         let keep = if self.cfg.noise_ms > 0.0 { libm::exp(-dt / self.cfg.noise_ms) } else { 0.0 };
         for (k, s) in c.samples.iter().enumerate() {
             let g = s.as_ref().and_then(|s| s.gyro).filter(|g| self.gyro_alive[k] && g.iter().all(|x| x.abs() < 1e5));
-            if let (Some(g), Some(p), Some(s)) = (g, self.gyro_prev[k].filter(|_| dt > 0.0), s.as_ref()) {
-                if self.acc_sample_still(s, k) {
+            if let (Some(g), Some(p), Some(_)) = (g, self.gyro_prev[k].filter(|_| dt > 0.0), s.as_ref()) {
+                if acc_still[k] {
                     let d = [g[0] - p[0], g[1] - p[1], g[2] - p[2]];
                     let n = &mut self.gyro_diff_noise[k];
                     *n = Noise { m2: keep * n.m2 + (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) / 2.0, dof: keep * n.dof + 3.0 };

@@ -56,3 +56,22 @@ impl Noise {
         (v.is_finite() && v >= 0.0).then_some(v)
     }
 }
+/// The χ(3) allowance of a still run of `cycles` cycles at the false-alarm
+/// chance `false_alarm` over it, kept while the run's length stays: each
+/// sensor's tests of a cycle ask for it, and each is a root of an erfc.
+#[derive(Debug, Clone, Default)]
+pub(super) struct Chi3Memo(std::cell::Cell<Option<(u64, f64)>>);
+
+impl Chi3Memo {
+    pub(super) fn at(&self, cycles: u64, false_alarm: f64) -> f64 {
+        match self.0.get() {
+            Some((k, q)) if k == cycles => q,
+            _ => {
+                let q = chi3_quantile(false_alarm / cycles as f64);
+                self.0.set(Some((cycles, q)));
+                q
+            }
+        }
+    }
+}
+

@@ -2,6 +2,7 @@
 //! bias, units, and what a pose keeps.
 
 use super::*;
+use super::noise::chi3_quantile;
 
 fn sample(t: f64, k: u8, acc: [f64; 3], gyro: [f64; 3]) -> Sample {
     Sample { t_ms: t, sensor: k, acc: Some(acc), gyro: Some(gyro), mag: Some([20.0, 0.0, -44.0]) }
