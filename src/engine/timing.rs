@@ -105,10 +105,15 @@ const P: usize = 10;
 /// estimate's error fivefold. 8 lines are 0.04 s at 200 Hz, 0.4 s at 20.
 pub const BLOCK: u32 = 32;
 
-/// The least-squares sums of one vector's pairs.
+fn cross(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+
+/// The least-squares sums of one vector's pairs for a model of `P`
+/// unknowns, summed in blocks of [`BLOCK`] pairs.
 #[derive(Debug, Clone)]
-pub(super) struct RateSums {
-    ata: [[f64; P]; P],
+struct PairSums<const P: usize> {
+    ata: Vec<[f64; P]>,
     aty: [f64; P],
     yty: f64,
     rows: u64,
@@ -118,18 +123,16 @@ pub(super) struct RateSums {
     block: ([[f64; P]; 3], [f64; 3], u32),
 }
 
-fn cross(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-}
-
-impl RateSums {
-    pub(super) fn new() -> Self {
-        RateSums { ata: [[0.0; P]; P], aty: [0.0; P], yty: 0.0, rows: 0, turning: 0, prev: None, block: ([[0.0; P]; 3], [0.0; 3], 0) }
+impl<const P: usize> PairSums<P> {
+    fn new() -> Self {
+        PairSums { ata: vec![[0.0; P]; P], aty: [0.0; P], yty: 0.0, rows: 0, turning: 0, prev: None, block: ([[0.0; P]; 3], [0.0; 3], 0) }
     }
 
     /// The next line's vector `v` and gyroscope rate `g` (deg/s); `None`
-    /// for either breaks the chain of pairs. True when a block was closed.
-    pub(super) fn add(&mut self, v: Option<&[f64; 3]>, g: Option<&[f64; 3]>) -> bool {
+    /// for either breaks the chain of pairs. `rows` adds a pair's three
+    /// rows of `A` (from the pair's mean vector and rate, rad/s) to the
+    /// block's. True when a block was closed.
+    fn add(&mut self, v: Option<&[f64; 3]>, g: Option<&[f64; 3]>, rows: impl Fn(&[f64; 3], &[f64; 3], &mut [[f64; P]; 3])) -> bool {
         let (Some(v), Some(g)) = (v, g) else {
             self.prev = None;
             return self.close_block();
@@ -138,20 +141,9 @@ impl RateSums {
         let Some((v0, w0)) = self.prev.replace((*v, w_now)) else { return false };
         let vm = [0, 1, 2].map(|i| 0.5 * (v0[i] + v[i]));
         let w = [0, 1, 2].map(|i| 0.5 * (w0[i] + w_now[i]));
-        let wxv = cross(&w, &vm);
-        let (rows, dv, n) = &mut self.block;
+        let (a, dv, n) = &mut self.block;
+        rows(&vm, &w, a);
         for i in 0..3 {
-            // Row i of A: −(ω × v̄)_i, then the i-th components of
-            // ω × e_c, −v̄ × e_c and e_c for the axes c.
-            let a = &mut rows[i];
-            a[0] -= wxv[i];
-            for c in 0..3 {
-                let mut ec = [0.0; 3];
-                ec[c] = 1.0;
-                a[1 + c] += cross(&w, &ec)[i];
-                a[4 + c] -= cross(&vm, &ec)[i];
-                a[7 + c] += if c == i { 1.0 } else { 0.0 };
-            }
             dv[i] += v[i] - v0[i];
         }
         *n += 1;
@@ -181,10 +173,11 @@ impl RateSums {
         true
     }
 
-    /// `(dt, its standard error)` in seconds, or `None` while the pairs do
-    /// not determine it.
-    pub(super) fn estimate(&self) -> Option<(f64, f64)> {
-        if self.turning < MIN_TURNING_PAIRS || self.rows < 3 * MIN_BLOCKS {
+    /// The least squares once the rod has turned enough ([`MIN_TURNING_PAIRS`])
+    /// over `min_rows` rows: the unknowns, the residual variance per degree
+    /// of freedom, and the normal matrix's factor (for its inverse's parts).
+    fn solve(&self, min_rows: u64) -> Option<(nalgebra::DVector<f64>, f64, nalgebra::Cholesky<f64, nalgebra::Dyn>)> {
+        if self.turning < MIN_TURNING_PAIRS || self.rows < min_rows {
             return None;
         }
         // Dynamic sizes: the map's factorisation, already in the wasm (a
@@ -195,6 +188,43 @@ impl RateSums {
         let theta = ch.solve(&b);
         let rss = (self.yty - theta.dot(&b)).max(0.0);
         let s2 = rss / (self.rows - P as u64) as f64;
+        Some((theta, s2, ch))
+    }
+}
+
+/// The magnetometer's pairs in the gyroscope's frame: `θ = (dt, dt b, dt β, d)`.
+#[derive(Debug, Clone)]
+pub(super) struct RateSums(PairSums<P>);
+
+impl RateSums {
+    pub(super) fn new() -> Self {
+        RateSums(PairSums::new())
+    }
+
+    /// As [`PairSums::add`].
+    pub(super) fn add(&mut self, v: Option<&[f64; 3]>, g: Option<&[f64; 3]>) -> bool {
+        self.0.add(v, g, |vm, w, rows| {
+            let wxv = cross(w, vm);
+            for i in 0..3 {
+                // Row i of A: −(ω × v̄)_i, then the i-th components of
+                // ω × e_c, −v̄ × e_c and e_c for the axes c.
+                let a = &mut rows[i];
+                a[0] -= wxv[i];
+                for c in 0..3 {
+                    let mut ec = [0.0; 3];
+                    ec[c] = 1.0;
+                    a[1 + c] += cross(w, &ec)[i];
+                    a[4 + c] -= cross(vm, &ec)[i];
+                    a[7 + c] += if c == i { 1.0 } else { 0.0 };
+                }
+            }
+        })
+    }
+
+    /// `(dt, its standard error)` in seconds, or `None` while the pairs do
+    /// not determine it.
+    pub(super) fn estimate(&self) -> Option<(f64, f64)> {
+        let (theta, s2, ch) = self.0.solve(3 * MIN_BLOCKS)?;
         // (N⁻¹)₀₀ without the whole inverse.
         let inv00 = ch.solve(&nalgebra::DVector::<f64>::from_fn(P, |r, _| if r == 0 { 1.0 } else { 0.0 }))[0];
         let dt = theta[0];
@@ -207,78 +237,39 @@ impl RateSums {
 /// `vec(D)`, `e`, `d`.
 const PA: usize = 24;
 
-/// The least-squares sums of the magnetometer's pairs when its axes may be
-/// turned or mirrored against the gyroscope's (the module's doc):
+/// The magnetometer's pairs when its axes may be turned or mirrored
+/// against the gyroscope's (the module's doc):
 /// `Δm = [m̄]× C ω − [m̄]× e − D ω + d`.
 #[derive(Debug, Clone)]
-pub(super) struct AxesRateSums {
-    ata: Vec<[f64; PA]>,
-    aty: [f64; PA],
-    yty: f64,
-    rows: u64,
-    turning: u64,
-    prev: Option<([f64; 3], [f64; 3])>,
-    block: (Vec<[f64; PA]>, [f64; 3], u32),
-}
+pub(super) struct AxesRateSums(PairSums<PA>);
 
 impl AxesRateSums {
     pub(super) fn new() -> Self {
-        AxesRateSums { ata: vec![[0.0; PA]; PA], aty: [0.0; PA], yty: 0.0, rows: 0, turning: 0, prev: None, block: (vec![[0.0; PA]; 3], [0.0; 3], 0) }
+        AxesRateSums(PairSums::new())
     }
 
-    /// As [`RateSums::add`].
+    /// As [`PairSums::add`].
     pub(super) fn add(&mut self, v: Option<&[f64; 3]>, g: Option<&[f64; 3]>) -> bool {
-        let (Some(v), Some(g)) = (v, g) else {
-            self.prev = None;
-            return self.close_block();
-        };
-        let w_now = g.map(f64::to_radians);
-        let Some((v0, w0)) = self.prev.replace((*v, w_now)) else { return false };
-        let m = [0, 1, 2].map(|i| 0.5 * (v0[i] + v[i]));
-        let w = [0, 1, 2].map(|i| 0.5 * (w0[i] + w_now[i]));
-        // [m̄]×, row by row.
-        let mx = [[0.0, -m[2], m[1]], [m[2], 0.0, -m[0]], [-m[1], m[0], 0.0]];
-        let (rows, dv, n) = &mut self.block;
-        for i in 0..3 {
-            let a = &mut rows[i];
-            for j in 0..3 {
+        self.0.add(v, g, |m, w, rows| {
+            // [m̄]×, row by row.
+            let mx = [[0.0, -m[2], m[1]], [m[2], 0.0, -m[0]], [-m[1], m[0], 0.0]];
+            for i in 0..3 {
+                let a = &mut rows[i];
+                for j in 0..3 {
+                    for k in 0..3 {
+                        // C_jk (column-major slot j + 3k): ([m̄]×)_ij ω_k.
+                        a[j + 3 * k] += mx[i][j] * w[k];
+                    }
+                    // e_j: −([m̄]×)_ij.
+                    a[18 + j] -= mx[i][j];
+                }
                 for k in 0..3 {
-                    // C_jk (column-major slot j + 3k): ([m̄]×)_ij ω_k.
-                    a[j + 3 * k] += mx[i][j] * w[k];
+                    // D_ik: −ω_k.
+                    a[9 + i + 3 * k] -= w[k];
                 }
-                // e_j: −([m̄]×)_ij.
-                a[18 + j] -= mx[i][j];
+                a[21 + i] += 1.0;
             }
-            for k in 0..3 {
-                // D_ik: −ω_k.
-                a[9 + i + 3 * k] -= w[k];
-            }
-            a[21 + i] += 1.0;
-            dv[i] += v[i] - v0[i];
-        }
-        *n += 1;
-        if (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt() >= TURNING_DPS.to_radians() {
-            self.turning += 1;
-        }
-        *n >= BLOCK && self.close_block()
-    }
-
-    fn close_block(&mut self) -> bool {
-        let (rows, dv, n) = std::mem::replace(&mut self.block, (vec![[0.0; PA]; 3], [0.0; 3], 0));
-        if n == 0 {
-            return false;
-        }
-        for (a, y) in rows.iter().zip(dv) {
-            for r in 0..PA {
-                self.aty[r] += a[r] * y;
-                for c in r..PA {
-                    self.ata[r][c] += a[r] * a[c];
-                }
-            }
-            self.yty += y * y;
-        }
-        self.rows += 3;
-        true
+        })
     }
 
     /// `(dt, its standard error)` in seconds from `C`, or `None` while the
@@ -286,15 +277,7 @@ impl AxesRateSums {
     /// within its errors (the vector is not one fixed vector turned by the
     /// gyroscope's rate).
     pub(super) fn estimate(&self) -> Option<(f64, f64)> {
-        if self.turning < MIN_TURNING_PAIRS || self.rows < 3 * MIN_BLOCKS + PA as u64 {
-            return None;
-        }
-        let n = nalgebra::DMatrix::<f64>::from_fn(PA, PA, |r, c| if r <= c { self.ata[r][c] } else { self.ata[c][r] });
-        let b = nalgebra::DVector::<f64>::from_column_slice(&self.aty);
-        let ch = nalgebra::Cholesky::new(n)?;
-        let theta = ch.solve(&b);
-        let rss = (self.yty - theta.dot(&b)).max(0.0);
-        let s2 = rss / (self.rows - PA as u64) as f64;
+        let (theta, s2, ch) = self.0.solve(3 * MIN_BLOCKS + PA as u64)?;
         let c = nalgebra::Matrix3::from_column_slice(&theta.as_slice()[..9]);
         let dt = c.norm() / 3f64.sqrt();
         // var(dt) = g' Σ g, g = ∂dt/∂vec(C) = vec(C) / (3 dt), Σ = s² N⁻¹.
