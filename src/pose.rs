@@ -17,7 +17,7 @@
 //! successive samples show.
 //!
 //! May import: `protocol` (the sample type), `solve::quantile`, nalgebra
-//! (the scale's fit) and the crate's constants.
+//! (the scale's quaternions) and the crate's constants.
 
 use std::collections::VecDeque;
 
