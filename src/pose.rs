@@ -25,6 +25,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::protocol::Sample;
 use crate::MAX_SENSORS;
+pub use cycles::CycleBuilder;
 use noise::{Chi3Memo, Noise};
 
 /// Stillness and pose settings.
@@ -358,6 +359,8 @@ pub struct PoseDetector {
     rates_disagree: bool,
     /// Whether the latest cycle has one live gyroscope only.
     lone_gyro: bool,
+    /// Whether each sensor's sample in the latest cycle was judged still.
+    judged: [bool; MAX_SENSORS],
 }
 
 /// Two gyroscopes on one rigid rod read the same rate magnitude, to their
@@ -401,6 +404,7 @@ impl PoseDetector {
             still_now: false,
             rates_disagree: false,
             lone_gyro: false,
+            judged: [false; MAX_SENSORS],
         }
     }
 
@@ -437,7 +441,13 @@ impl PoseDetector {
         }
     }
 
-    /// Whether each sensor's own samples are still (for the live view).
+    /// Whether sensor `k`'s sample in the latest cycle pushed was judged
+    /// still (false without one).
+    pub fn judged_still(&self, k: usize) -> bool {
+        self.judged.get(k).copied().unwrap_or(false)
+    }
+
+    /// Whether each sensor's own samples are still, judged now.
     pub fn sensor_still(&self, c: &Cycle, k: usize) -> bool {
         match &c.samples[k] {
             Some(s) => self.sample_still(s, k),
@@ -550,12 +560,9 @@ impl PoseDetector {
         let any = c.samples.iter().any(|s| s.is_some());
         // Each accelerometer judged once: the stillness and the gyroscopes'
         // noise below both ask.
-        let acc_still: [bool; MAX_SENSORS] = std::array::from_fn(|k| c.samples.get(k).and_then(|s| s.as_ref()).is_some_and(|s| self.acc_sample_still(s, k)));
-        let still = any
-            && c.samples
-                .iter()
-                .enumerate()
-                .all(|(k, s)| s.as_ref().is_none_or(|s| self.gyro_sample_still(s, k) && acc_still[k]));
+        let acc_still: [bool; MAX_SENSORS] = std::array::from_fn(|k| c.samples[k].as_ref().is_some_and(|s| self.acc_sample_still(s, k)));
+        self.judged = std::array::from_fn(|k| acc_still[k] && c.samples[k].as_ref().is_some_and(|s| self.gyro_sample_still(s, k)));
+        let still = any && (0..MAX_SENSORS).all(|k| c.samples[k].is_none() || self.judged[k]);
         // The gyroscopes' noise from successive differences, where the
         // accelerometer is still (judged before the running means move).
         let keep = if self.cfg.noise_ms > 0.0 { libm::exp(-dt / self.cfg.noise_ms) } else { 0.0 };
@@ -759,41 +766,7 @@ impl PoseDetector {
     }
 }
 
-/// Groups samples into cycles: a cycle closes when a sensor repeats or the
-/// timestamp moves on by more than [`CycleConfig::tolerance_ms`].
-#[derive(Debug, Clone, Default)]
-pub struct CycleBuilder {
-    tolerance_ms: f64,
-    current: Option<Cycle>,
-}
-
-impl CycleBuilder {
-    pub fn new(tolerance_ms: f64) -> Self {
-        CycleBuilder { tolerance_ms, current: None }
-    }
-
-    /// Adds a sample; returns the cycle it closed, if any.
-    pub fn push(&mut self, s: Sample) -> Option<Cycle> {
-        let k = s.sensor as usize;
-        if k >= MAX_SENSORS {
-            return None;
-        }
-        let closes = match &self.current {
-            Some(c) => c.samples[k].is_some() || (s.t_ms - c.t_ms).abs() > self.tolerance_ms,
-            None => false,
-        };
-        let done = if closes { self.current.take() } else { None };
-        let c = self.current.get_or_insert(Cycle { t_ms: s.t_ms, samples: [None; MAX_SENSORS] });
-        c.samples[k] = Some(s);
-        done
-    }
-
-    /// Closes the open cycle (end of input).
-    pub fn flush(&mut self) -> Option<Cycle> {
-        self.current.take()
-    }
-}
-
+mod cycles;
 mod noise;
 mod scale;
 #[cfg(test)]

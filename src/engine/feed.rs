@@ -27,6 +27,28 @@ impl Engine {
         self.track_input();
     }
 
+    /// A parser like the engine's as it stands, to parse the next bytes
+    /// elsewhere (the command line's reader thread) for
+    /// [`Engine::feed_parsed`].
+    pub fn parser_now(&self) -> Parser {
+        self.parser.clone()
+    }
+
+    /// Takes the records that a parser from [`Engine::parser_now`] made of
+    /// the next bytes, with that parser as it stands after them (after its
+    /// `finish` at the end of the input): what [`Engine::feed`] of the same
+    /// bytes does. That parser is never told the line rate a stream
+    /// without times shows; the lines it stamps at the period it began
+    /// with are stamped again here.
+    pub fn feed_parsed(&mut self, recs: &[Record], parser: &Parser) {
+        let own = self.parser.synth_period_ms();
+        self.parser.clone_from(parser);
+        let stamped = self.parser.synth_period_ms();
+        self.parser.set_synth_period_ms(own);
+        self.consume_at(recs, stamped);
+        self.track_input();
+    }
+
     /// End of input: parses a last unterminated line and closes the open
     /// cycle and still run (a recording that ends in a pose keeps it).
     pub fn finish(&mut self) {
@@ -108,8 +130,12 @@ impl Engine {
     }
 
     pub(super) fn consume(&mut self, recs: &[Record]) {
-        // The period the parser stamped these records' lines without times at.
-        let parsed_at = self.parser.synth_period_ms();
+        self.consume_at(recs, self.parser.synth_period_ms());
+    }
+
+    /// `consume` of records whose lines without times were stamped at
+    /// `parsed_at` ms a line.
+    fn consume_at(&mut self, recs: &[Record], parsed_at: f64) {
         for r in recs {
             match r {
                 Record::Sample(s) => {
@@ -191,11 +217,6 @@ impl Engine {
                 self.health[k][2].add(g);
                 turning |= (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt() >= self.cfg.motion.min_rate_dps;
             }
-            if let Some(a) = &s.acc {
-                if self.detector.sensor_still(&c, k) {
-                    self.acc_thin[k].add(a);
-                }
-            }
         }
         if turning && !self.gyro_turning {
             self.gyro_segments += 1;
@@ -213,7 +234,14 @@ impl Engine {
         if self.trace_t.len() > TRACE_LEN {
             self.trace_t.pop_front();
         }
-        if let Some((sensors, t0, t1)) = self.detector.push(&c) {
+        let ended = self.detector.push(&c);
+        // The accelerometers' points where the detector judged them still.
+        for (k, s) in c.samples.iter().enumerate() {
+            if let Some(a) = s.as_ref().and_then(|s| s.acc).filter(|_| self.detector.judged_still(k)) {
+                self.acc_thin[k].add(&a);
+            }
+        }
+        if let Some((sensors, t0, t1)) = ended {
             let id = self.close_run(sensors, t0, t1);
             // This cycle, the first that moves, is the next stretch's first.
             self.end_stretch(id);

@@ -97,7 +97,7 @@ impl Engine {
                         (n > 0.0).then(|| (a[2] / n).clamp(-1.0, 1.0).acos().to_degrees())
                     }),
                     rate_dps: s.and_then(|s| s.gyro).and_then(|g| norm(&g)),
-                    still: self.last_cycle.as_ref().is_some_and(|c| c.samples[k].is_some() && self.detector.sensor_still(c, k)),
+                    still: self.detector.judged_still(k),
                     status,
                     quantities: statuses,
                 }

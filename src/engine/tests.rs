@@ -340,3 +340,35 @@ fn a_stream_without_a_gyroscope_is_let_through_at_once() {
     assert_eq!(e.line_rate.map(|r| r.source), Some(RateSource::Assumed));
     assert_eq!(e.n_cycles, timing::NO_GYRO_LINES as u64 - 1, "every held line went through but the one the cycle builder holds");
 }
+
+#[test]
+fn records_parsed_apart_give_what_the_engines_own_parsing_gives() {
+    // A stream without times whose rate is found while later chunks are
+    // already parsed (stamped at the assumed period), and a rod stream.
+    for cfg in [motioncal(30.0, 2), crate::sim::SimConfig { seed: 4, poses: 12, ..crate::sim::SimConfig::default() }] {
+        let bytes = crate::sim::Simulator::new(cfg).expect("valid settings").generate_all();
+        let mut own = Engine::default();
+        let mut apart = Engine::default();
+        let mut parser = apart.parser_now();
+        // Every chunk parsed before the engine takes the first: the
+        // largest lag a reader thread can have.
+        let mut parsed = Vec::new();
+        for chunk in bytes.chunks(4093) {
+            own.feed(chunk);
+            let mut recs = Vec::new();
+            parser.feed(chunk, &mut recs);
+            parsed.push((recs, parser.clone()));
+        }
+        let mut recs = Vec::new();
+        parser.finish(&mut recs);
+        parsed.push((recs, parser.clone()));
+        for (recs, p) in &parsed {
+            apart.feed_parsed(recs, p);
+        }
+        own.finish();
+        apart.finish();
+        assert!(!own.poses().is_empty());
+        assert_eq!(own.report(0).expect("a report").to_json(), apart.report(0).expect("a report").to_json());
+        assert_eq!(format!("{:?}", own.stats()), format!("{:?}", apart.stats()));
+    }
+}

@@ -111,8 +111,13 @@ impl GyroScale {
     /// on from where it began: a run that settles before then may be the
     /// slow end of a move (a gyroscope in rad/s lets a slow sweep look still
     /// again and again), whose running rate is no rate at rest. Once one is,
-    /// each check begins the next stretch.
+    /// the checks end: the unit is the firmware's and does not change
+    /// within a stream, and no attitude is integrated any more.
     pub(super) fn settled(&mut self, acc: &[f64; 3], rest: &[f64; 3]) {
+        if self.named {
+            self.start = None;
+            return;
+        }
         let g1 = Vector3::from(*acc);
         if !(g1.norm() > 0.0) || !g1.iter().chain(rest.iter()).all(|x| x.is_finite()) {
             self.start = None;
@@ -124,14 +129,12 @@ impl GyroScale {
                 return;
             }
             let miss = self.turned.map(|q| q.inverse_transform_vector(&g0).angle(&g1) / tilt);
-            let was = self.named;
             self.judge(&miss);
-            if !self.named {
-                return;
-            }
-            if !was {
+            if self.named {
                 self.named_rest = self.start.map(|(_, r)| [r.x, r.y, r.z]);
+                self.start = None;
             }
+            return;
         }
         self.start = Some((g1, Vector3::from(*rest)));
         self.turned = [UnitQuaternion::identity(); 6];

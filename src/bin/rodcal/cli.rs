@@ -3,9 +3,11 @@
 use std::fs::File;
 use std::io::{self, Read, Write};
 use std::path::PathBuf;
+use std::sync::mpsc;
 use std::process::ExitCode;
 
 use rodcal::engine::{Engine, EngineConfig};
+use rodcal::protocol::{Parser, Record};
 use rodcal::sim::{SimConfig, Simulator};
 
 const USAGE: &str = "\
@@ -187,9 +189,12 @@ fn solve(args: &[String]) -> Result<(), Fail> {
 }
 
 /// Streams the file into the engine in 64 KiB chunks: memory stays bounded.
+/// The bytes are read and parsed in a thread of their own while the engine
+/// takes the records of the chunks before (a batch solve's parsing is a
+/// third of its work); a few chunks' records are in flight at a time.
 fn read_into(file: &str, engine: &mut Engine) -> Result<(), Fail> {
-    let mut reader: Box<dyn Read> = if file == "-" {
-        Box::new(io::stdin().lock())
+    let mut reader: Box<dyn Read + Send> = if file == "-" {
+        Box::new(io::stdin())
     } else {
         let path = PathBuf::from(file);
         if path.is_dir() {
@@ -197,15 +202,40 @@ fn read_into(file: &str, engine: &mut Engine) -> Result<(), Fail> {
         }
         Box::new(File::open(&path).map_err(|e| Fail::Input(format!("{file}: cannot open: {}", io_reason(&e))))?)
     };
-    let mut buf = vec![0u8; 64 * 1024];
-    loop {
-        match reader.read(&mut buf) {
-            Ok(0) => break,
-            Ok(n) => engine.feed(&buf[..n]),
-            Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
-            Err(e) => return Err(Fail::Input(format!("{file}: cannot read: {}", io_reason(&e)))),
+    let mut parser = engine.parser_now();
+    let (chunks, parsed) = mpsc::sync_channel::<(Vec<Record>, Parser)>(4);
+    let (spent, reuse) = mpsc::channel::<Vec<Record>>();
+    let read = std::thread::scope(|scope| {
+        let reading = scope.spawn(move || -> Result<(), Fail> {
+            let mut buf = vec![0u8; 64 * 1024];
+            loop {
+                let mut recs = reuse.try_recv().unwrap_or_default();
+                recs.clear();
+                let end = match reader.read(&mut buf) {
+                    Ok(0) => true,
+                    Ok(n) => {
+                        parser.feed(&buf[..n], &mut recs);
+                        false
+                    }
+                    Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                    Err(e) => return Err(Fail::Input(format!("{file}: cannot read: {}", io_reason(&e)))),
+                };
+                if end {
+                    parser.finish(&mut recs);
+                }
+                // The engine gone (it panicked): nothing is left to do.
+                if chunks.send((recs, parser.clone())).is_err() || end {
+                    return Ok(());
+                }
+            }
+        });
+        for (recs, parser) in parsed {
+            engine.feed_parsed(&recs, &parser);
+            let _ = spent.send(recs);
         }
-    }
+        reading.join().unwrap_or_else(|_| Err(Fail::Input(format!("{file}: the reader stopped"))))
+    });
+    read?;
     engine.finish();
     Ok(())
 }
