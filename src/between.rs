@@ -29,6 +29,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::pose::Cycle;
+use crate::solve::turn::turn_by;
 use crate::MAX_SENSORS;
 
 /// One sensor's turn over one stretch between poses.
@@ -135,8 +136,10 @@ impl Between {
                     continue;
                 }
                 let step_deg = (w + w_prev) * (0.5 * dt / 1000.0);
-                st.path_deg += step_deg.norm();
-                st.q *= UnitQuaternion::from_scaled_axis(step_deg * (std::f64::consts::PI / 180.0));
+                let angle_deg = step_deg.norm();
+                st.path_deg += angle_deg;
+                let rad = std::f64::consts::PI / 180.0;
+                st.q *= turn_by(&step_deg, rad, angle_deg * rad);
             }
             st.last = Some((t, w));
         }

@@ -137,9 +137,11 @@ impl Health {
         if hit {
             self.at_max = self.at_max.saturating_add(1);
         }
-        let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-        if len.is_finite() {
-            self.max_len = self.max_len.max(len);
+        // The root only for a new largest length (three quantities of six
+        // sensors ask on every cycle).
+        let len2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+        if len2.is_finite() && len2 > self.max_len * self.max_len {
+            self.max_len = self.max_len.max(len2.sqrt());
         }
     }
 

@@ -16,7 +16,7 @@
 //! `pose/scale.rs`); before its first pose its noise is the one its
 //! successive samples show.
 //!
-//! May import: `protocol` (the sample type), `solve::quantile`, nalgebra
+//! May import: `protocol` (the sample type), `solve::quantile` and `solve::turn`, nalgebra
 //! (the scale's quaternions) and the crate's constants.
 
 use std::collections::VecDeque;
@@ -263,31 +263,34 @@ fn average(cycles: impl Iterator<Item = Cycle>) -> (Vec<SensorPose>, f64, f64) {
     (sensor_poses(&sums), t0, t1)
 }
 
-/// The factor of the unit a vector of length `len` is most plausibly in,
-/// against the protocol's unit, among `units` (units per protocol unit):
-/// the one that brings `len` nearest (in ratio) to `typical`. The still
-/// thresholds are in µT and m/s²; firmware that sends mG or g would
-/// otherwise see every hold as moving, or every move as still.
-fn unit_factor(len: f64, typical: f64, units: &[f64]) -> f64 {
-    if !(len > 0.0) || !len.is_finite() {
+/// The factor of the unit a vector `v` is most plausibly in, against the
+/// protocol's unit, among `units` (units per protocol unit, ascending):
+/// the one that brings its length nearest (in ratio) to `typical`. The
+/// still thresholds are in µT and m/s²; firmware that sends mG or g would
+/// otherwise see every hold as moving, or every move as still. Between two
+/// neighbouring units the nearer in ratio changes at their geometric mean,
+/// so the squared length is compared with the products of neighbours: no
+/// root and no division per unit (each accelerometer asks on every cycle).
+fn unit_factor(v: &[f64; 3], typical: f64, units: &[f64]) -> f64 {
+    let a2 = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) / (typical * typical);
+    if !(a2 > 0.0) || !a2.is_finite() {
         return 1.0;
     }
-    // |ln(len / (u · typical))| without a logarithm: max(a, 1/a) orders alike.
-    let off = |u: f64| {
-        let a = len / (u * typical);
-        if a >= 1.0 {
-            a
+    let mut best = units[0];
+    for w in units.windows(2) {
+        if a2 > w[0] * w[1] {
+            best = w[1];
         } else {
-            1.0 / a
+            break;
         }
-    };
-    units.iter().copied().fold(1.0, |best, u| if off(u) < off(best) { u } else { best })
+    }
+    best
 }
 
-/// Magnetometer units per µT: µT, mG, nT, G.
-const MAG_UNITS: [f64; 4] = [1.0, 10.0, 1000.0, 0.01];
-/// Accelerometer units per m/s²: m/s², g, mg.
-const ACC_UNITS: [f64; 3] = [1.0, 1.0 / crate::STANDARD_GRAVITY, 1000.0 / crate::STANDARD_GRAVITY];
+/// Magnetometer units per µT: G, µT, mG, nT.
+const MAG_UNITS: [f64; 4] = [0.01, 1.0, 10.0, 1000.0];
+/// Accelerometer units per m/s²: g, m/s², mg.
+const ACC_UNITS: [f64; 3] = [1.0 / crate::STANDARD_GRAVITY, 1.0, 1000.0 / crate::STANDARD_GRAVITY];
 /// A typical raw magnetometer length, µT (Earth's field plus hard iron).
 const TYPICAL_FIELD_UT: f64 = 50.0;
 
@@ -506,7 +509,7 @@ impl PoseDetector {
             // mean of weight α (before it takes the sample in) by
             // σ²·(1 + α/(2 − α)) = σ²·2/(2 − α).
             let d = dist3(a, m);
-            if d > self.cfg.acc_still * unit_factor(len3(m), crate::STANDARD_GRAVITY, &ACC_UNITS)
+            if d > self.cfg.acc_still * unit_factor(m, crate::STANDARD_GRAVITY, &ACC_UNITS)
                 && d > self.noise_allows(self.acc_noise[k].var(&self.committed[k].acc).map(|v| v * 2.0 / (2.0 - self.alpha)))
             {
                 return false;
@@ -609,10 +612,10 @@ impl PoseDetector {
             && self.run_ref.as_ref().is_some_and(|r| {
                 (0..MAX_SENSORS).any(|k| {
                     let acc = matches!((&r[k].0, &self.acc_mean[k]), (Some(a), Some(b))
-                        if dist3(a, b) > self.cfg.acc_drift * unit_factor(len3(a), crate::STANDARD_GRAVITY, &ACC_UNITS)
+                        if dist3(a, b) > self.cfg.acc_drift * unit_factor(a, crate::STANDARD_GRAVITY, &ACC_UNITS)
                             && dist3(a, b) > self.noise_allows(self.acc_noise[k].var(&self.committed[k].acc).map(drift_var)));
                     let mag = matches!((&r[k].1, &self.mag_mean[k]), (Some(a), Some(b))
-                        if dist3(a, b) > self.cfg.mag_drift_ut * unit_factor(len3(a), TYPICAL_FIELD_UT, &MAG_UNITS)
+                        if dist3(a, b) > self.cfg.mag_drift_ut * unit_factor(a, TYPICAL_FIELD_UT, &MAG_UNITS)
                             && dist3(a, b) > self.noise_allows(self.mag_noise[k].var(&self.committed[k].mag).map(drift_var)));
                     // Before its first pose a gyroscope's rate at rest is
                     // not known, and a rod whose gyroscopes' offsets differ

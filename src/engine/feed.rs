@@ -57,7 +57,7 @@ impl Engine {
         self.consume(&recs);
         self.settle_rate(true);
         if let Some(c) = self.cycles.flush() {
-            self.on_cycle(c);
+            self.on_cycle(&c);
         }
         if let Some((sensors, t0, t1)) = self.detector.end_run() {
             let id = self.close_run(sensors, t0, t1);
@@ -165,7 +165,7 @@ impl Engine {
 
     fn on_sample(&mut self, s: Sample) {
         if let Some(c) = self.cycles.push(s) {
-            self.on_cycle(c);
+            self.on_cycle(&c);
         }
     }
 
@@ -194,7 +194,7 @@ impl Engine {
         }
     }
 
-    pub(super) fn on_cycle(&mut self, c: Cycle) {
+    pub(super) fn on_cycle(&mut self, c: &Cycle) {
         self.n_cycles += 1;
         let mut turning = false;
         for (k, s) in c.samples.iter().enumerate() {
@@ -222,7 +222,7 @@ impl Engine {
             self.gyro_segments += 1;
         }
         self.gyro_turning = turning;
-        self.gyro.add_cycle(&c, self.cfg.motion.min_rate_dps);
+        self.gyro.add_cycle(c, self.cfg.motion.min_rate_dps);
         self.trace_t.push_back(c.t_ms);
         for k in 0..MAX_SENSORS {
             let f = c.samples[k].and_then(|s| s.mag).map(|m| (m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt());
@@ -234,7 +234,7 @@ impl Engine {
         if self.trace_t.len() > TRACE_LEN {
             self.trace_t.pop_front();
         }
-        let ended = self.detector.push(&c);
+        let ended = self.detector.push(c);
         // The accelerometers' points where the detector judged them still.
         for (k, s) in c.samples.iter().enumerate() {
             if let Some(a) = s.as_ref().and_then(|s| s.acc).filter(|_| self.detector.judged_still(k)) {
@@ -245,16 +245,16 @@ impl Engine {
             let id = self.close_run(sensors, t0, t1);
             // This cycle, the first that moves, is the next stretch's first.
             self.end_stretch(id);
-            self.between.add(&c, self.cfg.pose.max_gap_ms);
+            self.between.add(c, self.cfg.pose.max_gap_ms);
         } else {
-            self.between.add(&c, self.cfg.pose.max_gap_ms);
+            self.between.add(c, self.cfg.pose.max_gap_ms);
             if self.detector.is_still() {
                 self.update_open_pose();
             } else {
                 self.open_pose = None;
             }
         }
-        self.last_cycle = Some(c);
+        self.last_cycle_ms = Some(c.t_ms);
     }
 
     pub(super) fn on_pose_row(&mut self, row: &PoseRow) {

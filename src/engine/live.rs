@@ -104,7 +104,7 @@ impl Engine {
             })
             .collect();
         Live {
-            t_ms: self.last_cycle.map(|c| c.t_ms),
+            t_ms: self.last_cycle_ms,
             still: self.detector.is_still(),
             still_for_ms: self.detector.still_for_ms(),
             sensors,

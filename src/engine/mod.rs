@@ -139,7 +139,8 @@ pub struct Engine {
     between: Between,
     health: Vec<[Health; 3]>,
     last: [Option<Sample>; MAX_SENSORS],
-    last_cycle: Option<Cycle>,
+    /// Timestamp of the latest cycle, ms.
+    last_cycle_ms: Option<f64>,
     trace_t: VecDeque<f64>,
     trace_f: Vec<VecDeque<f64>>,
     n_cycles: u64,
@@ -217,7 +218,7 @@ impl Engine {
             between: Between::default(),
             health: vec![[Health::default(); 3]; MAX_SENSORS],
             last: [None; MAX_SENSORS],
-            last_cycle: None,
+            last_cycle_ms: None,
             trace_t: VecDeque::new(),
             trace_f: vec![VecDeque::new(); MAX_SENSORS],
             n_cycles: 0,

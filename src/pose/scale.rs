@@ -13,6 +13,8 @@
 
 use nalgebra::{UnitQuaternion, Vector3};
 
+use crate::solve::turn::turn_by;
+
 /// deg/s per unit received of the scales firmware sends: deg/s, rad/s, and
 /// the raw counts of the InvenSense parts at each full-scale range
 /// (MPU-6050/MPU-9250 datasheets: 16.4, 32.8, 65.5 and 131 LSB per °/s).
@@ -37,26 +39,6 @@ const MIN_OTHER_MISS: f64 = 0.25;
 /// some tens (and where the stream's line rate is not known, as a MotionCal
 /// stream's may not be, every unit misses).
 const MIN_CHECKS: u32 = 3;
-
-/// `exp` of the turn `u·w` (its angle `theta`, radians) as a unit
-/// quaternion, what `UnitQuaternion::from_scaled_axis` gives. Every sample
-/// turns each of the six units' attitudes, and the sines and cosines were a
-/// sixth of a batch solve's time: below a half-angle of 0.05 rad (a sample's
-/// turn in the gyroscope's own unit, and in every unit smaller than it)
-/// their series to the 7th power, whose next term is under 1e-15 there.
-fn turn_by(w: &Vector3<f64>, u: f64, theta: f64) -> UnitQuaternion<f64> {
-    let x = 0.5 * theta;
-    // (cos x, sin(x)/theta): the axis's part is u·w·sin(x)/theta.
-    let (c, k) = if x < 0.05 {
-        let x2 = x * x;
-        (1.0 - x2 / 2.0 * (1.0 - x2 / 12.0 * (1.0 - x2 / 30.0)), 0.5 * (1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0))))
-    } else {
-        let (s, c) = x.sin_cos();
-        (c, s / theta)
-    };
-    let v = w * (u * k);
-    UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(c, v.x, v.y, v.z))
-}
 
 #[derive(Debug, Clone, Copy)]
 pub(super) struct GyroScale {
@@ -154,21 +136,6 @@ impl GyroScale {
         if self.streak.1 >= MIN_CHECKS {
             self.named = true;
             self.dps_per_unit = DPS_PER_UNIT[best];
-        }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_series_turn_is_the_exponential() {
-        for (w, u) in [([0.01, -0.02, 0.005], 1.0), ([1e-9, 0.0, 0.0], 1.0), ([0.003, 0.001, -0.002], 57.29), ([0.02, 0.01, 0.03], 1.0 / 16.4), ([0.0, 0.0, 0.0], 1.0), ([0.3, 0.2, 0.1], 3.0)] {
-            let w = Vector3::from(w);
-            let want = UnitQuaternion::from_scaled_axis(w * u);
-            let got = turn_by(&w, u, w.norm() * u);
-            assert!((got.coords - want.coords).norm() < 1e-15, "{w:?} × {u}: {got:?} against {want:?}");
         }
     }
 }

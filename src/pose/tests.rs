@@ -439,3 +439,22 @@ fn the_turn_between_holds_names_the_gyroscopes_unit() {
         assert!((s.dps_per_unit() / dps_per_unit - 1.0).abs() < 1e-9, "{units_per_dps}: {}", s.dps_per_unit());
     }
 }
+
+#[test]
+fn the_unit_factor_is_the_unit_nearest_in_ratio() {
+    // Against the nearest in ratio, |ln(len / (u · typical))| least, at
+    // lengths across every unit and the boundaries between them.
+    for (typical, units) in [(crate::STANDARD_GRAVITY, &ACC_UNITS[..]), (TYPICAL_FIELD_UT, &MAG_UNITS[..])] {
+        for i in 0..400 {
+            let len = typical * 10f64.powf(-3.0 + 7.0 * i as f64 / 400.0);
+            let want = units.iter().copied().fold(f64::NAN, |b: f64, u| {
+                let off = |u: f64| (len / (u * typical)).ln().abs();
+                if b.is_nan() || off(u) < off(b) { u } else { b }
+            });
+            let v = [len * 0.6, -len * 0.8, 0.0];
+            assert_eq!(unit_factor(&v, typical, units), want, "{len}");
+        }
+        assert_eq!(unit_factor(&[0.0; 3], typical, units), 1.0);
+        assert_eq!(unit_factor(&[f64::NAN, 0.0, 0.0], typical, units), 1.0);
+    }
+}

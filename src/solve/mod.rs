@@ -5,6 +5,7 @@
 //! - [`polar`]: polar decomposition `A = Q P` of a general matrix into rotation and symmetric stretch.
 //! - [`ellipsoid`]: hard/soft-iron and accelerometer bias/scale by ellipsoid fit.
 //! - [`quantile`]: where a falling tail probability crosses a chance (Newton, kept in its bracket).
+//! - [`turn`]: the rotation of a small turn (`exp` of a rotation vector), by its series where small.
 //!
 //! May import: nalgebra, `error`. Imported by the analysis, the
 //! diagnosis, the motion accumulators, the pose detector and the engine.
@@ -13,6 +14,7 @@ pub mod ellipsoid;
 pub mod eq7;
 pub mod polar;
 pub mod quantile;
+pub mod turn;
 pub mod wahba;
 
 use nalgebra::{Matrix3, Vector3};
