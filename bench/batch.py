@@ -4,7 +4,9 @@
 
 Ours: the whole pipeline (parse, pose detection, motion accumulation, solve,
 report) as a user runs it, `rodcal solve CSV --json`, output discarded after
-one checked run; max RSS from the kernel's rusage of each child (wait4).
+one checked run; max RSS and CPU time (user + system, both of its threads:
+the reader parsing beside the engine) from the kernel's rusage of each
+child (wait4).
 The peer: `pandas.read_csv(CSV, comment="#")` in a worker process started
 once (bench/peers.py pandas-worker, with PEERS_PYTHON, the venv's python), so
 neither Python's start nor the import of pandas is counted against it.
@@ -30,7 +32,7 @@ def run(cmd):
     code = os.waitstatus_to_exitcode(status)
     if code != 0:
         sys.exit(f"batch: {' '.join(cmd)} exited with {code}")
-    return dt, ru.ru_maxrss * 1024
+    return dt, ru.ru_maxrss * 1024, ru.ru_utime + ru.ru_stime
 
 
 def main(rodcal, csv, peers_python):
@@ -53,14 +55,15 @@ def main(rodcal, csv, peers_python):
         return json.loads(worker.stdout.readline())
 
     hello = json.loads(worker.stdout.readline())
-    ours_t, ours_rss, theirs_t = [], [], []
+    ours_t, ours_rss, ours_cpu, theirs_t = [], [], [], []
     rows = None
     run([rodcal, "solve", csv, "--json"])  # warm-up: page cache
     ask("read")  # warm-up: pandas' first call
     for _ in range(ROUNDS):
-        dt, r = run([rodcal, "solve", csv, "--json"])
+        dt, r, cpu = run([rodcal, "solve", csv, "--json"])
         ours_t.append(dt)
         ours_rss.append(r)
+        ours_cpu.append(cpu)
         a = ask("read")
         theirs_t.append(a["seconds"])
         rows = a["rows"]
@@ -73,6 +76,7 @@ def main(rodcal, csv, peers_python):
         "runs": ours_t,
         "bytes_per_s": size / t,
         "max_rss_bytes": max(ours_rss),
+        "cpu_seconds": statistics.median(ours_cpu),
         "poses": rep.get("poses"),
         "lines": rep.get("input", {}).get("lines"),
         "sensors_solved": sum(1 for s in rep.get("sensors", []) if s.get("rotation")),

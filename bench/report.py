@@ -324,7 +324,9 @@ def main(work, out_json, out_md):
     # 5. Batch.
     row(
         "5",
-        f"batch: rodcal solve --json on a {fmt_b(batch['bytes'])} recording (parse, poses, solve) vs pandas.read_csv merely parsing it",
+        f"batch: rodcal solve --json on a {fmt_b(batch['bytes'])} recording (parse, poses, solve; the file read and parsed in a thread beside the engine's"
+        + (f", CPU time of both {fmt_s(batch['cpu_seconds'])}" if "cpu_seconds" in batch else "")
+        + ") vs pandas.read_csv merely parsing it (one thread)",
         f"{fmt_s(batch['seconds'])} ({fmt_rate(batch['bytes_per_s'])})",
         f"{fmt_s(pandas['seconds'])} ({fmt_rate(pandas['bytes_per_s'])})",
         f"{pandas['seconds'] / batch['seconds']:.2f}",
