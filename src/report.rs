@@ -378,7 +378,7 @@ warning_codes! {
     AxisConvention = "axis_convention",
     /// (with `quantity`, and `sensor` where not all share it) The values are far from any plausible Earth field or gravity in the protocol's units (µT, m/s²) but plausible after the `factor` (mG, G, nT; g, mg); or a gyroscope's rates are not the rates at which the field turned in it, but are after the `factor` of a known unit (raw counts, rad/s), or, integrated between held poses in that unit, turn gravity where the accelerometer finds it (the pose detector's test, which then judges stillness in that unit), or add up between poses to less than the turn its accelerometer and magnetometer show, as rad/s do. Calibrated anyway in the units received.
     UnitsSuspect = "units_suspect",
-    /// (with `sensor`, `poses`, `angle_deg`) The sensor's rotation against the reference changed in a step between two poses (in the poses' vectors and in the gyroscopes' turns between poses): its mount moved. The rotation given is that of the latest mounting.
+    /// (with `sensor`, `poses`, `angle_deg`) The sensor's rotation against the reference changed in a step between two poses (in the poses' vectors and in the gyroscopes' turns between poses): its mount moved. When every other sensor's rotation turned alike from one pose on (one turn of all their data fits better than any one sensor's own), the reference moved, and it alone is named. The rotations given are those of the latest mounting.
     SensorMoved = "sensor_moved",
     /// Most lines were rejected: the baud rate or the firmware's format is wrong.
     InputRejected = "input_rejected",

@@ -721,6 +721,16 @@ fn the_rods_that_showed_a_fault_of_the_diagnosis() {
         (745, "poses found"),
         (202, "units_suspect"),
         (928, "units_suspect"),
+        // The reference's mount slipped by 1.5–5°: every sensor's rotation
+        // against it turned alike, but only some of the five showed it
+        // alone, and those were named as the sensors that moved (the
+        // reference only when all five did). One turn of every sensor's
+        // data is now tested beside each sensor's own.
+        (100, "sensor_moved"),
+        (306, "sensor_moved"),
+        (595, "sensor_moved"),
+        (949, "sensor_moved"),
+        (952, "sensor_moved"),
     ];
     let mut errs = Vec::new();
     for &(i, what) in pinned {

@@ -229,7 +229,9 @@ fn of_pose(poses: &Poses, p: &PoseAt, rot: &Matrix3<f64>) -> (Vector3<f64>, Matr
     (b, h)
 }
 
-pub(crate) fn detect(poses: &Poses, cfg: &MovedConfig) -> Option<Step> {
+/// The best split of one sensor's poses, if it is a step; each split is
+/// also added to `common` (the reference's test).
+pub(crate) fn detect(poses: &Poses, cfg: &MovedConfig, common: &mut Common) -> Option<Step> {
     let n = poses.len();
     let side = cfg.min_poses_each_side.max(2);
     if n < 2 * side {
@@ -253,6 +255,9 @@ pub(crate) fn detect(poses: &Poses, cfg: &MovedConfig) -> Option<Step> {
     }
     let gain_of = |b: Vector3<f64>, h: Matrix3<f64>| quadratic_over(&h, &b).max(0.0);
     let mut best: Option<(f64, usize)> = None;
+    common.sensors += 1;
+    common.sse += all.weighted_sse;
+    common.vectors += vectors;
     // The sums of poses[..j].
     let (mut pb, mut ph) = (Vector3::zeros(), Matrix3::zeros());
     for (j, p) in poses.at.iter().enumerate().take(n - side + 1) {
@@ -263,6 +268,7 @@ pub(crate) fn detect(poses: &Poses, cfg: &MovedConfig) -> Option<Step> {
             if gain.is_finite() && best.is_none_or(|x| gain > x.0) {
                 best = Some((gain, j));
             }
+            common.add(poses.at[j - 1].pose + 1, p.pose, (total_b - tb, total_h - th), (total_b - pb - tb, total_h - ph - th));
         }
         let (b, h) = of_pose(poses, p, &r);
         pb += b;
@@ -324,6 +330,111 @@ pub(crate) fn detect(poses: &Poses, cfg: &MovedConfig) -> Option<Step> {
     })
 }
 
+/// The two mountings of a sensor split where the reference moved
+/// (`between`, session indices): the rotation before, and the angle
+/// between the two; `None` without two poses on each side.
+pub(crate) fn split_at(poses: &Poses, between: [usize; 2]) -> Option<Step> {
+    let n = poses.len();
+    let j = poses.at.iter().take_while(|p| p.pose < between[1]).count();
+    if j < 2 || n - j < 2 {
+        return None;
+    }
+    let (a, b) = (sums(poses, 0, j, j, &[1.0, 1.0]).solve().ok()?, sums(poses, j, n, j, &[1.0, 1.0]).solve().ok()?);
+    Some(Step { between, angle_deg: angle_between_deg(&a.rotation, &b.rotation), rotation_before: a.rotation })
+}
+
+/// A step of the reference itself: the last pose of its first mounting
+/// and the first of its latest (session indices).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct CommonStep {
+    pub between: [usize; 2],
+}
+
+/// What each sensor's data say of a split before each session pose, summed
+/// over the sensors [`detect`] was given (see [`Common::step`]).
+#[derive(Debug, Clone, Copy, Default)]
+struct Split {
+    c: Vector3<f64>,
+    /// `Σ M_k`, symmetric: (0,0), (0,1), (0,2), (1,1), (1,2), (2,2).
+    m: [f64; 6],
+    single: f64,
+    base: f64,
+    sensors: u32,
+}
+
+/// The test of a reference that moved: one turn `φ` of the reference's
+/// frame from some pose on turns every sensor's rotation against it alike
+/// (`R_k` to `S R_k`, `φ` the small turn of `S`), while a sensor that
+/// moved turns its own alone. Linearised about each sensor's one-rotation
+/// fit, with its rotation `δ_k` over all poses free: the misfit drops by
+/// `B_k' H_k⁻¹ B_k` for `δ_k` alone (`B_k`, `H_k` the totals of `b`, `H`
+/// of [`linearised`]), and by a further `(Σ c_k)' (Σ M_k)⁻¹ (Σ c_k)` for
+/// one `φ` of every sensor, with `c_k = A_k − G_k H_k⁻¹ B_k` and
+/// `M_k = G_k − G_k H_k⁻¹ G_k` (`A_k`, `G_k`: the sums from that pose on),
+/// where a `φ_k` of sensor `k` alone gains `c_k' M_k⁻¹ c_k`. Both are three
+/// parameters: the reference moved where the one turn of all gains more
+/// than any one sensor's own, and the F statistic of its gain and its
+/// angle pass [`MovedConfig`], the marks of one sensor's step (which each
+/// sensor alone may miss: a step of a degree in five sensors' data of a
+/// few tenths each). With two sensors the two models are one: who moved
+/// is not in the data, and nothing is claimed. Each sensor's sums are
+/// added as [`detect`] walks its splits; only the splits are kept, one
+/// per session pose.
+pub(crate) struct Common {
+    at: Vec<Split>,
+    sensors: u32,
+    sse: f64,
+    vectors: usize,
+}
+
+impl Common {
+    pub(crate) fn new(poses: usize) -> Common {
+        Common { at: vec![Split::default(); poses], sensors: 0, sse: 0.0, vectors: 0 }
+    }
+
+    /// One sensor's split before its pose `pose`, for every session pose
+    /// from after its previous one (`from`) on: `t` the totals, `a` the
+    /// sums from that pose on (both without the turn into it).
+    fn add(&mut self, from: usize, pose: usize, t: (Vector3<f64>, Matrix3<f64>), a: (Vector3<f64>, Matrix3<f64>)) {
+        let Some(hi) = t.1.try_inverse() else { return };
+        let c = a.0 - a.1 * hi * t.0;
+        let m = a.1 - a.1 * hi * a.1;
+        let single = quadratic_over(&m, &c).max(0.0);
+        let base = t.0.dot(&(hi * t.0));
+        for sp in self.at.iter_mut().take(pose + 1).skip(from) {
+            sp.c += c;
+            for (x, (i, j)) in sp.m.iter_mut().zip([(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]) {
+                *x += m[(i, j)];
+            }
+            sp.single = sp.single.max(single);
+            sp.base += base;
+            sp.sensors += 1;
+        }
+    }
+
+    /// Where the reference moved, if it did.
+    pub(crate) fn step(&self, cfg: &MovedConfig) -> Option<CommonStep> {
+        if self.sensors < 2 {
+            return None;
+        }
+        let mut best: Option<(f64, usize, &Split, f64)> = None;
+        for (s, sp) in self.at.iter().enumerate().filter(|(s, sp)| *s > 0 && sp.sensors == self.sensors) {
+            let [a, b, c, d, e, f] = sp.m;
+            let m = Matrix3::new(a, b, c, b, d, e, c, e, f);
+            let gain = quadratic_over(&m, &sp.c).max(0.0);
+            let angle = m.try_inverse().map_or(0.0, |mi| (mi * sp.c).norm().to_degrees());
+            if gain.is_finite() && best.is_none_or(|x| gain > x.0) {
+                best = Some((gain, s, sp, angle));
+            }
+        }
+        let (gain, s, sp, angle_deg) = best?;
+        let dof = (3 * self.vectors).saturating_sub(3 * self.sensors as usize + 3).max(1) as f64;
+        let var = ((self.sse - sp.base - gain).max(0.0) / dof).max(1e-300);
+        let f = gain / 3.0 / var;
+        (f >= cfg.min_f && angle_deg >= cfg.min_angle_deg && gain > sp.single).then_some(CommonStep { between: [s - 1, s] })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -348,7 +459,14 @@ mod tests {
     }
 
     fn session(n: usize, step_at: Option<usize>, step_deg: f64, noise: f64) -> Session {
-        let r0 = axis_angle(&Vector3::new(0.2, 0.9, -0.4).normalize(), 0.07);
+        session_of(n, step_at, step_deg, noise, 0, false)
+    }
+
+    /// Sensor `seed` (0: the one of [`session`]) has its own rotation and
+    /// noise; the step turns the sensor's own frame, or with `reference` the
+    /// reference's (`x_ref = S R x_k` after it).
+    fn session_of(n: usize, step_at: Option<usize>, step_deg: f64, noise: f64, seed: u64, reference: bool) -> Session {
+        let r0 = axis_angle(&Vector3::new(0.2, 0.9, -0.4).normalize(), 0.07 + 0.5 * seed as f64);
         let slip = axis_angle(&Vector3::new(-0.6, 0.1, 0.8).normalize(), step_deg.to_radians());
         let mut x = 99u64;
         let mut rnd = || {
@@ -356,19 +474,43 @@ mod tests {
             (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5
         };
         let mut s = Session { pose: (0..n).collect(), g: Default::default(), b: Default::default(), noise };
+        // Each sensor its own noise; the same poses (the first draws).
+        let mut y = seed;
+        let mut own = || {
+            y = y.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (y >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
         for i in 0..n {
-            let r = if step_at.is_some_and(|s| i >= s) { r0 * slip } else { r0 };
+            let r = match step_at.is_some_and(|s| i >= s) {
+                true if reference => slip * r0,
+                true => r0 * slip,
+                false => r0,
+            };
             let q = axis_angle(&Vector3::new(rnd(), rnd(), rnd()).normalize(), 2.0 * rnd() + 1.0);
             let g = q * Vector3::new(0.0, 0.0, 9.81);
             let b = q * Vector3::new(1.5, 20.0, -44.5);
             let k_of = |v: Vector3<f64>| r.transpose() * v;
-            let mut e = || Vector3::new(rnd(), rnd(), rnd()) * noise;
+            let mut draw = || if seed == 0 { rnd() } else { own() };
+            let mut e = || Vector3::new(draw(), draw(), draw()) * noise;
             s.g.0.push(g + e() * 0.1);
             s.g.1.push(k_of(g));
             s.b.0.push(b + e());
             s.b.1.push(k_of(b));
         }
         s
+    }
+
+    fn detect_alone(poses: &Poses, cfg: &MovedConfig) -> Option<Step> {
+        detect(poses, cfg, &mut Common::new(poses.at.last().map_or(0, |p| p.pose + 1)))
+    }
+
+    /// The reference's test over the sensors' sessions.
+    fn common(sessions: &[Session], cfg: &MovedConfig) -> Option<CommonStep> {
+        let mut c = Common::new(sessions[0].pose.len());
+        for s in sessions {
+            detect(&s.poses(), cfg, &mut c);
+        }
+        c.step(cfg)
     }
 
     #[test]
@@ -409,7 +551,7 @@ mod tests {
     #[test]
     fn a_step_is_found_where_it_is() {
         let cfg = MovedConfig::default();
-        let s = detect(&session(14, Some(6), 1.5, 0.02).poses(), &cfg).expect("step");
+        let s = detect_alone(&session(14, Some(6), 1.5, 0.02).poses(), &cfg).expect("step");
         assert_eq!(s.between, [5, 6]);
         assert!((s.angle_deg - 1.5).abs() < 0.1, "{}", s.angle_deg);
     }
@@ -418,11 +560,30 @@ mod tests {
     fn no_step_no_claim() {
         let cfg = MovedConfig::default();
         for noise in [0.0, 0.02, 0.3] {
-            assert!(detect(&session(14, None, 0.0, noise).poses(), &cfg).is_none(), "noise {noise}");
+            assert!(detect_alone(&session(14, None, 0.0, noise).poses(), &cfg).is_none(), "noise {noise}");
         }
         // Below the smallest step reported, or too close to an end.
-        assert!(detect(&session(14, Some(6), 0.3, 0.02).poses(), &cfg).is_none());
-        assert!(detect(&session(14, Some(13), 2.0, 0.02).poses(), &cfg).is_none());
-        assert!(detect(&session(5, Some(2), 2.0, 0.02).poses(), &cfg).is_none());
+        assert!(detect_alone(&session(14, Some(6), 0.3, 0.02).poses(), &cfg).is_none());
+        assert!(detect_alone(&session(14, Some(13), 2.0, 0.02).poses(), &cfg).is_none());
+        assert!(detect_alone(&session(5, Some(2), 2.0, 0.02).poses(), &cfg).is_none());
+    }
+
+    #[test]
+    fn a_reference_that_moved_is_told_from_a_sensor_that_did() {
+        let cfg = MovedConfig::default();
+        // The reference turned by 0.8° before pose 6: each of five sensors
+        // alone hardly shows it, all five together do.
+        let moved: Vec<Session> = (1..=5).map(|k| session_of(14, Some(6), 0.8, 0.8, k, true)).collect();
+        let alone = moved.iter().filter(|s| detect_alone(&s.poses(), &cfg).is_some()).count();
+        assert!(alone < 5, "{alone} of 5 found alone");
+        assert_eq!(common(&moved, &cfg), Some(CommonStep { between: [5, 6] }));
+        // Sensor 3 alone turned by 2°: found on its own, and not the reference.
+        let one: Vec<Session> = (1..=5).map(|k| session_of(14, (k == 3).then_some(6), 2.0, 0.12, k, false)).collect();
+        assert!(detect_alone(&one[2].poses(), &cfg).is_some());
+        assert_eq!(common(&one, &cfg), None);
+        // Nothing moved; and two sensors cannot tell who did.
+        let still: Vec<Session> = (1..=5).map(|k| session_of(14, None, 0.0, 0.12, k, true)).collect();
+        assert_eq!(common(&still, &cfg), None);
+        assert_eq!(common(&moved[..1], &cfg), None);
     }
 }

@@ -293,6 +293,11 @@ fn prepare(
     }
 }
 
+/// Every sensor's rotation against the reference. When the reference
+/// itself moved during the session (every sensor's rotation against it
+/// turned alike from one pose on: [`moved::common_step`], or every sensor
+/// found to have moved there by about the same angle), all are solved
+/// again on its latest mounting and one `sensor_moved` names it.
 pub(crate) fn solve_all(
     inp: &Inputs,
     reference: usize,
@@ -302,6 +307,51 @@ pub(crate) fn solve_all(
     cfg: &SolveConfig,
     warnings: &mut Vec<Warning>,
 ) -> Solved {
+    let mut first = Vec::new();
+    let mut common = moved::Common::new(inp.poses.len());
+    let (solved, steps) = solve_pass(inp, reference, health, intr, homog, cfg, Ok(Some(&mut common)), &mut first);
+    let others = solved.sensors.len();
+    let alike = others >= 2 && steps.len() == others && steps.iter().all(|(_, s)| s.between == steps[0].1.between) && {
+        let (lo, hi) = steps.iter().fold((f64::INFINITY, 0.0f64), |(l, h), (_, s)| (l.min(s.angle_deg), h.max(s.angle_deg)));
+        hi - lo <= 0.5 * hi
+    };
+    let Some(between) = common.step(&cfg.moved).map(|c| c.between).or_else(|| alike.then(|| steps[0].1.between)) else {
+        warnings.extend(first);
+        return solved;
+    };
+    let (solved, steps) = solve_pass(inp, reference, health, intr, homog, cfg, Err(between), warnings);
+    let angles: Vec<f64> = steps.iter().map(|(_, s)| s.angle_deg).collect();
+    let mean = angles.iter().sum::<f64>() / angles.len().max(1) as f64;
+    let mut w = warn(
+        WarningCode::SensorMoved,
+        Some(reference),
+        None,
+        format!(
+            "Sensor {reference}, the reference, moved by about {mean:.2}° between poses {} and {}: every other sensor's rotation against it changed there alike. The rotations given are against its latest mounting; fix its mount, or recalibrate.",
+            between[0], between[1]
+        ),
+    );
+    w.poses = Some(between);
+    w.angle_deg = Some(mean);
+    warnings.push(w);
+    solved
+}
+
+/// One pass over the sensors: each tested on its own, its splits added to
+/// the reference's test (`Ok`); or (`Err`: where the reference moved)
+/// every sensor's mounting split there, none tested on its own.
+#[allow(clippy::too_many_arguments)]
+fn solve_pass(
+    inp: &Inputs,
+    reference: usize,
+    health: &SensorHealth,
+    intr: &Intrinsics,
+    homog: &HomogeneityResult,
+    cfg: &SolveConfig,
+    mut pass: std::result::Result<Option<&mut moved::Common>, [usize; 2]>,
+    warnings: &mut Vec<Warning>,
+) -> (Solved, Vec<(usize, moved::Step)>) {
+    let forced = pass.as_ref().err().copied();
     let mut sensors = Vec::new();
     let mut raw_fail_explained_by_sensor = false;
     let inhomogeneous = &homog.inhomogeneous;
@@ -414,7 +464,11 @@ pub(crate) fn solve_all(
             if both(2) {
                 moved::add_turns(&mut by_pose, turns_between(inp, &stretch_ends, reference, k));
             }
-            moved::detect(&by_pose, &cfg.moved)
+            match &mut pass {
+                Err(between) => moved::split_at(&by_pose, *between),
+                Ok(Some(common)) => moved::detect(&by_pose, &cfg.moved, common),
+                Ok(None) => moved::detect(&by_pose, &cfg.moved, &mut moved::Common::new(0)),
+            }
         };
         if let Some(step) = &step {
             // Solve on the latest mounting alone; the gyroscope pairs span both.
@@ -432,7 +486,12 @@ pub(crate) fn solve_all(
             qrots.retain(|q| q.q == Quantity::Gyroscope);
             dropped.insert(
                 Quantity::Gyroscope.name(),
-                format!("the sensor moved between poses {} and {}; the gyroscope pairs span both mountings", step.between[0], step.between[1]),
+                format!(
+                    "the {} moved between poses {} and {}; the gyroscope pairs span both mountings",
+                    if forced.is_some() { "reference" } else { "sensor" },
+                    step.between[0],
+                    step.between[1]
+                ),
             );
             qrots.extend(after);
             steps.push((k, step.clone()));
@@ -464,22 +523,25 @@ pub(crate) fn solve_all(
                 rotation_before: to_rows(&step.rotation_before),
                 poses_after: inp.poses.len().saturating_sub(step.between[1]),
             });
-            let mut w = warn(
-                WarningCode::SensorMoved,
-                Some(k),
-                None,
-                format!(
-                    "Sensor {k}'s mount moved by {:.2}° between poses {} and {} (its rotation against sensor {reference} changed in a step there). The rotation given is that of its latest mounting, from the {} poses after the move (±{:.2}°); fix the mount, or recalibrate if it moved again.",
-                    step.angle_deg,
-                    step.between[0],
-                    step.between[1],
-                    inp.poses.len().saturating_sub(step.between[1]),
-                    rot.uncertainty_deg
-                ),
-            );
-            w.poses = Some(step.between);
-            w.angle_deg = Some(step.angle_deg);
-            warnings.push(w);
+            // Where the reference moved, it alone is named (solve_all).
+            if forced.is_none() {
+                let mut w = warn(
+                    WarningCode::SensorMoved,
+                    Some(k),
+                    None,
+                    format!(
+                        "Sensor {k}'s mount moved by {:.2}° between poses {} and {} (its rotation against sensor {reference} changed in a step there). The rotation given is that of its latest mounting, from the {} poses after the move (±{:.2}°); fix the mount, or recalibrate if it moved again.",
+                        step.angle_deg,
+                        step.between[0],
+                        step.between[1],
+                        inp.poses.len().saturating_sub(step.between[1]),
+                        rot.uncertainty_deg
+                    ),
+                );
+                w.poses = Some(step.between);
+                w.angle_deg = Some(step.angle_deg);
+                warnings.push(w);
+            }
         }
         if let Some(rot) = rotation.as_ref().filter(|r| r.uncertainty_deg > cfg.max_uncertainty_deg) {
             warnings.push(warn(
@@ -587,31 +649,7 @@ pub(crate) fn solve_all(
             moved: moved_rep,
         });
     }
-    // Every other sensor moved at the same poses by about the same turn:
-    // the reference moved, not they.
-    let others = sensors.len();
-    if others >= 2 && steps.len() == others && steps.iter().all(|(_, s)| s.between == steps[0].1.between) {
-        let angles: Vec<f64> = steps.iter().map(|(_, s)| s.angle_deg).collect();
-        let (lo, hi) = angles.iter().fold((f64::INFINITY, 0.0f64), |(l, h), a| (l.min(*a), h.max(*a)));
-        if hi - lo <= 0.5 * hi {
-            warnings.retain(|w| w.code != WarningCode::SensorMoved);
-            let between = steps[0].1.between;
-            let mean = angles.iter().sum::<f64>() / angles.len() as f64;
-            let mut w = warn(
-                WarningCode::SensorMoved,
-                Some(reference),
-                None,
-                format!(
-                    "Sensor {reference}, the reference, moved by about {mean:.2}° between poses {} and {}: every other sensor's rotation against it changed there alike. The rotations given are against its latest mounting; fix its mount, or recalibrate.",
-                    between[0], between[1]
-                ),
-            );
-            w.poses = Some(between);
-            w.angle_deg = Some(mean);
-            warnings.push(w);
-        }
-    }
-    Solved { sensors, raw_fail_explained_by_sensor }
+    (Solved { sensors, raw_fail_explained_by_sensor }, steps)
 }
 
 #[cfg(test)]

@@ -414,7 +414,7 @@ mod tests {
         // (a sketch printing the wrong quantity): no fixed vector turns so.
         let mut u = Untimed::new();
         for s in &turning(100.0, 40.0, |m| m).held {
-            let g = s.gyro.unwrap();
+            let g = s.gyro.expect("a gyroscope");
             u.add(&Sample { mag: Some([20.0 + g[0], g[1], -45.0 + g[2]]), ..*s });
         }
         assert_eq!(u.rate(ACCEPT_REL_SE), None);

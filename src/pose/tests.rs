@@ -425,7 +425,7 @@ fn the_turn_between_holds_names_the_gyroscopes_unit() {
     let deg = std::f64::consts::PI / 180.0;
     for (units_per_dps, dps_per_unit) in [(1.0, 1.0), (deg, 1.0 / deg), (16.4, 1.0 / 16.4), (131.0, 1.0 / 131.0)] {
         let mut s = scale::GyroScale::new();
-        let rest = [2.0 * units_per_dps, -1.0 * units_per_dps, 0.5 * units_per_dps];
+        let rest = [2.0 * units_per_dps, -units_per_dps, 0.5 * units_per_dps];
         let mut angle: f64 = 0.0;
         for _ in 0..4 {
             let g = [0.0, 9.8 * angle.to_radians().sin(), 9.8 * angle.to_radians().cos()];
