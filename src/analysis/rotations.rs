@@ -309,7 +309,7 @@ pub(crate) fn solve_all(
 ) -> Solved {
     let mut first = Vec::new();
     let mut common = moved::Common::new(inp.poses.len());
-    let (solved, steps) = solve_pass(inp, reference, health, intr, homog, cfg, Ok(Some(&mut common)), &mut first);
+    let (solved, steps) = solve_pass(inp, reference, health, intr, homog, cfg, Ok(&mut common), &mut first);
     let others = solved.sensors.len();
     let alike = others >= 2 && steps.len() == others && steps.iter().all(|(_, s)| s.between == steps[0].1.between) && {
         let (lo, hi) = steps.iter().fold((f64::INFINITY, 0.0f64), |(l, h), (_, s)| (l.min(s.angle_deg), h.max(s.angle_deg)));
@@ -348,7 +348,7 @@ fn solve_pass(
     intr: &Intrinsics,
     homog: &HomogeneityResult,
     cfg: &SolveConfig,
-    mut pass: std::result::Result<Option<&mut moved::Common>, [usize; 2]>,
+    mut pass: std::result::Result<&mut moved::Common, [usize; 2]>,
     warnings: &mut Vec<Warning>,
 ) -> (Solved, Vec<(usize, moved::Step)>) {
     let forced = pass.as_ref().err().copied();
@@ -466,8 +466,7 @@ fn solve_pass(
             }
             match &mut pass {
                 Err(between) => moved::split_at(&by_pose, *between),
-                Ok(Some(common)) => moved::detect(&by_pose, &cfg.moved, common),
-                Ok(None) => moved::detect(&by_pose, &cfg.moved, &mut moved::Common::new(0)),
+                Ok(common) => moved::detect(&by_pose, &cfg.moved, common),
             }
         };
         if let Some(step) = &step {
