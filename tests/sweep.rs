@@ -731,6 +731,13 @@ fn the_rods_that_showed_a_fault_of_the_diagnosis() {
         (595, "sensor_moved"),
         (949, "sensor_moved"),
         (952, "sensor_moved"),
+        // After a slip, the latest mounting's magnetometer rotation left out
+        // the error of the magnetometers' alignments, which turns every
+        // field vector of a sensor alike (the rotation of all poses had
+        // it): 0.3–0.9° off against ±0.05–0.19°.
+        (51, "rotation"),
+        (314, "rotation"),
+        (734, "rotation"),
     ];
     let mut errs = Vec::new();
     for &(i, what) in pinned {

@@ -388,6 +388,8 @@ fn solve_pass(
             let model = (intr.mag_calibration_error(reference).powi(2) + intr.mag_calibration_error(k).powi(2)).sqrt() * field;
             cfg.mag_floor_ut.max(model)
         };
+        let unknown = cfg.alignment.unknown_deg;
+        let align_var = intr.alignment_variance(reference, unknown) + intr.alignment_variance(k, unknown);
         if let Some((r, kk, how)) = &mag_prep {
             let dirs = if *how == "calibrated" { r } else { mr };
             let mut qr = vector_rotation(Quantity::Magnetometer, r, kk, dirs, how, mag_floor, gains(how));
@@ -396,8 +398,6 @@ fn solve_pass(
             // vector of its sensor alike: it does not average out over the
             // poses, so it is added to the rotation's covariance, not to the
             // noise.
-            let unknown = cfg.alignment.unknown_deg;
-            let align_var = intr.alignment_variance(reference, unknown) + intr.alignment_variance(k, unknown);
             if let Some(q) = qr.as_mut().filter(|_| *how == "calibrated" && align_var > 0.0) {
                 q.widen(&(Matrix3::identity() * (align_var / 3.0)));
             }
@@ -480,7 +480,13 @@ fn solve_pass(
                 let Some((r, kk, how)) = prep else { continue };
                 let (r2, k2): (Vec<_>, Vec<_>) =
                     pairs.pose.iter().zip(r.iter().zip(kk)).filter(|(p, _)| **p >= first_after).map(|(_, (a, b))| (*a, *b)).unzip();
-                after.extend(vector_rotation(q, &r2, &k2, &r2, how, floor, gains(how)));
+                let mut qr = vector_rotation(q, &r2, &k2, &r2, how, floor, gains(how));
+                // The alignments' error turns the latest mounting's field
+                // vectors alike too (as above).
+                if let Some(x) = qr.as_mut().filter(|_| q == Quantity::Magnetometer && *how == "calibrated" && align_var > 0.0) {
+                    x.widen(&(Matrix3::identity() * (align_var / 3.0)));
+                }
+                after.extend(qr);
             }
             qrots.retain(|q| q.q == Quantity::Gyroscope);
             dropped.insert(
