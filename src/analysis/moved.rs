@@ -352,13 +352,14 @@ pub(crate) struct CommonStep {
 
 /// What each sensor's data say of a split before each session pose, summed
 /// over the sensors [`detect`] was given (see [`Common::step`]).
+/// Kept in single precision, one per session pose (22 kB at the 500-pose
+/// cap, beside each sensor's own vectors at the report's peak memory):
+/// ample for a test statistic, whose terms are each computed in double.
 #[derive(Debug, Clone, Copy, Default)]
 struct Split {
-    c: Vector3<f64>,
-    /// `Σ M_k`, symmetric: (0,0), (0,1), (0,2), (1,1), (1,2), (2,2).
-    m: [f64; 6],
-    single: f64,
-    base: f64,
+    /// `Σ c_k`, and `Σ M_k` (symmetric: (0,0), (0,1), (0,2), (1,1), (1,2), (2,2)).
+    cm: [f32; 9],
+    single: f32,
     sensors: u32,
 }
 
@@ -399,15 +400,13 @@ impl Common {
         let Some(hi) = t.1.try_inverse() else { return };
         let c = a.0 - a.1 * hi * t.0;
         let m = a.1 - a.1 * hi * a.1;
-        let single = quadratic_over(&m, &c).max(0.0);
-        let base = t.0.dot(&(hi * t.0));
+        let single = quadratic_over(&m, &c).max(0.0) as f32;
+        let terms = [c.x, c.y, c.z, m[(0, 0)], m[(0, 1)], m[(0, 2)], m[(1, 1)], m[(1, 2)], m[(2, 2)]];
         for sp in self.at.iter_mut().take(pose + 1).skip(from) {
-            sp.c += c;
-            for (x, (i, j)) in sp.m.iter_mut().zip([(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]) {
-                *x += m[(i, j)];
+            for (x, t) in sp.cm.iter_mut().zip(terms) {
+                *x += t as f32;
             }
             sp.single = sp.single.max(single);
-            sp.base += base;
             sp.sensors += 1;
         }
     }
@@ -419,19 +418,22 @@ impl Common {
         }
         let mut best: Option<(f64, usize, &Split, f64)> = None;
         for (s, sp) in self.at.iter().enumerate().filter(|(s, sp)| *s > 0 && sp.sensors == self.sensors) {
-            let [a, b, c, d, e, f] = sp.m;
-            let m = Matrix3::new(a, b, c, b, d, e, c, e, f);
-            let gain = quadratic_over(&m, &sp.c).max(0.0);
-            let angle = m.try_inverse().map_or(0.0, |mi| (mi * sp.c).norm().to_degrees());
+            let [x, y, z, a, b, c, d, e, f] = sp.cm.map(f64::from);
+            let (sc, m) = (Vector3::new(x, y, z), Matrix3::new(a, b, c, b, d, e, c, e, f));
+            let gain = quadratic_over(&m, &sc).max(0.0);
+            let angle = m.try_inverse().map_or(0.0, |mi| (mi * sc).norm().to_degrees());
             if gain.is_finite() && best.is_none_or(|x| gain > x.0) {
                 best = Some((gain, s, sp, angle));
             }
         }
         let (gain, s, sp, angle_deg) = best?;
         let dof = (3 * self.vectors).saturating_sub(3 * self.sensors as usize + 3).max(1) as f64;
-        let var = ((self.sse - sp.base - gain).max(0.0) / dof).max(1e-300);
+        // The drop of each sensor's own refit (`B_k' H_k⁻¹ B_k`, all but
+        // nothing about its one-rotation fit) is left in the residual: a
+        // variance a little too large, an F a little too small.
+        let var = ((self.sse - gain).max(0.0) / dof).max(1e-300);
         let f = gain / 3.0 / var;
-        (f >= cfg.min_f && angle_deg >= cfg.min_angle_deg && gain > sp.single).then_some(CommonStep { between: [s - 1, s] })
+        (f >= cfg.min_f && angle_deg >= cfg.min_angle_deg && gain > f64::from(sp.single)).then_some(CommonStep { between: [s - 1, s] })
     }
 }
 
