@@ -295,7 +295,7 @@ fn prepare(
 
 /// Every sensor's rotation against the reference. When the reference
 /// itself moved during the session (every sensor's rotation against it
-/// turned alike from one pose on: [`moved::common_step`], or every sensor
+/// turned alike from one pose on: [`moved::Common`], or every sensor
 /// found to have moved there by about the same angle), all are solved
 /// again on its latest mounting and one `sensor_moved` names it.
 pub(crate) fn solve_all(
@@ -309,7 +309,8 @@ pub(crate) fn solve_all(
 ) -> Solved {
     let mut first = Vec::new();
     let mut common = moved::Common::new(inp.poses.len());
-    let (solved, steps) = solve_pass(inp, reference, health, intr, homog, cfg, Ok(&mut common), &mut first);
+    let ctx = Pass { inp, reference, health, intr, homog, cfg };
+    let (solved, steps) = solve_pass(&ctx, Ok(&mut common), &mut first);
     let others = solved.sensors.len();
     let alike = others >= 2 && steps.len() == others && steps.iter().all(|(_, s)| s.between == steps[0].1.between) && {
         let (lo, hi) = steps.iter().fold((f64::INFINITY, 0.0f64), |(l, h), (_, s)| (l.min(s.angle_deg), h.max(s.angle_deg)));
@@ -319,7 +320,7 @@ pub(crate) fn solve_all(
         warnings.extend(first);
         return solved;
     };
-    let (solved, steps) = solve_pass(inp, reference, health, intr, homog, cfg, Err(between), warnings);
+    let (solved, steps) = solve_pass(&ctx, Err(between), warnings);
     let angles: Vec<f64> = steps.iter().map(|(_, s)| s.angle_deg).collect();
     let mean = angles.iter().sum::<f64>() / angles.len().max(1) as f64;
     let mut w = warn(
@@ -337,20 +338,26 @@ pub(crate) fn solve_all(
     solved
 }
 
+/// What both passes over the sensors read.
+#[derive(Clone, Copy)]
+struct Pass<'a> {
+    inp: &'a Inputs<'a>,
+    reference: usize,
+    health: &'a SensorHealth,
+    intr: &'a Intrinsics,
+    homog: &'a HomogeneityResult,
+    cfg: &'a SolveConfig,
+}
+
 /// One pass over the sensors: each tested on its own, its splits added to
 /// the reference's test (`Ok`); or (`Err`: where the reference moved)
 /// every sensor's mounting split there, none tested on its own.
-#[allow(clippy::too_many_arguments)]
 fn solve_pass(
-    inp: &Inputs,
-    reference: usize,
-    health: &SensorHealth,
-    intr: &Intrinsics,
-    homog: &HomogeneityResult,
-    cfg: &SolveConfig,
+    ctx: &Pass,
     mut pass: std::result::Result<&mut moved::Common, [usize; 2]>,
     warnings: &mut Vec<Warning>,
 ) -> (Solved, Vec<(usize, moved::Step)>) {
+    let Pass { inp, reference, health, intr, homog, cfg } = *ctx;
     let forced = pass.as_ref().err().copied();
     let mut sensors = Vec::new();
     let mut raw_fail_explained_by_sensor = false;
