@@ -5,7 +5,7 @@ use crate::protocol::Sample;
 use crate::MAX_SENSORS;
 
 /// Groups samples into cycles: a cycle closes when a sensor repeats or the
-/// timestamp moves on by more than [`CycleConfig::tolerance_ms`].
+/// timestamp moves on by more than its tolerance (`EngineConfig::cycle_tolerance_ms`).
 #[derive(Debug, Clone, Default)]
 pub struct CycleBuilder {
     tolerance_ms: f64,
