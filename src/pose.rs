@@ -450,18 +450,6 @@ impl PoseDetector {
         self.judged.get(k).copied().unwrap_or(false)
     }
 
-    /// Whether each sensor's own samples are still, judged now.
-    pub fn sensor_still(&self, c: &Cycle, k: usize) -> bool {
-        match &c.samples[k] {
-            Some(s) => self.sample_still(s, k),
-            None => false,
-        }
-    }
-
-    fn sample_still(&self, s: &Sample, k: usize) -> bool {
-        self.gyro_sample_still(s, k) && self.acc_sample_still(s, k)
-    }
-
     /// Whether sensor `k`'s gyroscope sample is steady and at rest (true
     /// without a gyroscope).
     fn gyro_sample_still(&self, s: &Sample, k: usize) -> bool {

@@ -343,13 +343,6 @@ pub(crate) fn split_at(poses: &Poses, between: [usize; 2]) -> Option<Step> {
     Some(Step { between, angle_deg: angle_between_deg(&a.rotation, &b.rotation), rotation_before: a.rotation })
 }
 
-/// A step of the reference itself: the last pose of its first mounting
-/// and the first of its latest (session indices).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct CommonStep {
-    pub between: [usize; 2],
-}
-
 /// What each sensor's data say of a split before each session pose, summed
 /// over the sensors [`detect`] was given (see [`Common::step`]).
 /// Kept in single precision, one per session pose (22 kB at the 500-pose
@@ -411,8 +404,9 @@ impl Common {
         }
     }
 
-    /// Where the reference moved, if it did.
-    pub(crate) fn step(&self, cfg: &MovedConfig) -> Option<CommonStep> {
+    /// Where the reference moved, if it did: the last pose of its first
+    /// mounting and the first of its latest (session indices).
+    pub(crate) fn step(&self, cfg: &MovedConfig) -> Option<[usize; 2]> {
         if self.sensors < 2 {
             return None;
         }
@@ -420,8 +414,8 @@ impl Common {
         for (s, sp) in self.at.iter().enumerate().filter(|(s, sp)| *s > 0 && sp.sensors == self.sensors) {
             let [x, y, z, a, b, c, d, e, f] = sp.cm.map(f64::from);
             let (sc, m) = (Vector3::new(x, y, z), Matrix3::new(a, b, c, b, d, e, c, e, f));
-            let gain = quadratic_over(&m, &sc).max(0.0);
-            let angle = m.try_inverse().map_or(0.0, |mi| (mi * sc).norm().to_degrees());
+            let Some(phi) = m.try_inverse().map(|mi| mi * sc) else { continue };
+            let (gain, angle) = (sc.dot(&phi).max(0.0), phi.norm().to_degrees());
             if gain.is_finite() && best.is_none_or(|x| gain > x.0) {
                 best = Some((gain, s, sp, angle));
             }
@@ -433,7 +427,7 @@ impl Common {
         // variance a little too large, an F a little too small.
         let var = ((self.sse - gain).max(0.0) / dof).max(1e-300);
         let f = gain / 3.0 / var;
-        (f >= cfg.min_f && angle_deg >= cfg.min_angle_deg && gain > f64::from(sp.single)).then_some(CommonStep { between: [s - 1, s] })
+        (f >= cfg.min_f && angle_deg >= cfg.min_angle_deg && gain > f64::from(sp.single)).then_some([s - 1, s])
     }
 }
 
@@ -507,7 +501,7 @@ mod tests {
     }
 
     /// The reference's test over the sensors' sessions.
-    fn common(sessions: &[Session], cfg: &MovedConfig) -> Option<CommonStep> {
+    fn common(sessions: &[Session], cfg: &MovedConfig) -> Option<[usize; 2]> {
         let mut c = Common::new(sessions[0].pose.len());
         for s in sessions {
             detect(&s.poses(), cfg, &mut c);
@@ -578,7 +572,7 @@ mod tests {
         let moved: Vec<Session> = (1..=5).map(|k| session_of(14, Some(6), 0.8, 0.8, k, true)).collect();
         let alone = moved.iter().filter(|s| detect_alone(&s.poses(), &cfg).is_some()).count();
         assert!(alone < 5, "{alone} of 5 found alone");
-        assert_eq!(common(&moved, &cfg), Some(CommonStep { between: [5, 6] }));
+        assert_eq!(common(&moved, &cfg), Some([5, 6]));
         // Sensor 3 alone turned by 2°: found on its own, and not the reference.
         let one: Vec<Session> = (1..=5).map(|k| session_of(14, (k == 3).then_some(6), 2.0, 0.12, k, false)).collect();
         assert!(detect_alone(&one[2].poses(), &cfg).is_some());

@@ -316,7 +316,7 @@ pub(crate) fn solve_all(
         let (lo, hi) = steps.iter().fold((f64::INFINITY, 0.0f64), |(l, h), (_, s)| (l.min(s.angle_deg), h.max(s.angle_deg)));
         hi - lo <= 0.5 * hi
     };
-    let Some(between) = common.step(&cfg.moved).map(|c| c.between).or_else(|| alike.then(|| steps[0].1.between)) else {
+    let Some(between) = common.step(&cfg.moved).or_else(|| alike.then(|| steps[0].1.between)) else {
         warnings.extend(first);
         return solved;
     };
@@ -395,20 +395,23 @@ fn solve_pass(
             let model = (intr.mag_calibration_error(reference).powi(2) + intr.mag_calibration_error(k).powi(2)).sqrt() * field;
             cfg.mag_floor_ut.max(model)
         };
+        // An applied alignment's own error, or without one the
+        // magnetometer's unknown turn inside its IMU, turns every field
+        // vector of its sensor alike: it does not average out over the
+        // poses, so it is added to a calibrated magnetometer rotation's
+        // covariance (of all poses, or of a latest mounting's), not to the
+        // noise.
         let unknown = cfg.alignment.unknown_deg;
         let align_var = intr.alignment_variance(reference, unknown) + intr.alignment_variance(k, unknown);
+        let aligned = |mut qr: Option<QRot>, how: &str| {
+            if let Some(x) = qr.as_mut().filter(|x| x.q == Quantity::Magnetometer && how == "calibrated" && align_var > 0.0) {
+                x.widen(&(Matrix3::identity() * (align_var / 3.0)));
+            }
+            qr
+        };
         if let Some((r, kk, how)) = &mag_prep {
             let dirs = if *how == "calibrated" { r } else { mr };
-            let mut qr = vector_rotation(Quantity::Magnetometer, r, kk, dirs, how, mag_floor, gains(how));
-            // An applied alignment's own error, or without one the
-            // magnetometer's unknown turn inside its IMU, turns every field
-            // vector of its sensor alike: it does not average out over the
-            // poses, so it is added to the rotation's covariance, not to the
-            // noise.
-            if let Some(q) = qr.as_mut().filter(|_| *how == "calibrated" && align_var > 0.0) {
-                q.widen(&(Matrix3::identity() * (align_var / 3.0)));
-            }
-            qrots.extend(qr);
+            qrots.extend(aligned(vector_rotation(Quantity::Magnetometer, r, kk, dirs, how, mag_floor, gains(how)), how));
         }
         // Gravity is the same in every pose: what the calibrated |g| still
         // varies by is the accelerometer model's own error (a sphere of a
@@ -487,13 +490,7 @@ fn solve_pass(
                 let Some((r, kk, how)) = prep else { continue };
                 let (r2, k2): (Vec<_>, Vec<_>) =
                     pairs.pose.iter().zip(r.iter().zip(kk)).filter(|(p, _)| **p >= first_after).map(|(_, (a, b))| (*a, *b)).unzip();
-                let mut qr = vector_rotation(q, &r2, &k2, &r2, how, floor, gains(how));
-                // The alignments' error turns the latest mounting's field
-                // vectors alike too (as above).
-                if let Some(x) = qr.as_mut().filter(|_| q == Quantity::Magnetometer && *how == "calibrated" && align_var > 0.0) {
-                    x.widen(&(Matrix3::identity() * (align_var / 3.0)));
-                }
-                after.extend(qr);
+                after.extend(aligned(vector_rotation(q, &r2, &k2, &r2, how, floor, gains(how)), how));
             }
             qrots.retain(|q| q.q == Quantity::Gyroscope);
             dropped.insert(
